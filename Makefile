@@ -1,0 +1,52 @@
+# softarm: `make demo` sets up and runs the simulated end-to-end demo; `make test` runs the tests.
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+PYTHON ?= python3.11
+VENV := .venv
+VENV_STAMP := $(VENV)/.requirements-installed
+BUILD_STAMP := install/.softarm-built
+# What a colcon rebuild depends on. Python sources are not listed: the build
+# links them (--symlink-install), so an edit needs no rebuild.
+BUILD_INPUTS := $(shell find src -name package.xml -o -name setup.py -o -name setup.cfg \
+	-o -name CMakeLists.txt -o -name '*.msg' -o -name '*.srv' -o -path '*/config/*' \
+	-o -path '*/launch/*' -o -path '*/resource/*' 2>/dev/null)
+ENV := source env.sh &&
+
+.PHONY: setup build demo test lint format bench clean
+
+setup: $(BUILD_STAMP)
+
+$(VENV_STAMP): requirements.txt tools/fix_ros_exports.py
+	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(VENV)/bin/python tools/fix_ros_exports.py
+	@touch $@
+
+$(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
+	source $(VENV)/bin/activate && \
+	  CMAKE_PREFIX_PATH=$$VIRTUAL_ENV AMENT_PREFIX_PATH=$$VIRTUAL_ENV \
+	  colcon --log-base log build --symlink-install --event-handlers console_cohesion- \
+	  --cmake-args -DPython3_EXECUTABLE=$$VIRTUAL_ENV/bin/python -DBUILD_TESTING=OFF
+	@touch $@
+
+build: $(BUILD_STAMP)
+
+# Until the end-to-end demo lands, the smallest real thing: our message across two processes.
+demo: setup
+	$(ENV) python -m pytest -q tests/test_workspace.py
+
+test: setup
+	$(ENV) ruff check . && ruff format --check .
+	$(ENV) python -m pytest
+
+lint:
+	$(ENV) ruff check . && ruff format --check .
+
+format:
+	$(ENV) ruff format . && ruff check --fix .
+
+bench: setup
+	$(ENV) for b in bench/bench_*.py; do echo "== $$b"; python $$b; done
+
+clean:
+	rm -rf build install log

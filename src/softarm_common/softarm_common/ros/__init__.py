@@ -1,0 +1,18 @@
+"""Node plumbing shared by every softarm node: parameters, QoS, diagnostics, shutdown."""
+
+from softarm_common.ros.diagnostics import Diagnostics
+from softarm_common.ros.params import declare
+from softarm_common.ros.qos import COMMAND_QOS, POSE_QOS, STATE_QOS
+from softarm_common.ros.run import run_node
+from softarm_common.ros.time import from_stamp, to_stamp
+
+__all__ = [
+    "COMMAND_QOS",
+    "POSE_QOS",
+    "STATE_QOS",
+    "Diagnostics",
+    "declare",
+    "from_stamp",
+    "run_node",
+    "to_stamp",
+]

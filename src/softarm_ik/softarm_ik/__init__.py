@@ -1,0 +1,1 @@
+"""Learning and control for the softarm wearable arm: datasets, dual LSTMs, runtime, controller."""

@@ -1,0 +1,1 @@
+"""NOKOV XINGYING motion capture over VRPN for the softarm wearable arm."""
