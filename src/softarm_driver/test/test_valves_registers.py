@@ -1,0 +1,83 @@
+"""Register scaling: kPa to counts and back, and the limit no conversion can pass."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from softarm_common.channels import PRESSURE_CEILING_KPA
+from softarm_common.errors import CommandRejectedError, ConfigError
+from softarm_driver.valves.registers import RegisterMap
+
+MAP = RegisterMap()
+
+
+def test_default_map_is_the_documented_one() -> None:
+    assert (MAP.unit_id, MAP.setpoint_address, MAP.measured_address, MAP.enable_coil) == (
+        1,
+        0,
+        0,
+        0,
+    )
+    assert MAP.counts_per_kpa == 100.0
+    assert MAP.limit_counts(250.0) == 25000
+
+
+def test_counts_are_hundredths_of_a_kpa_clipped_to_the_limit() -> None:
+    counts = MAP.kpa_to_counts([0.0, 0.004, 12.345, 99.99, 300.0, -5.0], limit_kpa=250.0)
+    assert counts == [0, 0, 1234, 9999, 25000, 0]
+    assert MAP.kpa_to_counts([math.inf] * 6, limit_kpa=120.0) == [12000] * 6
+    assert MAP.kpa_to_counts([-math.inf] * 6, limit_kpa=120.0) == [0] * 6
+    # A limit above the ceiling is capped at the ceiling.
+    assert MAP.kpa_to_counts([1000.0] * 6, limit_kpa=900.0) == [25000] * 6
+
+
+def test_nan_and_wrong_length_have_no_count() -> None:
+    with pytest.raises(CommandRejectedError, match="NaN"):
+        MAP.kpa_to_counts([1, 2, math.nan, 4, 5, 6], limit_kpa=250)
+    with pytest.raises(CommandRejectedError, match="6 setpoints"):
+        MAP.kpa_to_counts([1, 2, 3], limit_kpa=250)
+
+
+def test_measured_counts_round_trip_and_no_reading_is_nan() -> None:
+    readings = [0.0, 1.25, math.nan, 250.0, 249.99, 3.0]
+    counts = MAP.measured_to_counts(readings)
+    assert counts[2] == 0xFFFF
+    back = MAP.counts_to_kpa(counts)
+    assert math.isnan(back[2])
+    np.testing.assert_allclose(np.delete(back, 2), np.delete(readings, 2))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"counts_per_kpa": 1000.0}, "does not fit"),
+        ({"counts_per_kpa": 0.0}, "positive"),
+        ({"unit_id": 300}, "unit_id"),
+        ({"setpoint_address": 65533}, "room for 6"),
+    ],
+)
+def test_maps_that_cannot_hold_the_range_are_refused(kwargs: dict, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        RegisterMap(**kwargs)
+
+
+@given(
+    values=st.lists(
+        st.floats(allow_nan=False, allow_infinity=True, width=64), min_size=6, max_size=6
+    ),
+    limit=st.floats(min_value=0.0, max_value=PRESSURE_CEILING_KPA * 4, allow_nan=False),
+    counts_per_kpa=st.floats(min_value=0.5, max_value=250.0),
+)
+def test_no_value_ever_converts_above_the_limit(
+    values: list[float], limit: float, counts_per_kpa: float
+) -> None:
+    mapping = RegisterMap(counts_per_kpa=counts_per_kpa)
+    counts = mapping.kpa_to_counts(values, limit_kpa=limit)
+    top = math.floor(min(limit, PRESSURE_CEILING_KPA) * counts_per_kpa)
+    assert all(isinstance(c, int) and 0 <= c <= top for c in counts)
+    assert all(c / counts_per_kpa <= min(limit, PRESSURE_CEILING_KPA) for c in counts)
