@@ -1,0 +1,173 @@
+"""Constant-curvature kinematics of the two-segment arm, vectorised over leading axes.
+
+A segment is a fixed-length arc (the central SMA wire) of length ``L``. Its bending
+is the curvature vector ``(kx, ky)`` in the segment's base frame: curvature
+``k = |(kx, ky)|`` (1/m) towards the direction ``phi = atan2(ky, kx)``, so the tip of
+a segment bent towards +x moves to ``x = (1 - cos kL) / k, z = sin(kL) / k``.
+
+An actuator at angle ``theta`` about the axis, ``r`` off it, spans the arc at the
+distance ``r cos(theta - phi)`` from the wire towards the bend, so its length is
+``l = L (1 - r k cos(theta - phi))``: an elongated actuator lies on the outside of
+the bend. From three actuator lengths the curvature is the least-squares solution
+``(kx, ky) = -2 / (3 L r) * sum_i l_i (cos theta_i, sin theta_i)``; the common-mode
+part of the lengths drops out (the wire does not stretch), so equal elongation of
+all three actuators does not bend the segment.
+
+Quaternions are ``(x, y, z, w)``. The formulas use ``np.sinc`` so that a straight
+segment (``k = 0``) needs no special case.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` of quaternions ``(..., 4)`` in x, y, z, w order."""
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack(
+        (
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ),
+        axis=-1,
+    )
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (..., 3) vectors without its per-call overhead."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), axis=-1)
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v`` (..., 3) by unit quaternions ``q`` (..., 4)."""
+    u = q[..., :3]
+    t = 2.0 * _cross(u, v)
+    return v + q[..., 3:4] * t + _cross(u, t)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """The inverse of unit quaternions ``q`` (..., 4)."""
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def quat_from_rotation_vector(rotvec: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation vectors (..., 3) (axis times angle, rad)."""
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    return np.concatenate(
+        (rotvec * (0.5 * np.sinc(angle / (2 * np.pi))), np.cos(angle / 2)), axis=-1
+    )
+
+
+def segment_transform(curvature: np.ndarray, length_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Tip position (..., 3) and orientation (..., 4) of arcs with curvature (..., 2).
+
+    The pose is in the segment's base frame, z along the unbent segment; the bending
+    rotation is about the axis ``(-sin phi, cos phi, 0)`` by ``k L`` (no torsion).
+    """
+    kx = curvature[..., 0]
+    ky = curvature[..., 1]
+    angle = np.hypot(kx, ky) * length_m
+    # (1 - cos a) / a**2 and sin(a) / a, both smooth through a = 0.
+    half = np.sinc(angle / (2 * np.pi))
+    bend = 0.5 * half * half * length_m * length_m
+    position = np.stack((kx * bend, ky * bend, length_m * np.sinc(angle / np.pi)), axis=-1)
+    scale = 0.5 * half * length_m
+    orientation = np.stack(
+        (-ky * scale, kx * scale, np.zeros_like(kx), np.cos(angle / 2)), axis=-1
+    )
+    return position, orientation
+
+
+def compose(
+    position_a: np.ndarray,
+    orientation_a: np.ndarray,
+    position_b: np.ndarray,
+    orientation_b: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of frame b given in frame a, expressed in a's parent: ``T_a * T_b``."""
+    return (
+        position_a + quat_rotate(orientation_a, position_b),
+        quat_multiply(orientation_a, orientation_b),
+    )
+
+
+def ring_directions(angles_deg: Sequence[float], twist_deg: float = 0.0) -> np.ndarray:
+    """Unit vectors (3, 2) towards actuators a, b, c in the segment's base frame."""
+    theta = np.radians(np.asarray(angles_deg, dtype=float) + twist_deg)
+    return np.stack((np.cos(theta), np.sin(theta)), axis=-1)
+
+
+def curvature_from_lengths(
+    lengths_m: np.ndarray, length_m: float, offset_m: float, directions: np.ndarray
+) -> np.ndarray:
+    """Curvature vectors (..., 2) of segments whose three actuators have ``lengths_m``.
+
+    ``directions`` (3, 2) are the actuators' unit directions (``ring_directions``). The
+    result is the least-squares fit of ``l_i = L (1 - r k . d_i)``: common-mode length
+    changes cancel.
+    """
+    return (-2.0 / (3.0 * length_m * offset_m)) * (lengths_m @ directions)
+
+
+def lengths_from_curvature(
+    curvature: np.ndarray, length_m: float, offset_m: float, directions: np.ndarray
+) -> np.ndarray:
+    """Actuator lengths (..., 3) of a fixed-length segment bent with ``curvature`` (..., 2)."""
+    return length_m * (1.0 - offset_m * (curvature @ directions.T))
+
+
+def tip_from_curvatures(curvatures: np.ndarray, length_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Arm tip pose in ``softarm_base`` from both segments' curvatures (..., 2, 2).
+
+    Each segment's curvature is in its own base frame: segment 1's is ``softarm_base``,
+    segment 2's is the tip frame of segment 1 (no torsion between them).
+    """
+    position, orientation = segment_transform(curvatures, length_m)
+    return compose(
+        position[..., 0, :], orientation[..., 0, :], position[..., 1, :], orientation[..., 1, :]
+    )
+
+
+def arm_curvatures(
+    lengths_m: np.ndarray,
+    length_m: float,
+    offset_m: float,
+    angles_deg: Sequence[float] = (0.0, 120.0, 240.0),
+    twist_deg: float = 0.0,
+) -> np.ndarray:
+    """Both segments' curvatures (..., 2, 2) from six actuator lengths (..., 6).
+
+    Each segment's actuators sit at ``angles_deg`` about its axis; segment 2's ring is
+    turned by ``twist_deg`` further about its own axis.
+    """
+    lengths = np.asarray(lengths_m, dtype=float)
+    first = curvature_from_lengths(
+        lengths[..., :3], length_m, offset_m, ring_directions(angles_deg)
+    )
+    second = curvature_from_lengths(
+        lengths[..., 3:], length_m, offset_m, ring_directions(angles_deg, twist_deg)
+    )
+    return np.stack((first, second), axis=-2)
+
+
+def tip_from_lengths(
+    lengths_m: np.ndarray,
+    length_m: float,
+    offset_m: float,
+    angles_deg: Sequence[float] = (0.0, 120.0, 240.0),
+    twist_deg: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Arm tip pose (position (..., 3), orientation (..., 4)) from six actuator lengths.
+
+    ``lengths_m`` (..., 6) in channel order; see ``arm_curvatures`` for the layout.
+    """
+    curvatures = arm_curvatures(lengths_m, length_m, offset_m, angles_deg, twist_deg)
+    return tip_from_curvatures(curvatures, length_m)
