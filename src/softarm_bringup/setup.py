@@ -1,0 +1,28 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "softarm_bringup"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*")),
+        ("share/" + package_name + "/launch", glob("launch/*")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="softarm developers",
+    maintainer_email="softarm@example.com",
+    description="softarm node sets: supervisor, launch files, tracking, demo.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "bringup = softarm_bringup.bringup:main",
+        ],
+    },
+)

@@ -1,0 +1,1 @@
+"""Starting softarm node sets: the supervisor, trajectory tracking through ROS, the demo."""

@@ -1,0 +1,279 @@
+"""Starting a set of nodes as processes, watching them, and stopping them in a safe order.
+
+What ``ros2 launch`` does for a Jazzy install, for here, where the launch system is not
+on PyPI, and with the one ordering the arm needs: nodes stop in the reverse of their
+start order, so command sources (collector, controller) stop first, the valve bridge
+then vents, and the recorder, started first, stops last and so records the vent.
+Each child runs in its own session: a Ctrl-C in the terminal reaches the supervisor
+only, which then stops the children one by one.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import yaml
+
+from softarm_common.errors import ConfigError, SoftarmError
+
+
+class NodeFailedError(SoftarmError):
+    """A required node exited on its own with a failure."""
+
+
+@dataclass
+class NodeSpec:
+    """One node to start: what ``ros2 run`` would run, with its ROS arguments.
+
+    ``required``: its failure ends the run. ``ends_run``: its clean exit ends the run
+    (a collector that finished its campaign, a controller that finished its path).
+    ``ready``: a text the node logs once it is ready; the next node starts only then
+    (a recorder must be subscribed before the collector publishes its first frame).
+    """
+
+    package: str
+    executable: str
+    name: str | None = None
+    namespace: str = "/softarm"
+    parameters: dict[str, Any] = field(default_factory=dict)
+    remappings: dict[str, str] = field(default_factory=dict)
+    arguments: list[str] = field(default_factory=list)
+    required: bool = True
+    ends_run: bool = False
+    ready: str | None = None
+    ready_timeout_s: float = 30.0
+
+    @property
+    def label(self) -> str:
+        """The name shown in logs."""
+        return self.name or self.executable
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], namespace: str = "/softarm") -> NodeSpec:
+        """Build a spec from one entry of a bringup YAML file."""
+        known = set(cls.__dataclass_fields__)
+        unknown = set(data) - known
+        if unknown:
+            raise ConfigError(f"unknown node keys {sorted(unknown)}; known: {sorted(known)}")
+        if "package" not in data or "executable" not in data:
+            raise ConfigError(f"a node needs 'package' and 'executable': {dict(data)}")
+        return cls(**{"namespace": namespace, **data})
+
+
+def find_executable(package: str, executable: str) -> Path:
+    """Find ``lib/<package>/<executable>`` on AMENT_PREFIX_PATH, as ``ros2 run`` does."""
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    for prefix in prefixes:
+        candidate = Path(prefix) / "lib" / package / executable
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    raise ConfigError(
+        f"no executable {executable!r} of package {package!r} on AMENT_PREFIX_PATH "
+        "(run 'make setup' and 'source env.sh')"
+    )
+
+
+def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) -> list[NodeSpec]:
+    """Read a bringup YAML file: ``namespace``, shared ``parameters``, and ``nodes``.
+
+    Shared parameters (for example ``use_sim_time``) go to every node, under its own;
+    ``overrides`` maps a node label to parameters that replace the file's.
+    """
+    file = Path(path)
+    try:
+        data = yaml.safe_load(file.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"bringup configuration {file} does not exist") from None
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{file}: not valid YAML: {error}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("nodes"), list):
+        raise ConfigError(f"{file}: expected a mapping with a 'nodes' list")
+    namespace = str(data.get("namespace", "/softarm"))
+    shared = dict(data.get("parameters") or {})
+    specs = []
+    for entry in data["nodes"]:
+        spec = NodeSpec.from_dict(entry, namespace)
+        spec.parameters = {**shared, **spec.parameters, **(overrides or {}).get(spec.label, {})}
+        specs.append(spec)
+    labels = [s.label for s in specs]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f"{file}: two nodes share a name: {labels}")
+    return specs
+
+
+class _Child:
+    """One running node: its process, and a thread copying its output to log and console."""
+
+    def __init__(self, spec: NodeSpec, log_dir: Path, echo: Callable[[str], None] | None):
+        self.spec = spec
+        self.log_path = log_dir / f"{spec.label}.log"
+        command = [str(find_executable(spec.package, spec.executable)), *spec.arguments]
+        ros_args = ["-r", f"__ns:={spec.namespace}"]
+        if spec.name:
+            ros_args += ["-r", f"__node:={spec.name}"]
+        for source, target in spec.remappings.items():
+            ros_args += ["-r", f"{source}:={target}"]
+        if spec.parameters:
+            params_path = log_dir / f"{spec.label}.params.yaml"
+            params_path.write_text(
+                yaml.safe_dump({"/**": {"ros__parameters": spec.parameters}}, sort_keys=False)
+            )
+            ros_args += ["--params-file", str(params_path)]
+        self.command = [*command, "--ros-args", *ros_args]
+        self.process = subprocess.Popen(
+            self.command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            start_new_session=True,
+        )
+        self._log: IO[bytes] = self.log_path.open("wb")
+        self._echo = echo
+        self._ready = threading.Event()
+        if spec.ready is None:
+            self._ready.set()
+        self._thread = threading.Thread(target=self._copy, daemon=True)
+        self._thread.start()
+
+    def _copy(self) -> None:
+        assert self.process.stdout is not None
+        for line in self.process.stdout:
+            self._log.write(line)
+            self._log.flush()
+            if not self._ready.is_set() and self.spec.ready in line.decode(errors="replace"):
+                self._ready.set()
+            if self._echo is not None:
+                self._echo(f"[{self.spec.label}] {line.decode(errors='replace').rstrip()}")
+
+    def wait_ready(self) -> None:
+        """Block until the node said it is ready; raise if it died or took too long."""
+        deadline = time.monotonic() + self.spec.ready_timeout_s
+        while not self._ready.wait(0.05):
+            if self.process.poll() is not None:
+                raise NodeFailedError(
+                    f"{self.spec.label} exited with code {self.process.returncode} before "
+                    f"it was ready; its log: {self.log_path}"
+                )
+            if time.monotonic() > deadline:
+                raise NodeFailedError(
+                    f"{self.spec.label} did not log {self.spec.ready!r} within "
+                    f"{self.spec.ready_timeout_s} s; its log: {self.log_path}"
+                )
+
+    def stop(self, timeout: float) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL, each after ``timeout``; return the exit code."""
+        for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.process.poll() is not None:
+                break
+            self.process.send_signal(signum)
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        code = self.process.wait()
+        self._thread.join(timeout=5)
+        self._log.close()
+        return code
+
+
+class Supervisor:
+    """Runs a node set until a node ends the run, a required node fails, or a signal.
+
+    ``run()`` returns 0 for a clean end (a node marked ``ends_run`` exited 0, or a
+    SIGINT/SIGTERM), and raises ``NodeFailedError`` when a required node failed.
+    """
+
+    def __init__(
+        self,
+        specs: Iterable[NodeSpec],
+        log_dir: str | Path,
+        *,
+        echo: Callable[[str], None] | None = print,
+        stop_timeout_s: float = 10.0,
+    ) -> None:
+        self.specs = list(specs)
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._echo = echo
+        self._stop_timeout_s = stop_timeout_s
+        self._children: list[_Child] = []
+        self._stop = threading.Event()
+        self.exit_codes: dict[str, int] = {}
+
+    def start(self) -> None:
+        """Start every node in order, each once the one before is ready.
+
+        On a failure to start, the nodes already running are stopped again.
+        """
+        try:
+            for spec in self.specs:
+                child = _Child(spec, self.log_dir, self._echo)
+                self._children.append(child)
+                child.wait_ready()
+        except BaseException:
+            self.stop()
+            raise
+
+    def request_stop(self) -> None:
+        """Ask ``run()`` to stop the set (safe from a signal handler or another thread)."""
+        self._stop.set()
+
+    def run(self, *, poll_s: float = 0.1, timeout_s: float | None = None) -> int:
+        """Start the set if needed, supervise it, stop it; see the class docstring."""
+        if not self._children:
+            self.start()
+        previous = (
+            {
+                sig: signal.signal(sig, lambda *_: self.request_stop())
+                for sig in (signal.SIGINT, signal.SIGTERM)
+            }
+            if threading.current_thread() is threading.main_thread()
+            else {}
+        )
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        failure: str | None = None
+        try:
+            while not self._stop.wait(poll_s):
+                if deadline is not None and time.monotonic() > deadline:
+                    failure = f"the run did not finish within {timeout_s} s"
+                    break
+                ended = [c for c in self._children if c.process.poll() is not None]
+                failed = [c for c in ended if c.process.returncode != 0 and c.spec.required]
+                if failed:
+                    child = failed[0]
+                    failure = (
+                        f"{child.spec.label} exited with code {child.process.returncode}; "
+                        f"its log: {child.log_path}"
+                    )
+                    break
+                if any(c.spec.ends_run and c.process.returncode == 0 for c in ended):
+                    break
+        finally:
+            self.stop()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        if failure is not None:
+            raise NodeFailedError(failure)
+        return 0
+
+    def stop(self) -> dict[str, int]:
+        """Stop every node, newest first; return their exit codes."""
+        while self._children:
+            child = self._children.pop()
+            self.exit_codes[child.spec.label] = child.stop(self._stop_timeout_s)
+        return self.exit_codes
+
+
+def print_to_stderr(line: str) -> None:
+    """Echo a child's line on standard error (keeps standard output for results)."""
+    print(line, file=sys.stderr, flush=True)

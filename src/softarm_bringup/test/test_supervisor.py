@@ -1,0 +1,156 @@
+"""The supervisor's ordering and failure handling, with throwaway executables."""
+
+from __future__ import annotations
+
+import os
+import stat
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from softarm_bringup.bringup import parse_overrides
+from softarm_bringup.supervisor import (
+    NodeFailedError,
+    NodeSpec,
+    Supervisor,
+    find_executable,
+    load_config,
+)
+from softarm_common.errors import ConfigError, SoftarmError
+
+# A "node" that notes its start and its SIGINT in a shared file, then behaves as told.
+NODE = textwrap.dedent(
+    """\
+    #!{python}
+    import signal, sys, time
+    name, journal, behaviour = sys.argv[1], sys.argv[2], sys.argv[3]
+    def note(what):
+        with open(journal, "a") as f:
+            f.write(f"{{name}} {{what}}\\n")
+    def on_int(*_):
+        note("stopped"); sys.exit(0)
+    signal.signal(signal.SIGINT, on_int)
+    note("started")
+    print(f"{{name}} running", flush=True)
+    if behaviour == "finish":
+        time.sleep(0.3); note("finished"); sys.exit(0)
+    if behaviour == "crash":
+        time.sleep(0.3); sys.exit(3)
+    while True:
+        time.sleep(0.05)
+    """
+)
+
+
+@pytest.fixture
+def prefix(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    lib = tmp_path / "prefix/lib/fakepkg"
+    lib.mkdir(parents=True)
+    exe = lib / "node"
+    exe.write_text(NODE.format(python=sys.executable))
+    exe.chmod(exe.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", f"{tmp_path / 'prefix'}{os.pathsep}/nonexistent")
+    return tmp_path
+
+
+def spec(name: str, journal: Path, behaviour: str = "run", **kwargs) -> NodeSpec:
+    kwargs.setdefault("ready", f"{name} running")
+    return NodeSpec(
+        "fakepkg", "node", name=name, arguments=[name, str(journal), behaviour], **kwargs
+    )
+
+
+def events(journal: Path) -> list[str]:
+    return journal.read_text().splitlines()
+
+
+def test_a_finished_node_ends_the_run_and_the_rest_stop_newest_first(prefix: Path) -> None:
+    journal = prefix / "journal"
+    supervisor = Supervisor(
+        [
+            spec("recorder", journal),
+            spec("bridge", journal),
+            spec("collector", journal, "finish", ends_run=True),
+        ],
+        prefix / "logs",
+        echo=None,
+    )
+    assert supervisor.run(timeout_s=30) == 0
+    log = events(journal)
+    assert log[:3] == ["recorder started", "bridge started", "collector started"]
+    assert log[3:] == ["collector finished", "bridge stopped", "recorder stopped"]
+    assert supervisor.exit_codes == {"collector": 0, "bridge": 0, "recorder": 0}
+    assert "bridge running" in (prefix / "logs/bridge.log").read_text()
+    params = prefix / "logs/bridge.params.yaml"
+    assert not params.exists()  # no parameters, no file
+
+
+def test_a_failed_required_node_stops_the_set_and_says_which(prefix: Path) -> None:
+    journal = prefix / "journal"
+    supervisor = Supervisor(
+        [spec("recorder", journal), spec("bridge", journal, "crash")],
+        prefix / "logs",
+        echo=None,
+    )
+    with pytest.raises(NodeFailedError, match=r"bridge exited with code 3; its log: .*bridge"):
+        supervisor.run(timeout_s=30)
+    assert events(journal)[-1] == "recorder stopped"
+
+
+def test_a_node_that_never_gets_ready_fails_the_start(prefix: Path) -> None:
+    journal = prefix / "journal"
+    slow = spec("bridge", journal)
+    slow.ready, slow.ready_timeout_s = "never printed", 0.5
+    supervisor = Supervisor([spec("recorder", journal), slow], prefix / "logs", echo=None)
+    with pytest.raises(NodeFailedError, match="bridge did not log 'never printed'"):
+        supervisor.run(timeout_s=30)
+    assert events(journal)[-2:] == ["bridge stopped", "recorder stopped"]
+
+
+def test_an_optional_node_may_fail(prefix: Path) -> None:
+    journal = prefix / "journal"
+    supervisor = Supervisor(
+        [
+            spec("viewer", journal, "crash", required=False),
+            spec("collector", journal, "finish", ends_run=True),
+        ],
+        prefix / "logs",
+        echo=None,
+    )
+    assert supervisor.run(timeout_s=30) == 0
+    assert supervisor.exit_codes["viewer"] == 3
+
+
+def test_config_files_merge_shared_parameters_and_overrides(tmp_path: Path) -> None:
+    config = tmp_path / "set.yaml"
+    config.write_text(
+        textwrap.dedent("""\
+        namespace: /arm2
+        parameters: {use_sim_time: true}
+        nodes:
+          - {package: softarm_driver, executable: fake_hardware,
+             parameters: {seed: 3}}
+          - {package: softarm_driver, executable: collector, ends_run: true,
+             parameters: {n_frames: 100}}
+        """)
+    )
+    specs = load_config(config, parse_overrides(["collector.n_frames=7", "collector.mode=x"]))
+    assert [s.label for s in specs] == ["fake_hardware", "collector"]
+    assert specs[0].parameters == {"use_sim_time": True, "seed": 3}
+    assert specs[1].parameters == {"use_sim_time": True, "n_frames": 7, "mode": "x"}
+    assert specs[1].ends_run and specs[0].namespace == "/arm2"
+
+
+def test_bad_configurations_are_clear_errors(tmp_path: Path, prefix: Path) -> None:
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "none.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("nodes:\n  - {package: p, executable: e, colour: red}\n")
+    with pytest.raises(ConfigError, match="unknown node keys"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="no executable 'nope' of package 'fakepkg'"):
+        find_executable("fakepkg", "nope")
+    with pytest.raises(SoftarmError, match=r"node\.parameter=value"):
+        parse_overrides(["seed=3"])
