@@ -1,0 +1,176 @@
+"""What the mocap node knows about each tracked body, without ROS.
+
+``BodyTracker`` takes raw tracker reports (server units, server up axis),
+drops the unusable ones with a counted reason, turns the rest into world
+poses, computes the tip's pose in ``softarm_base`` (from the base body's latest
+fresh pose, or a fixed base transform), and notices bodies that went silent.
+The node only wires this to the VRPN client, topics and diagnostics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from softarm_common.errors import ConfigError
+from softarm_mocap.frames import Pose, WorldFrame, invalid_reason, tip_in_base
+from softarm_mocap.vrpn.codec import sender_name
+
+#: A world position farther than this from the origin suggests the units are wrong.
+IMPLAUSIBLE_DISTANCE_M = 50.0
+
+
+@dataclass
+class BodyState:
+    """One body's counters, latest pose and freshness."""
+
+    name: str
+    received: int = 0
+    valid: int = 0
+    #: Reports dropped, by reason (``sentinel``, ``nan``, ``zero_quaternion``, ...).
+    dropped: dict[str, int] = field(default_factory=dict)
+    #: How many times the body went stale (no valid pose within the timeout).
+    stale_events: int = 0
+    stale: bool = False
+    last_valid_s: float | None = None
+    last_reason: str = ""
+    pose: Pose | None = None
+    _rate_mark: tuple[float, int] | None = None
+
+    @property
+    def dropped_total(self) -> int:
+        """Reports dropped for any reason."""
+        return sum(self.dropped.values())
+
+    def drop(self, reason: str) -> None:
+        """Count one report dropped for ``reason``."""
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+        self.last_reason = reason
+
+    def rate_hz(self, now_s: float) -> float | None:
+        """Valid poses per second since the previous call (None on the first call)."""
+        mark, self._rate_mark = self._rate_mark, (now_s, self.valid)
+        if mark is None or now_s <= mark[0]:
+            return None
+        return (self.valid - mark[1]) / (now_s - mark[0])
+
+
+class Update(NamedTuple):
+    """What one report gives: the body's world pose and, for the tip, its pose in the base."""
+
+    body: str
+    world: Pose | None
+    tip: Pose | None
+    #: True when this pose ends a stale period of the body.
+    recovered: bool = False
+
+
+class BodyTracker:
+    """Per-body state of the mocap stream; times are seconds on a monotonic clock.
+
+    ``base_body`` empty means the base is not tracked and ``base_transform``
+    (the pose of ``softarm_base`` in the Z-up world, metres) is used instead.
+    """
+
+    def __init__(
+        self,
+        frame: WorldFrame,
+        tip_body: str,
+        base_body: str = "",
+        base_transform: Pose | None = None,
+        stale_timeout_s: float = 0.5,
+    ) -> None:
+        if not tip_body:
+            raise ConfigError("tip_body (the tip's rigid body / tracker name) must be set")
+        self.frame = frame
+        self.tip_body = sender_name(tip_body)
+        self.base_body = sender_name(base_body) if base_body else ""
+        if self.base_body == self.tip_body:
+            raise ConfigError(f"tip_body and base_body are both {self.tip_body!r}")
+        self.base_transform = base_transform or Pose.identity()
+        self.stale_timeout_s = stale_timeout_s
+        self.bodies: dict[str, BodyState] = {}
+        #: Tip reports that gave no tip pose because the base body had no fresh pose.
+        self.tip_without_base = 0
+        #: Reports of sensors other than 0 (a body is its tracker's sensor 0).
+        self.other_sensors = 0
+        #: Set once a world position is implausibly far: position_scale is probably wrong.
+        self.implausible_position: np.ndarray | None = None
+
+    @property
+    def required(self) -> tuple[str, ...]:
+        """The bodies a tip pose needs."""
+        return (self.tip_body, self.base_body) if self.base_body else (self.tip_body,)
+
+    def body(self, name: str) -> BodyState:
+        """The state of body ``name`` (created on first use)."""
+        state = self.bodies.get(name)
+        if state is None:
+            state = self.bodies[name] = BodyState(name)
+        return state
+
+    def update(
+        self,
+        sender: str,
+        sensor: int,
+        position: Sequence[float],
+        orientation_xyzw: Sequence[float],
+        now_s: float,
+    ) -> Update | None:
+        """Take one report; None when it is not a body's pose (another sensor)."""
+        if sensor != 0:
+            self.other_sensors += 1
+            return None
+        state = self.body(sender)
+        state.received += 1
+        reason = invalid_reason(position, orientation_xyzw)
+        if reason is not None:
+            state.drop(reason)
+            return Update(sender, None, None)
+        world = self.frame.world_pose(position, orientation_xyzw)
+        if self.implausible_position is None and (
+            np.linalg.norm(world.position) > IMPLAUSIBLE_DISTANCE_M
+        ):
+            self.implausible_position = world.position
+        recovered = state.stale
+        state.valid += 1
+        state.pose = world
+        state.last_valid_s = now_s
+        state.stale = False
+        tip = self._tip(world, now_s) if sender == self.tip_body else None
+        return Update(sender, world, tip, recovered)
+
+    def _tip(self, tip_world: Pose, now_s: float) -> Pose | None:
+        """The tip in the base frame, or None (counted) without a fresh base pose."""
+        if not self.base_body:
+            return tip_in_base(self.base_transform, tip_world)
+        base = self.bodies.get(self.base_body)
+        if base is None or base.pose is None or not self._fresh(base, now_s):
+            self.tip_without_base += 1
+            return None
+        return tip_in_base(base.pose, tip_world)
+
+    def _fresh(self, state: BodyState, now_s: float) -> bool:
+        return (
+            state.last_valid_s is not None and now_s - state.last_valid_s <= self.stale_timeout_s
+        )
+
+    def newly_stale(self, now_s: float, since_s: float) -> list[BodyState]:
+        """Bodies that just went stale: required ones, or any seen before; counted once each.
+
+        ``since_s`` is when watching started: a required body never heard from
+        becomes stale ``stale_timeout_s`` after it.
+        """
+        names = list(dict.fromkeys([*self.required, *self.bodies]))
+        stale = []
+        for name in names:
+            state = self.body(name)
+            last = state.last_valid_s if state.last_valid_s is not None else since_s
+            if not state.stale and now_s - last > self.stale_timeout_s:
+                state.stale = True
+                state.stale_events += 1
+                stale.append(state)
+        return stale
