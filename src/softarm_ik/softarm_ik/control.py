@@ -20,30 +20,13 @@ either model holds the last safe command and says so.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
 from softarm_common.channels import N_CHANNELS, PRESSURE_CEILING_KPA
 from softarm_common.errors import ConfigError
+from softarm_ik.runtime import DualModel, Session
 from softarm_ik.trajectories import Workspace
-
-
-class KinematicModel(Protocol):
-    """What the controller needs of a trained model (``softarm_ik.runtime`` provides it)."""
-
-    window: int
-
-    def inverse(
-        self,
-        target_m: np.ndarray,
-        position_history_m: np.ndarray,
-        pressure_history_kpa: np.ndarray,
-    ) -> np.ndarray:
-        """Six pressures (kPa) for ``target_m``, given the last ``window`` steps."""
-
-    def forward(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
-        """Tip position (m) after the last of ``window + 1`` pressure rows."""
 
 
 @dataclass(frozen=True)
@@ -59,11 +42,15 @@ class ControlStep:
 
 
 class InverseController:
-    """Keeps the history windows and turns targets into safe pressure commands."""
+    """Turns targets into safe pressure commands, one per period, keeping the history.
+
+    ``model`` is a ``softarm_ik.runtime.DualModel`` (or anything with its ``window``,
+    ``forward``, ``inverse`` and ``jacobian``).
+    """
 
     def __init__(
         self,
-        model: KinematicModel,
+        model: DualModel,
         workspace: Workspace,
         *,
         max_pressure_kpa: float = PRESSURE_CEILING_KPA,
@@ -88,12 +75,11 @@ class InverseController:
     def reset(self, pressure_kpa: np.ndarray | None = None) -> None:
         """Start from rest: the arm held at ``pressure_kpa`` (vented by default)."""
         rest = np.zeros(N_CHANNELS) if pressure_kpa is None else np.asarray(pressure_kpa, float)
-        window = self.model.window
-        self._pressures = np.tile(rest, (window + 1, 1))
-        position = self.model.forward(self._pressures)
-        self._positions = np.tile(position, (window, 1))
-        self._predicted = position
+        self.session = Session(self.model)
+        self.session.prime(rest)
+        self._predicted = self.session.position_history_m[-1]
         self._bias = np.zeros(3)
+        self._pending: np.ndarray | None = None
         self.last_command_kpa = rest.copy()
 
     @property
@@ -105,26 +91,29 @@ class InverseController:
         """Decide the next command for ``target_m``.
 
         ``measured_m`` is the tip position measured at the end of the last period
-        (None when there is none or it is stale, and always ignored in open loop).
+        (None when there is none or it is stale; ignored in open loop).
         """
         target, inside = self.workspace.project(np.asarray(target_m, dtype=float))
         use_measurement = (
-            self.closed_loop and measured_m is not None and np.isfinite(measured_m).all()
+            self.closed_loop and measured_m is not None and bool(np.isfinite(measured_m).all())
         )
+        if self._pending is not None:
+            self.session.push(self._pending, measured_m if use_measurement else None)
         if use_measurement:
             measured = np.asarray(measured_m, dtype=float)
             self._bias += self.bias_gain * (measured - self._predicted - self._bias)
-            self._positions[-1] = measured
         aim = target - self._bias if use_measurement else target
-        history_p, history_u = self._positions, self._pressures[1:]
-        command = self.model.inverse(aim, history_p, history_u)
-        predicted = np.full(3, np.nan)
-        if np.isfinite(command).all():
+        try:
+            command = self.session.command(aim)
             if use_measurement:
                 command = self._refine(command, aim)
             command = np.clip(command, 0.0, self.max_pressure_kpa)
-            predicted = self.model.forward(np.vstack([history_u, command]))
-        if not (np.isfinite(command).all() and np.isfinite(predicted).all()):
+            predicted = self.session.predict(command)
+            failed = not (np.isfinite(command).all() and np.isfinite(predicted).all())
+        except (ConfigError, FloatingPointError, np.linalg.LinAlgError):
+            failed = True
+        if failed:
+            self._pending = self.last_command_kpa.copy()
             return ControlStep(
                 self.last_command_kpa.copy(),
                 target,
@@ -133,8 +122,7 @@ class InverseController:
                 not inside,
                 error="the model returned a non-finite value: holding the last safe command",
             )
-        self._pressures = np.vstack([self._pressures[1:], command])
-        self._positions = np.vstack([self._positions[1:], predicted])
+        self._pending = command
         self._predicted = predicted
         self.last_command_kpa = command
         shown = predicted + self._bias if use_measurement else predicted
@@ -142,19 +130,9 @@ class InverseController:
 
     def _refine(self, command: np.ndarray, aim: np.ndarray) -> np.ndarray:
         """One damped Gauss-Newton step on ``F(history, u) = aim`` from G's ``u``."""
-        history_u = self._pressures[1:]
-        base = self.model.forward(np.vstack([history_u, command]))
-        step_kpa = 1.0
-        jacobian = np.empty((3, N_CHANNELS))
-        for channel in range(N_CHANNELS):
-            nudged = command.copy()
-            nudged[channel] += step_kpa
-            jacobian[:, channel] = (
-                self.model.forward(np.vstack([history_u, nudged])) - base
-            ) / step_kpa
+        jacobian = self.session.jacobian(command)
         scale = max(float(np.abs(jacobian).max()), 1e-12)
         damping = self.refine_damping * scale**2 * N_CHANNELS
-        delta = jacobian.T @ np.linalg.solve(
-            jacobian @ jacobian.T + damping * np.eye(3), aim - base
-        )
+        residual = aim - self.session.predict(command)
+        delta = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping * np.eye(3), residual)
         return np.clip(command + delta, 0.0, self.max_pressure_kpa)

@@ -26,7 +26,10 @@ class LinearModel:
     def forward(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
         return A @ pressure_window_kpa[-1] + self.c
 
-    def inverse(self, target_m, position_history_m, pressure_history_kpa) -> np.ndarray:
+    def jacobian(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
+        return A
+
+    def inverse(self, target_m, pressure_history_kpa, position_history_m) -> np.ndarray:
         assert position_history_m.shape == (3, 3) and pressure_history_kpa.shape == (3, 6)
         if self.fail:
             return np.full(6, np.nan)
@@ -83,7 +86,7 @@ def test_commands_never_exceed_the_limit_and_nan_holds_the_last_command() -> Non
     step = controller.step(far)
     assert step.projected and step.pressure_kpa.max() <= 120.0
     held = step.pressure_kpa
-    controller.model = LinearModel(fail=True)
+    controller.session.model = LinearModel(fail=True)
     failed = controller.step(space.center_m)
     assert failed.error and np.array_equal(failed.pressure_kpa, held)
 
