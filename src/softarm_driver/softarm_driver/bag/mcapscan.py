@@ -1,0 +1,204 @@
+"""A streaming MCAP reader that survives truncation: what a crash leaves behind.
+
+``McapScan`` walks the records of one ``.mcap`` file from the start, without the
+summary or the indexes, so it reads a file whose writer was killed: every record
+that is whole (a chunk is one record) is read; the first record that runs past the
+end of the file, or a chunk that fails to decompress or its CRC, ends the scan and
+is described in ``problem``. The dataset builder, the reading API and ``recover``
+all read through it.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zstandard
+
+from softarm_common.errors import SoftarmError
+
+MAGIC = b"\x89MCAP0\r\n"
+
+OP_HEADER = 0x01
+OP_FOOTER = 0x02
+OP_SCHEMA = 0x03
+OP_CHANNEL = 0x04
+OP_MESSAGE = 0x05
+OP_CHUNK = 0x06
+OP_METADATA = 0x0C
+
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_RECORD = struct.Struct("<BQ")
+_MESSAGE = struct.Struct("<HIQQ")
+_CHUNK = struct.Struct("<QQQI")
+
+
+class BagError(SoftarmError):
+    """A bag cannot be read, written or recovered; the message names the file."""
+
+
+@dataclass(frozen=True)
+class SchemaRecord:
+    """An MCAP schema: ``name`` is the type (``pkg/msg/Type``), ``data`` its definition."""
+
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class ChannelRecord:
+    """An MCAP channel: one topic with its schema and rosbag2 metadata."""
+
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+    metadata: dict[str, str]
+
+
+@dataclass
+class McapScan:
+    """One pass over an MCAP file; ``messages()`` fills the other fields as it goes."""
+
+    path: Path
+    profile: str = ""
+    schemas: dict[int, SchemaRecord] = field(default_factory=dict)
+    channels: dict[int, ChannelRecord] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    complete: bool = False
+    problem: str = ""
+    chunks: int = 0
+
+    def messages(self) -> Iterator[tuple[int, int, int, int, bytes]]:
+        """Yield ``(channel_id, sequence, log_time, publish_time, data)`` in file order."""
+        try:
+            data = self.path.read_bytes()
+        except OSError as error:
+            raise BagError(f"cannot read {self.path}: {error.strerror}") from error
+        if not data:
+            self.problem = "the file is empty"
+            return
+        yield from self._walk(memoryview(data))
+
+    def _walk(self, data: memoryview) -> Iterator[tuple[int, int, int, int, bytes]]:
+        if bytes(data[:8]) != MAGIC:
+            self.problem = "it does not start with the MCAP magic (not an MCAP file)"
+            return
+        end = len(data)
+        pos = 8
+        try:
+            while pos + 9 <= end:
+                opcode, length = _RECORD.unpack_from(data, pos)
+                body = pos + 9
+                if body + length > end:
+                    self.problem = (
+                        f"truncated at byte {pos}: record 0x{opcode:02x} of {length} bytes "
+                        f"runs past the end ({end} bytes)"
+                    )
+                    return
+                record = data[body : body + length]
+                pos = body + length
+                if opcode == OP_CHUNK:
+                    inner = self._chunk(record, body)
+                    if inner is None:
+                        return
+                    self.chunks += 1
+                    yield from self._chunk_records(inner)
+                elif opcode == OP_MESSAGE:
+                    yield _message(record)
+                elif opcode == OP_FOOTER:
+                    self.complete = bytes(data[pos : pos + 8]) == MAGIC
+                    if not self.complete:
+                        self.problem = "the footer is not followed by the closing magic"
+                    return
+                else:
+                    self._record(opcode, record)
+            self.problem = f"truncated at byte {pos}: no footer (the writer did not finish)"
+        except (struct.error, UnicodeDecodeError, IndexError) as error:
+            self.problem = f"a malformed record near byte {pos}: {error}"
+
+    def _chunk(self, record: memoryview, offset: int) -> memoryview | None:
+        _start, _end, size, crc = _CHUNK.unpack_from(record, 0)
+        compression, at = _string(record, _CHUNK.size)
+        (length,) = _U64.unpack_from(record, at)
+        payload = record[at + 8 : at + 8 + length]
+        try:
+            if compression == "zstd":
+                inner = memoryview(zstandard.ZstdDecompressor().decompress(payload, size))
+            elif compression == "":
+                inner = payload
+            else:
+                self.problem = f"chunk at byte {offset}: unsupported compression {compression!r}"
+                return None
+        except zstandard.ZstdError as error:
+            self.problem = f"chunk at byte {offset} does not decompress: {error}"
+            return None
+        if crc and zlib.crc32(inner) != crc:
+            self.problem = f"chunk at byte {offset} fails its CRC"
+            return None
+        return inner
+
+    def _chunk_records(self, data: memoryview) -> Iterator[tuple[int, int, int, int, bytes]]:
+        """Yield the messages of a chunk's records, reading its other records."""
+        pos, end = 0, len(data)
+        while pos < end:
+            opcode, length = _RECORD.unpack_from(data, pos)
+            body = data[pos + 9 : pos + 9 + length]
+            pos += 9 + length
+            if opcode == OP_MESSAGE:
+                yield _message(body)
+            else:
+                self._record(opcode, body)
+
+    def _record(self, opcode: int, body: memoryview) -> None:
+        """Read a schema, channel, metadata or header record (others are skipped)."""
+        if opcode == OP_SCHEMA:
+            (sid,) = _U16.unpack_from(body, 0)
+            name, at = _string(body, 2)
+            encoding, at = _string(body, at)
+            (length,) = _U32.unpack_from(body, at)
+            self.schemas[sid] = SchemaRecord(
+                sid, name, encoding, bytes(body[at + 4 : at + 4 + length])
+            )
+        elif opcode == OP_CHANNEL:
+            cid, sid = struct.unpack_from("<HH", body, 0)
+            topic, at = _string(body, 4)
+            encoding, at = _string(body, at)
+            meta, _ = _string_map(body, at)
+            self.channels[cid] = ChannelRecord(cid, sid, topic, encoding, meta)
+        elif opcode == OP_METADATA:
+            name, at = _string(body, 0)
+            self.metadata[name] = _string_map(body, at)[0]
+        elif opcode == OP_HEADER:
+            self.profile = _string(body, 0)[0]
+
+
+def _message(body: memoryview) -> tuple[int, int, int, int, bytes]:
+    channel, sequence, log_time, publish_time = _MESSAGE.unpack_from(body, 0)
+    return channel, sequence, log_time, publish_time, bytes(body[_MESSAGE.size :])
+
+
+def _string(data: memoryview, at: int) -> tuple[str, int]:
+    (length,) = _U32.unpack_from(data, at)
+    start = at + 4
+    if start + length > len(data):
+        raise IndexError("string runs past its record")
+    return str(data[start : start + length], "utf-8"), start + length
+
+
+def _string_map(data: memoryview, at: int) -> tuple[dict[str, str], int]:
+    (length,) = _U32.unpack_from(data, at)
+    pos, end = at + 4, at + 4 + length
+    result: dict[str, str] = {}
+    while pos < end:
+        key, pos = _string(data, pos)
+        value, pos = _string(data, pos)
+        result[key] = value
+    return result, end
