@@ -32,6 +32,7 @@ import numpy as np
 
 from softarm_common.channels import N_CHANNELS, PRESSURE_CEILING_KPA
 from softarm_common.errors import ConfigError
+from softarm_driver.sim import ArmConfig, SimulatedArm
 
 MODES: tuple[str, ...] = ("duplicate", "mirrored", "independent")
 
@@ -148,7 +149,7 @@ class CampaignArrays:
 
 
 def simulate_campaign(
-    config: Any,
+    config: ArmConfig,
     n_frames: int,
     seed: int = 0,
     *,
@@ -163,8 +164,6 @@ def simulate_campaign(
     frame: apply the command for ``period_s`` of arm time, then read the pressure
     sensors and take one mocap sample (a dropout makes the frame invalid).
     """
-    from softarm_driver.sim import SimulatedArm  # noqa: PLC0415 (the schedule alone needs no sim)
-
     if n_frames < 0:
         raise ConfigError(f"n_frames {n_frames} must be >= 0")
     collection = collection or CollectionConfig(max_pressure_kpa=config.max_pressure_kpa)

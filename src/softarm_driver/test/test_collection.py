@@ -80,3 +80,25 @@ def test_resuming_at_frame_k_gives_the_same_frames() -> None:
 def test_bad_configurations_are_refused(kwargs: dict) -> None:
     with pytest.raises(ConfigError):
         CollectionConfig(**kwargs)
+
+
+def test_simulate_campaign_drives_the_arm_with_the_schedule() -> None:
+    from softarm_driver.collection import simulate_campaign
+    from softarm_driver.sim import ArmConfig
+
+    config = ArmConfig.default()
+    collection = CollectionConfig(total_kpa=200.0, interp_frames=2)
+    run = simulate_campaign(config, 60, seed=4, collection=collection)
+    assert run.commanded_kpa.shape == (60, 6) and run.tip_position_m.shape == (60, 3)
+    assert np.array_equal(run.commanded_kpa, Schedule(collection, 4).frames(0, 60))
+    assert np.allclose(np.diff(run.time_s), 3.0) and run.time_s[0] == 0.0
+    assert run.arm_config["fingerprint"] == config.fingerprint()
+    assert run.valid.mean() > 0.8
+    # Same seed, same campaign; the tip moves with the command.
+    again = simulate_campaign(config, 60, seed=4, collection=collection)
+    assert np.array_equal(run.tip_position_m, again.tip_position_m, equal_nan=True)
+    good = run.tip_position_m[run.valid]
+    assert np.ptp(good[:, 0]) > 0.01
+    # Resuming continues the schedule at the frame asked for.
+    resumed = simulate_campaign(config, 10, seed=4, collection=collection, start_frame=50)
+    assert np.array_equal(resumed.commanded_kpa, run.commanded_kpa[50:])

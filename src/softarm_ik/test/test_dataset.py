@@ -57,3 +57,15 @@ def test_summary_reports_frames_valid_and_tip_range_in_mm() -> None:
     assert f"frames 20, valid {int(data.valid.sum())}, episodes 1" in text
     lo = data.tip_position_m[data.valid][:, 0].min() * 1000
     assert f"x {lo:.1f}" in text
+
+
+def test_from_simulation_makes_one_episode_with_the_arm_fingerprint() -> None:
+    from softarm_driver.sim import ArmConfig
+    from softarm_ik.dataset import from_simulation
+
+    data = from_simulation(None, 40, seed=2)
+    assert len(data) == 40 and data.n_episodes == 1
+    assert data.fingerprint == ArmConfig.default().fingerprint()
+    assert np.isnan(data.tip_position_m[~data.valid]).all()
+    assert np.isfinite(data.tip_position_m[data.valid]).all()
+    assert data.provenance["collection"]["seed"] == 2
