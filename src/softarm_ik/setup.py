@@ -21,6 +21,8 @@ setup(
     description="softarm datasets, dual LSTM models, runtime and inverse controller.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "ik_controller = softarm_ik.ik_controller:main",
+        ],
     },
 )
