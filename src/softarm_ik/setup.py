@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             "ik_controller = softarm_ik.ik_controller:main",
+            "softarm_train = softarm_ik.train:main",
         ],
     },
 )

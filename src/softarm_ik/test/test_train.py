@@ -1,0 +1,118 @@
+"""Training: each loss set fits a small campaign, seeds repeat, windows respect boundaries."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from softarm_ik import runtime
+from softarm_ik.dataset import Dataset, DatasetError, from_simulation
+from softarm_ik.models import state_arrays
+from softarm_ik.train import TrainConfig, arm_for, main, train
+from softarm_ik.windows import frames_from_datasets, window_targets
+
+torch.set_num_threads(1)
+QUIET = {"log": lambda _: None}
+
+
+@pytest.fixture(scope="module")
+def campaign() -> Dataset:
+    return from_simulation(n_frames=400, seed=5)
+
+
+@pytest.fixture(scope="module")
+def arm() -> dict:
+    return arm_for(None)
+
+
+def _weights(trained) -> dict[str, np.ndarray]:
+    return {**state_arrays(trained.forward, "f"), **state_arrays(trained.inverse, "g")}
+
+
+@pytest.mark.parametrize("losses", ["f+i", "f+i+c", "f+c"])
+def test_each_loss_set_fits_a_small_campaign(campaign, arm, losses: str) -> None:
+    config = TrainConfig(
+        losses=losses, epochs=20, patience=20, learning_rate=5e-3, min_train_windows=32
+    )
+    trained = train([campaign], ["sim"], config, arm, **QUIET)
+    start = trained.metrics["initial_validation"]
+    best = trained.metrics["validation"]
+    assert best["loss"] < 0.3 * start["loss"], (losses, start["loss"], best["loss"])
+    assert best["forward"] < 0.3 * start["forward"]
+    if "c" in losses:
+        assert best["consistency"] < 0.3 * start["consistency"]
+    else:
+        assert best["inverse"] < start["inverse"]
+
+
+def test_same_seed_same_weights_other_seed_differs(campaign, arm) -> None:
+    config = TrainConfig(epochs=2, seed=7, min_train_windows=32)
+    a = _weights(train([campaign], ["sim"], config, arm, **QUIET))
+    b = _weights(train([campaign], ["sim"], config, arm, **QUIET))
+    assert a.keys() == b.keys()
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    c = _weights(train([campaign], ["sim"], TrainConfig(epochs=2, seed=8), arm, **QUIET))
+    assert any(not np.array_equal(a[k], c[k]) for k in a)
+
+
+def test_windows_never_cross_episodes_invalid_frames_or_the_split(campaign) -> None:
+    data = campaign.select(np.arange(200))
+    data.valid[50] = False
+    data.tip_position_m[50] = np.nan  # a mocap dropout
+    data.episode[120:] = 1
+    frames = frames_from_datasets([data], ["d"], fingerprint=None, val_fraction=0.2, split="time")
+    assert frames.train[:160].all() and not frames.train[160:].any()  # one contiguous block
+    for train_part in (True, False):
+        targets = window_targets(frames, 3, 2, train=train_part)
+        assert len(targets)
+        for t in targets:
+            rows = np.arange(t - 3, t + 2)
+            assert 50 not in rows
+            assert len(set(data.episode[rows])) == 1
+            assert len(set(frames.train[rows])) == 1
+    # Windows are cut right up to each boundary: t-3 = 51 is the first after the dropout.
+    assert 54 in window_targets(frames, 3, 1, train=True)
+    assert 53 not in window_targets(frames, 3, 1, train=True)
+
+
+def test_split_by_episode_keeps_whole_episodes(campaign) -> None:
+    data = campaign.select(np.arange(300))
+    data.episode[:] = np.repeat(np.arange(6), 50)
+    frames = frames_from_datasets([data], ["d"], fingerprint=None, val_fraction=0.15)
+    assert "episode" in frames.split
+    assert not frames.train[250:].any() and frames.train[:250].all()
+
+
+def test_bad_input_is_a_clear_error(campaign, arm) -> None:
+    config = TrainConfig(epochs=1)
+    broken = campaign.select(np.arange(400))
+    broken.commanded_kpa[17, 2] = np.nan
+    with pytest.raises(DatasetError, match=r"NaN or infinite commanded_kpa.*row 17"):
+        train([broken], ["broken"], config, arm, **QUIET)
+    broken = campaign.select(np.arange(400))
+    broken.tip_position_m[9] = np.nan
+    broken.valid[9] = True
+    with pytest.raises(DatasetError, match="marked valid but have a NaN"):
+        train([broken], ["broken"], config, arm, **QUIET)
+    with pytest.raises(DatasetError, match="too few frames"):
+        train([campaign.select(np.arange(40))], ["short"], config, arm, **QUIET)
+    other = {**arm, "fingerprint": "feedfacecafe"}
+    with pytest.raises(DatasetError, match="recorded on arm configuration"):
+        train([campaign], ["sim"], config, other, **QUIET)
+
+
+def test_command_line_writes_one_model_file_and_a_plot(campaign, tmp_path: Path, capsys) -> None:
+    data = campaign.save(tmp_path / "campaign.npz")
+    out = tmp_path / "model.npz"
+    code = main([str(data), "-o", str(out), "--epochs", "2", "--losses", "f+i+c", "--quiet"])
+    assert code == 0
+    assert out.is_file() and out.with_suffix(".png").stat().st_size > 1000
+    model = runtime.load(out)
+    assert model.meta["training"]["losses"] == "f+i+c"
+    assert model.meta["provenance"]["inputs"] == [str(data)]
+    assert "wrote" in capsys.readouterr().out
+    assert main([str(tmp_path / "none.npz"), "-o", str(out)]) == 2
+    assert "no such dataset" in capsys.readouterr().err
