@@ -55,8 +55,8 @@ class InverseController:
         *,
         max_pressure_kpa: float = PRESSURE_CEILING_KPA,
         closed_loop: bool = False,
-        bias_gain: float = 0.6,
-        refine_damping: float = 1e-4,
+        bias_gain: float = 0.4,
+        refine_damping: float = 0.5,
     ) -> None:
         if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
             raise ConfigError(
@@ -129,7 +129,13 @@ class InverseController:
         return ControlStep(command.copy(), target, shown, use_measurement, not inside)
 
     def _refine(self, command: np.ndarray, aim: np.ndarray) -> np.ndarray:
-        """One damped Gauss-Newton step on ``F(history, u) = aim`` from G's ``u``."""
+        """One damped Gauss-Newton step on ``F(history, u) = aim`` from G's ``u``.
+
+        The damping matters: F is learned, and where it is flat an undamped step asks
+        for large pressure jumps that throw the actuators onto another hysteresis
+        branch. On the simulated arm an undamped step more than doubled the open-loop
+        error; damping 0.1 to 1 (relative to F's largest sensitivity) halved it.
+        """
         jacobian = self.session.jacobian(command)
         scale = max(float(np.abs(jacobian).max()), 1e-12)
         damping = self.refine_damping * scale**2 * N_CHANNELS

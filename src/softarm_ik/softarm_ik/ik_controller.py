@@ -75,7 +75,7 @@ class IkController(Node):
         bias_gain = declare(
             self,
             "bias_gain",
-            0.6,
+            0.4,
             "closed loop: low-pass gain of the model-error estimate",
             lo=0.01,
             hi=1.0,
