@@ -1,0 +1,215 @@
+"""fake_hardware as a real node: lock-step clock, determinism, valve rules, devices."""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import SetBool, Trigger
+
+from harness import Probe, wait_until
+from softarm_common.ros import COMMAND_QOS, STATE_QOS, from_stamp, to_stamp
+from softarm_driver.sim import ArmConfig, SimulatedArm
+from softarm_driver.sim.hardware import HardwareSim, PoseSample, ValveSample
+from softarm_driver.valves.safety import SafetyConfig, SafetyMachine
+from softarm_msgs.msg import PressureCommand, ValveState
+
+S = 1_000_000_000
+SEED = 11
+MAX_KPA = 220.0
+LOCKSTEP = {
+    "lockstep": True,
+    "seed": SEED,
+    "max_pressure_kpa": MAX_KPA,
+    "pose_reliable": True,
+    "lockstep_period_s": 3.0,
+    "clock_step_s": 0.5,
+    "state_rate_hz": 2.0,
+    "pose_rate_hz": 2.0,
+}
+
+
+def command(values: list[float], stamp_ns: int = 0) -> PressureCommand:
+    msg = PressureCommand()
+    msg.header.frame_id = "softarm_base"
+    msg.header.stamp = to_stamp(stamp_ns)
+    msg.pressure_kpa = [float(v) for v in values]
+    return msg
+
+
+def offline() -> HardwareSim:
+    """The same fake hardware, without ROS: lock-step must reproduce it exactly."""
+    config = ArmConfig.default().replace(max_pressure_kpa=MAX_KPA)
+    safety = SafetyMachine(SafetyConfig(max_pressure_kpa=MAX_KPA), enabled=True)
+    return HardwareSim(SimulatedArm(config, seed=SEED), safety=safety)
+
+
+def test_lockstep_is_one_period_per_command_and_deterministic(launch, probe: Probe) -> None:
+    node = launch.node("softarm_driver", "fake_hardware", params=LOCKSTEP, namespace="/softarm")
+    clock = probe.subscribe(Clock, "/clock", 10)
+    states = probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
+    poses = probe.subscribe(PoseStamped, "/softarm/tip_pose", STATE_QOS)
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics", 10)
+    publisher = probe.publisher(PressureCommand, "/softarm/pressure_command", COMMAND_QOS)
+    probe.wait_for_subscribers(publisher)
+    clock.wait(lambda m: from_stamp(m.clock) == 1 * S)
+    assert not states.messages and not poses.messages  # nothing moves before a command
+    reference = offline()
+
+    def period(values: list[float], end_ns: int) -> list:
+        publisher.publish(command(values, end_ns - 3 * S))
+        clock.wait(lambda m: from_stamp(m.clock) == end_ns, timeout=15)
+        _, events = reference.lockstep(values, 3.0, "softarm_base")
+        return events
+
+    bend = [200.0, 0, 0, 200.0, 0, 0]
+    expected = period(bend, 4 * S)
+    expected += period([400.0, 0, 0, 0, 0, 0], 7 * S)
+    expected += period([math.nan, 0, 0, 0, 0, 0], 10 * S)  # rejected: still one period
+
+    # The clock held at 10 s and never went past a period's end.
+    time.sleep(0.3)
+    ticks = sorted({from_stamp(m.clock) for m in clock.messages})
+    assert ticks == [S + k * S // 2 for k in range(19)]
+    assert max(from_stamp(m.clock) for m in clock.messages) == 10 * S
+
+    expected_states = [e for e in expected if isinstance(e, ValveSample)]
+    expected_poses = [e for e in expected if isinstance(e, PoseSample) and e.sample.valid[0]]
+    got_states = states.wait_for(count=len(expected_states), timeout=10)
+    got_poses = poses.wait_for(count=len(expected_poses), timeout=10)
+    assert len(got_states) == 18
+    for got, want in zip(got_states, expected_states, strict=True):
+        assert from_stamp(got.header.stamp) == want.stamp_ns
+        assert list(got.commanded_kpa) == want.commanded_kpa.tolist()
+        assert list(got.measured_kpa) == want.measured_kpa.tolist()  # same seed, same data
+        assert got.status == ValveState.OK and got.enabled
+    # The clipped command is what valve_state reports; the rejected one kept it.
+    assert list(got_states[11].commanded_kpa) == [MAX_KPA, 0, 0, 0, 0, 0]
+    assert list(got_states[17].commanded_kpa) == [MAX_KPA, 0, 0, 0, 0, 0]
+    for got, want in zip(got_poses, expected_poses, strict=True):
+        assert from_stamp(got.header.stamp) == want.stamp_ns
+        assert got.header.frame_id == "softarm_base"
+        p = got.pose.position
+        assert [p.x, p.y, p.z] == want.sample.position_m[0].tolist()
+    # Actuators a sit at +x: pressurising them bends the tip towards -x.
+    after_bend = [g for g in got_poses if from_stamp(g.header.stamp) <= 4 * S]
+    assert after_bend[-1].pose.position.x < -0.05
+
+    diagnostics.wait(
+        lambda m: any(
+            kv.key == "rejected_non_finite" and kv.value == "1" for kv in m.status[0].values
+        )
+    )
+    assert "rejected pressure_command: non_finite" in node.log()
+
+    # Vent: zero at once (time does not move), until the next valid command.
+    states.clear()
+    response = probe.call(Trigger, "/softarm/vent", Trigger.Request())
+    assert response.success
+    vented = states.wait(lambda m: m.status == ValveState.VENTED_COMMAND)
+    assert list(vented.commanded_kpa) == [0.0] * 6 and from_stamp(vented.header.stamp) == 10 * S
+    # Disabled, a command still covers a period but nothing is applied: the chambers empty.
+    assert probe.call(SetBool, "/softarm/enable", SetBool.Request(data=False)).success
+    publisher.publish(command(bend, 10 * S))
+    clock.wait(lambda m: from_stamp(m.clock) == 13 * S, timeout=15)
+    last = states.wait(lambda m: from_stamp(m.header.stamp) == 13 * S)
+    assert not last.enabled and list(last.commanded_kpa) == [0.0] * 6
+    assert max(abs(v) for v in last.measured_kpa) < 3.0
+    assert node.stop() == 0
+
+
+def test_free_run_advances_the_clock_and_the_watchdog_vents_in_sim_time(
+    launch, probe: Probe
+) -> None:
+    params = {
+        "lockstep": False,
+        "real_time_factor": 10.0,
+        "command_timeout_s": 4.0,
+        "state_rate_hz": 5.0,
+        "start_time_s": 100.0,
+    }
+    launch.node("softarm_driver", "fake_hardware", params=params, namespace="/free")
+    clock = probe.subscribe(Clock, "/clock", 10)
+    states = probe.subscribe(ValveState, "/free/valve_state", STATE_QOS)
+    publisher = probe.publisher(PressureCommand, "/free/pressure_command", COMMAND_QOS)
+    probe.wait_for_subscribers(publisher)
+    first = clock.wait(lambda m: from_stamp(m.clock) >= 100 * S)
+    later = clock.wait(lambda m: from_stamp(m.clock) >= from_stamp(first.clock) + 2 * S)
+    assert later  # the clock runs without commands
+    publisher.publish(command([0, 150, 0, 0, 0, 0]))
+    states.wait(lambda m: m.commanded_kpa[1] == 150.0 and m.measured_kpa[1] > 140)
+    on = next(m for m in states.messages if m.commanded_kpa[1] == 150.0)
+    # No command for 4 s of sim time (0.4 s of wall time at 10x): vented by the watchdog.
+    vented = states.wait(lambda m: m.status == ValveState.VENTED_WATCHDOG, timeout=10)
+    assert list(vented.commanded_kpa) == [0.0] * 6 and not vented.enabled
+    # The first sample showing the command is at most one sample after it arrived.
+    after = from_stamp(vented.header.stamp) - from_stamp(on.header.stamp)
+    assert 3.7 * S <= after <= 4.7 * S, after / S
+
+
+def test_devices_serve_a_modbus_board_and_vrpn(launch, probe: Probe) -> None:
+    from pymodbus.client import ModbusTcpClient
+
+    from softarm_mocap.vrpn import VrpnClient
+
+    params = {"interface": "devices", "real_time_factor": 5.0, "pose_rate_hz": 20.0}
+    node = launch.node("softarm_driver", "fake_hardware", params=params, namespace="/dev")
+    log = node.wait_for_log("VRPN on")
+    modbus_port, vrpn_port = (
+        int(p) for p in re.search(r"127\.0\.0\.1:(\d+), VRPN on 127\.0\.0\.1:(\d+)", log).groups()
+    )
+    clock = probe.subscribe(Clock, "/clock", 10)
+    clock.wait(lambda m: from_stamp(m.clock) > 2 * S)
+    with VrpnClient("127.0.0.1", vrpn_port) as vrpn:
+        tips = []
+        deadline = time.monotonic() + 10
+        for report, _ in vrpn.reports(timeout=5):
+            if report.sender == "softarm_tip":
+                tips.append(report.position)
+            if len(tips) >= 3 or time.monotonic() > deadline:
+                break
+        assert tips, "no tip reports over VRPN"
+        straight = np.array(tips[-1])
+
+        modbus = ModbusTcpClient("127.0.0.1", port=modbus_port)
+        assert modbus.connect()
+        try:
+            modbus.write_registers(0, [20000, 0, 0, 20000, 0, 0], device_id=1)
+            modbus.write_coil(0, True, device_id=1)
+
+            def measured() -> list[int]:
+                return modbus.read_input_registers(0, count=6, device_id=1).registers
+
+            wait_until(lambda: measured()[0] > 19000, 15, "chamber pressure over Modbus")
+            assert measured()[1] < 500
+        finally:
+            modbus.close()
+        time.sleep(1.0)  # 5 s of sim time: the arm settles towards its bent shape
+        mark_ns = time.time_ns()
+        bent = None
+        for report, arrival_ns in vrpn.reports(timeout=5):
+            if report.sender == "softarm_tip" and arrival_ns > mark_ns:
+                bent = np.array(report.position)
+                break
+        assert bent is not None
+    # The tip moved by centimetres in the world (bending away from actuators a).
+    assert np.linalg.norm(bent - straight) > 0.05
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"command_timeout_s": 2.0}, "must exceed lockstep_period_s"),
+        ({"max_pressure_kpa": 300.0}, "max_pressure_kpa"),
+    ],
+)
+def test_bad_parameters_fail_at_start(launch, params: dict, message: str) -> None:
+    node = launch.node("softarm_driver", "fake_hardware", params=params, namespace="/bad")
+    assert node.wait(20) == 2
+    assert message in node.log()
