@@ -21,6 +21,8 @@ setup(
     description="softarm valves, simulated arm, data collection and recorder.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "fake_hardware = softarm_driver.fake_hardware:main",
+        ],
     },
 )
