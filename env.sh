@@ -14,6 +14,12 @@ _softarm_nounset=0; case $- in *u*) _softarm_nounset=1; set +u;; esac
 # shellcheck disable=SC1091
 source "$_softarm_root/install/local_setup.bash"
 [ "$_softarm_nounset" = 1 ] && set -u
+# Every package's executables (what `ros2 run` finds) as plain commands, too.
+for _softarm_bin in "$_softarm_root"/install/*/lib/softarm_*; do
+  case ":$PATH:" in *":$_softarm_bin:"*) ;; *) PATH="$_softarm_bin:$PATH";; esac
+done
+export PATH
+unset _softarm_bin
 # DDS discovery stays on this machine; pick your own ROS_DOMAIN_ID to share a graph.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-0}"

@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             "bringup = softarm_bringup.bringup:main",
+            "softarm_track = softarm_bringup.track:main",
         ],
     },
 )

@@ -100,6 +100,12 @@ class IkController(Node):
         self.exit_when_done = declare(
             self, "exit_when_done", True, "end the node once the trajectory is done"
         )
+        self.wait_for_recorder = declare(
+            self,
+            "wait_for_recorder",
+            False,
+            "start only once a recorder subscribes to pressure_command and controller_state",
+        )
 
         if not model_path:
             raise ConfigError("parameter 'model' is empty: give the model file to run")
@@ -173,8 +179,8 @@ class IkController(Node):
             return
         now_ns = self.get_clock().now().nanoseconds
         if self.first_ns is None:
-            if now_ns == 0 or self.command_pub.get_subscription_count() == 0:
-                return  # no clock yet, or nobody to command
+            if now_ns == 0 or not self.listeners_ready():
+                return  # no clock yet, or nobody to command (or to record) yet
             if not self.plan and self.target_m is None:
                 return
             self.first_ns = now_ns
@@ -189,6 +195,15 @@ class IkController(Node):
             return
         label, target = self.plan[self.step_index] if self.plan else (FOLLOW, self.target_m)
         self.command(label, target, now_ns)
+
+    def listeners_ready(self) -> bool:
+        """The valves (and, when asked, a recorder) subscribe to what this node publishes."""
+        if not self.wait_for_recorder:
+            return self.command_pub.get_subscription_count() >= 1
+        return (
+            self.command_pub.get_subscription_count() >= 2
+            and self.state_pub.get_subscription_count() >= 1
+        )
 
     def measured(self, now_ns: int) -> np.ndarray | None:
         """The latest tip position, or None when there is none or it is stale."""

@@ -1,0 +1,33 @@
+# Trajectory tracking on the simulated arm, in lock-step simulated time.
+# `softarm_track` and `make demo` start this set and set the model, trajectory,
+# mode and bag name per run; `bringup` runs it as it is (give ik_controller.model).
+# Start order = this order; stop order = the reverse (the recorder stops last).
+namespace: /softarm
+nodes:
+  - package: softarm_driver
+    executable: recorder
+    ready: "recording into"
+    parameters:
+      use_sim_time: true
+      output_dir: bags
+      name: tracking
+      exclude: ["/clock"]
+  - package: softarm_driver
+    executable: fake_hardware
+    ready: "fake hardware ("
+    parameters:
+      interface: topics
+      lockstep: true
+      lockstep_period_s: 3.0
+      pose_reliable: true
+      seed: 0
+  - package: softarm_ik
+    executable: ik_controller
+    ends_run: true
+    parameters:
+      use_sim_time: true
+      model: ""
+      trajectory: circle
+      closed_loop: false
+      pose_reliable: true
+      wait_for_recorder: true
