@@ -21,6 +21,9 @@ setup(
     description="softarm NOKOV motion capture over VRPN.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "mocap_node = softarm_mocap.mocap_node:main",
+            "trc_to_bag = softarm_mocap.trc:main",
+        ],
     },
 )

@@ -19,6 +19,9 @@ from softarm_common.errors import ConfigError
 from softarm_mocap.frames import Pose, WorldFrame, invalid_reason, tip_in_base
 from softarm_mocap.vrpn.codec import sender_name
 
+#: The rigid body names mocap_node expects unless told otherwise (also the fake hardware's).
+DEFAULT_TIP_BODY = "arm_tip"
+DEFAULT_BASE_BODY = "arm_base"
 #: A world position farther than this from the origin suggests the units are wrong.
 IMPLAUSIBLE_DISTANCE_M = 50.0
 

@@ -1,0 +1,328 @@
+"""mocap_node: NOKOV XINGYING tracker poses over VRPN, published as the tip pose in the arm base.
+
+A thin node: parameters, publishers, diagnostics. The VRPN client runs the
+socket on its own thread and hands every report to ``BodyTracker``, which drops
+lost tracking and computes the tip in ``softarm_base``; poses are published
+straight from that thread, so latency does not wait on the executor. Stale
+bodies and a silent connection are checked on a steady-clock timer, so they are
+noticed even while a simulated clock is held.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import threading
+import time
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from softarm_common.errors import ConfigError
+from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, run_node, to_stamp
+from softarm_common.ros.diagnostics import ERROR, OK, WARN
+from softarm_mocap.frames import Pose, WorldFrame, invalid_reason
+from softarm_mocap.stamping import ServerClockOffset
+from softarm_mocap.tracking import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY, BodyTracker
+from softarm_mocap.vrpn import DEFAULT_PORT, ConnectionState, TrackerReport, VrpnClient
+
+BASE_FRAME = "softarm_base"
+WORLD_FRAME = "world"
+_WATCH_PERIOD_S = 0.05
+_DIAGNOSTICS_PERIOD_S = 1.0
+#: A body below this fraction of the expected rate makes the diagnostics WARN.
+_RATE_WARN_FRACTION = 0.8
+
+
+class MocapNode(Node):
+    """Publishes ``tip_pose`` (and optionally ``bodies/<name>``) from a VRPN server."""
+
+    def __init__(self) -> None:
+        super().__init__("mocap_node")
+        host = declare(self, "host", "127.0.0.1", "VRPN server (the XINGYING PC) address")
+        port = declare(self, "port", DEFAULT_PORT, "VRPN server TCP port", lo=1, hi=65535)
+        tip_body = declare(
+            self,
+            "tip_body",
+            DEFAULT_TIP_BODY,
+            "tracker (XINGYING rigid body) name of the tip, 'Name' or 'Name@host'",
+        )
+        base_body = declare(
+            self,
+            "base_body",
+            DEFAULT_BASE_BODY,
+            "tracker name of the arm base body; empty: use the fixed base_transform",
+        )
+        base_transform = declare(
+            self,
+            "base_transform",
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            "pose of softarm_base in the Z-up world when base_body is empty: "
+            "x y z (m) qx qy qz qw",
+        )
+        scale = declare(
+            self,
+            "position_scale",
+            1.0,
+            "factor from the server's position units to metres (1.0: metres, 0.001: mm)",
+            lo=1e-6,
+            hi=1e3,
+        )
+        up_axis = declare(
+            self,
+            "up_axis",
+            "z_up",
+            "the server's up axis: z_up or y_up (a bare y would reach ROS as the boolean true)",
+            choices=["z_up", "y_up", "z", "y"],
+        )[0]
+        stale_s = declare(
+            self,
+            "stale_timeout_s",
+            0.5,
+            "a body with no valid pose for this long is reported stale (s)",
+            lo=0.01,
+            hi=60.0,
+        )
+        self._expected_hz = declare(
+            self,
+            "expected_rate_hz",
+            360.0,
+            "rate each body should report at (Hz; XINGYING's capture rate); 0: do not check",
+            lo=0.0,
+            hi=10000.0,
+        )
+        reliable = declare(
+            self, "reliable", False, "publish poses reliable instead of sensor-data QoS"
+        )
+        stamp_source = declare(
+            self,
+            "stamp_source",
+            "arrival",
+            "pose stamps: 'arrival' (node clock at receipt) or 'server' "
+            "(server time mapped onto the node clock by the least observed delay)",
+            choices=["arrival", "server"],
+        )
+        self._world_poses = declare(
+            self,
+            "publish_world_poses",
+            False,
+            "also publish every body's world pose on bodies/<name> (frame world)",
+        )
+        self._tracker = BodyTracker(
+            WorldFrame(scale, up_axis), tip_body, base_body, _base_pose(base_transform), stale_s
+        )
+        self._server_stamps = ServerClockOffset() if stamp_source == "server" else None
+        self._qos = STATE_QOS if reliable else POSE_QOS
+        self._tip_pub = self.create_publisher(PoseStamped, "tip_pose", self._qos)
+        self._body_pubs: dict[str, object] = {}
+        self._lock = threading.Lock()
+        self._published = 0
+        self._no_clock = 0
+        self._last_report_s = 0.0
+        self._silence_warned = False
+        self._scale_warned = False
+        self._started_s = time.monotonic()
+        self._diagnostics = Diagnostics(self, hardware_id=f"vrpn://{host}:{port}")
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(_WATCH_PERIOD_S, self._watch, clock=steady)
+        self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=steady)
+        self._client = VrpnClient(
+            host,
+            port,
+            on_report=self._on_report,
+            on_state=self._on_state,
+            clock=lambda: self.get_clock().now().nanoseconds,
+        )
+        self.get_logger().info(
+            f"VRPN {host}:{port}: tip {self._tracker.tip_body!r}, "
+            + (
+                f"base {self._tracker.base_body!r}"
+                if self._tracker.base_body
+                else f"fixed base transform {base_transform}"
+            )
+            + f", scale {scale}, {up_axis}-up, stamps from {stamp_source}"
+        )
+        self._client.start()
+
+    def close(self) -> None:
+        """Disconnect from the server."""
+        self._client.stop()
+
+    # ------------------------------------------------------------ client thread
+
+    def _on_state(self, state: ConnectionState, detail: str) -> None:
+        log = self.get_logger()
+        if state is ConnectionState.CONNECTED:
+            with self._lock:
+                self._last_report_s = time.monotonic()
+                self._silence_warned = False
+                if self._server_stamps is not None:
+                    self._server_stamps.reset()
+            log.info(detail)
+        elif state is ConnectionState.DISCONNECTED:
+            log.warning(detail, throttle_duration_sec=10.0)
+
+    def _on_report(self, report: TrackerReport, arrival_ns: int) -> None:
+        now_s = time.monotonic()
+        with self._lock:
+            self._last_report_s = now_s
+            self._silence_warned = False
+            update = self._tracker.update(
+                report.sender, report.sensor, report.position, report.orientation_xyzw, now_s
+            )
+            if update is None or update.world is None:
+                return
+            if arrival_ns == 0:
+                self._no_clock += 1  # simulated time before the first /clock
+                return
+            stamp_ns = arrival_ns
+            if self._server_stamps is not None:
+                stamp_ns = self._server_stamps.stamp(round(report.server_time_s * 1e9), arrival_ns)
+            if update.tip is not None:
+                self._published += 1
+        if update.recovered:
+            self.get_logger().info(f"body {update.body!r} tracked again")
+        if update.tip is not None:
+            self._tip_pub.publish(_pose_msg(update.tip, BASE_FRAME, stamp_ns))
+        if self._world_poses:
+            self._body_publisher(update.body).publish(
+                _pose_msg(update.world, WORLD_FRAME, stamp_ns)
+            )
+
+    def _body_publisher(self, body: str) -> object:
+        publisher = self._body_pubs.get(body)
+        if publisher is None:
+            topic = "bodies/" + topic_token(body)
+            publisher = self._body_pubs[body] = self.create_publisher(
+                PoseStamped, topic, self._qos
+            )
+        return publisher
+
+    # ------------------------------------------------------------ timers
+
+    def _watch(self) -> None:
+        """Report stale bodies, a silent connection and implausible units (steady clock)."""
+        now_s = time.monotonic()
+        log = self.get_logger()
+        with self._lock:
+            stale = self._tracker.newly_stale(now_s, self._started_s)
+            silent_s = now_s - self._last_report_s
+            silent = (
+                self._client.state is ConnectionState.CONNECTED
+                and not self._silence_warned
+                and silent_s > self._tracker.stale_timeout_s
+            )
+            if silent:
+                self._silence_warned = True
+            far = self._tracker.implausible_position
+        seen = ", ".join(self._client.senders_seen) or "none"
+        for state in stale:
+            reason = f" (last report dropped: {state.last_reason})" if state.last_reason else ""
+            log.warning(
+                f"body {state.name!r} stale: no valid pose for more than "
+                f"{self._tracker.stale_timeout_s} s{reason}; trackers seen: {seen}"
+            )
+        if silent:
+            log.warning(
+                f"connected to VRPN server {self._client.host}:{self._client.port} but no "
+                f"tracker reports for {silent_s:.1f} s: in XINGYING, is VRPN enabled under "
+                f"Data Casting and are rigid bodies {list(self._tracker.required)} tracked?"
+            )
+        if far is not None and not self._scale_warned:
+            self._scale_warned = True
+            log.warning(
+                f"a body is {math.dist(far, (0, 0, 0)):.0f} m from the world origin: is "
+                f"position_scale right (0.001 if XINGYING sends mm)?"
+            )
+
+    def _publish_diagnostics(self) -> None:
+        now_s = time.monotonic()
+        client = self._client
+        stats = client.stats
+        state = client.state
+        values: dict[str, object] = {
+            "connection": state.value,
+            "server": f"{client.host}:{client.port}",
+            "last_error": client.last_error,
+            "senders_seen": ", ".join(f"{n}:{c}" for n, c in client.senders_seen.items()),
+            "reconnects": max(stats.connects - 1, 0),
+            "decoder_rejected": stats.rejected,
+            "decoder_unknown": stats.unknown,
+        }
+        problems = []
+        with self._lock:
+            tracker = self._tracker
+            names = list(dict.fromkeys([*tracker.required, *tracker.bodies]))
+            dropped = stale_events = 0
+            for name in names:
+                body = tracker.body(name)
+                rate = body.rate_hz(now_s)
+                values[f"{name}.rate_hz"] = "" if rate is None else f"{rate:.1f}"
+                values[f"{name}.expected_hz"] = self._expected_hz
+                values[f"{name}.valid"] = body.valid
+                values[f"{name}.dropped"] = body.dropped_total
+                for reason, count in body.dropped.items():
+                    values[f"{name}.dropped.{reason}"] = count
+                values[f"{name}.stale"] = body.stale
+                values[f"{name}.stale_events"] = body.stale_events
+                dropped += body.dropped_total
+                stale_events += body.stale_events
+                if name in tracker.required and body.stale:
+                    problems.append(f"{name} stale")
+                elif (
+                    name in tracker.required
+                    and rate is not None
+                    and self._expected_hz > 0
+                    and rate < _RATE_WARN_FRACTION * self._expected_hz
+                ):
+                    problems.append(f"{name} at {rate:.0f} Hz of {self._expected_hz:.0f}")
+            values["dropped"] = dropped
+            values["stale_events"] = stale_events
+            values["tip_without_base"] = tracker.tip_without_base
+            values["other_sensors"] = tracker.other_sensors
+            values["tip_published"] = self._published
+            values["no_clock"] = self._no_clock
+        if state is not ConnectionState.CONNECTED:
+            level, message = ERROR, f"{state.value}: {client.last_error}"
+        elif problems:
+            level, message = WARN, "; ".join(problems)
+        else:
+            level, message = OK, "tracking"
+        # The status constants are one-byte ``bytes``; Diagnostics.publish takes the int.
+        self._diagnostics.publish(level[0], message, values)
+
+
+def _base_pose(values: list[float]) -> Pose:
+    """The fixed base transform parameter as a pose, or a ConfigError naming it."""
+    if len(values) != 7:
+        raise ConfigError(
+            f"parameter 'base_transform' needs 7 numbers x y z qx qy qz qw, got {len(values)}"
+        )
+    reason = invalid_reason(values[:3], values[3:])
+    if reason is not None:
+        raise ConfigError(f"parameter 'base_transform' {values} is not a pose: {reason}")
+    return Pose.of(values[:3], values[3:])
+
+
+def _pose_msg(pose: Pose, frame_id: str, stamp_ns: int) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = to_stamp(stamp_ns)
+    position, orientation = msg.pose.position, msg.pose.orientation
+    position.x, position.y, position.z = (float(v) for v in pose.position)
+    orientation.x, orientation.y, orientation.z, orientation.w = (
+        float(v) for v in pose.orientation
+    )
+    return msg
+
+
+def topic_token(name: str) -> str:
+    """A tracker name made into one valid ROS topic name token (``Tip-1`` -> ``Tip_1``)."""
+    token = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    return token if token[:1].isalpha() else "b_" + token
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run mocap_node until SIGINT or SIGTERM."""
+    return run_node(MocapNode, args)
