@@ -11,7 +11,6 @@ noticed even while a simulated clock is held.
 from __future__ import annotations
 
 import math
-import re
 import threading
 import time
 
@@ -24,7 +23,7 @@ from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, run_no
 from softarm_common.ros.diagnostics import ERROR, OK, WARN
 from softarm_mocap.frames import Pose, WorldFrame, invalid_reason
 from softarm_mocap.stamping import ServerClockOffset
-from softarm_mocap.tracking import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY, BodyTracker
+from softarm_mocap.tracking import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY, BodyTracker, topic_token
 from softarm_mocap.vrpn import DEFAULT_PORT, ConnectionState, TrackerReport, VrpnClient
 
 BASE_FRAME = "softarm_base"
@@ -315,12 +314,6 @@ def _pose_msg(pose: Pose, frame_id: str, stamp_ns: int) -> PoseStamped:
         float(v) for v in pose.orientation
     )
     return msg
-
-
-def topic_token(name: str) -> str:
-    """A tracker name made into one valid ROS topic name token (``Tip-1`` -> ``Tip_1``)."""
-    token = re.sub(r"[^A-Za-z0-9_]", "_", name)
-    return token if token[:1].isalpha() else "b_" + token
 
 
 def main(args: list[str] | None = None) -> int:

@@ -9,6 +9,7 @@ The node only wires this to the VRPN client, topics and diagnostics.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -177,3 +178,9 @@ class BodyTracker:
                 state.stale_events += 1
                 stale.append(state)
         return stale
+
+
+def topic_token(name: str) -> str:
+    """A tracker name made into one valid ROS topic name token (``Tip-1`` -> ``Tip_1``)."""
+    token = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    return token if token[:1].isalpha() else "b_" + token
