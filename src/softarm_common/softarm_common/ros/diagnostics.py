@@ -22,11 +22,15 @@ class Diagnostics:
         self._publisher = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
 
     def publish(
-        self, level: int, message: str, values: Mapping[str, object], name: str = ""
+        self, level: bytes | int, message: str, values: Mapping[str, object], name: str = ""
     ) -> DiagnosticArray:
-        """Publish one status; ``name`` defaults to the node's name."""
+        """Publish one status; ``name`` defaults to the node's name.
+
+        ``level`` is one of OK, WARN, ERROR, STALE (bytes, as rclpy defines them) or
+        the same as an int.
+        """
         status = DiagnosticStatus(
-            level=bytes([level]),
+            level=level if isinstance(level, bytes) else bytes([level]),
             name=name or self._node.get_fully_qualified_name(),
             message=message,
             hardware_id=self._hardware_id,
