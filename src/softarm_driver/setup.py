@@ -22,7 +22,13 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "softarm = softarm_driver.cli:main",
+            "valve_bridge = softarm_driver.valve_bridge:main",
+            "fake_valve_board = softarm_driver.fake_valve_board:main",
             "fake_hardware = softarm_driver.fake_hardware:main",
+            "recorder = softarm_driver.recorder:main",
+            "collector = softarm_driver.collector:main",
+            "bag_recover = softarm_driver.bag.recover:main",
         ],
     },
 )

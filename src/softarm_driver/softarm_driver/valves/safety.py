@@ -206,7 +206,7 @@ class SafetyMachine:
         if self._vent is not None:
             status, detail = self._vent
         else:
-            status, detail = self._idle_status(), self._idle_detail()
+            status, detail = self._idle_status(), self._idle_detail(now_s)
         return SafetyOutput(
             setpoint_kpa=self._applied.copy(),
             enabled=self._enabled and self._vent is None,
@@ -239,12 +239,12 @@ class SafetyMachine:
     def _idle_status(self) -> Status:
         return Status.OK if self._enabled else Status.VENTED_COMMAND
 
-    def _idle_detail(self) -> str:
+    def _idle_detail(self, now_s: float) -> str:
         if not self._enabled:
             return "disabled: call enable"
-        if self._target is None:
+        if self._target is None or self._last_command_s is None:
             return "enabled, waiting for a command"
-        return "following commands"
+        return f"following commands (last valid one {now_s - self._last_command_s:.3f} s ago)"
 
 
 def _reason(values: object, error: Exception) -> str:
