@@ -261,6 +261,7 @@ class Decoder:
         self._buffer = bytearray()
         self._need_cookie = expect_cookie
         self._failed: VrpnProtocolError | None = None
+        self._pos_quat_ids: set[int] = set()
 
     @property
     def buffered(self) -> int:
@@ -274,7 +275,7 @@ class Decoder:
         buffer = self._buffer
         buffer += data
         events: list[Event] = []
-        offset = 0
+        offset = fast = 0
         try:
             if self._need_cookie:
                 if len(buffer) < COOKIE_SIZE:
@@ -285,9 +286,15 @@ class Decoder:
                 self._need_cookie = False
                 offset = COOKIE_SIZE
             end = len(buffer)
+            senders = self.senders
+            pos_quat_ids = self._pos_quat_ids
+            unpack_header_from = _HEADER.unpack_from
+            unpack_report_from = _POS_QUAT.unpack_from
+            append = events.append
             while end - offset >= HEADER_SIZE:
-                header = Header(*_HEADER.unpack_from(buffer, offset))
-                length = header.length
+                length, tv_sec, tv_usec, sender_id, type_id, seq = unpack_header_from(
+                    buffer, offset
+                )
                 if length < HEADER_SIZE or length > MAX_MESSAGE_SIZE:
                     raise VrpnProtocolError(
                         f"VRPN message length {length} at stream byte offset "
@@ -297,14 +304,34 @@ class Decoder:
                 total = HEADER_SIZE + padded(length - HEADER_SIZE)
                 if end - offset < total:
                     break
-                event = self._dispatch(header, buffer, offset + HEADER_SIZE)
+                start = offset + HEADER_SIZE
                 offset += total
+                # The hot path: a whole report from a known sender.
+                sender = senders.get(sender_id) if type_id in pos_quat_ids else None
+                if sender is not None and length >= HEADER_SIZE + POS_QUAT_SIZE:
+                    sensor, _pad, px, py, pz, qx, qy, qz, qw = unpack_report_from(buffer, start)
+                    fast += 1
+                    append(
+                        TrackerReport(
+                            sender,
+                            sensor,
+                            (px, py, pz),
+                            (qx, qy, qz, qw),
+                            tv_sec + tv_usec * 1e-6,
+                            seq,
+                        )
+                    )
+                    continue
+                header = Header(length, tv_sec, tv_usec, sender_id, type_id, seq)
+                event = self._dispatch(header, buffer, start)
                 if event is not None:
-                    events.append(event)
+                    append(event)
         except VrpnProtocolError as error:
             self._failed = error
             raise
         finally:
+            self.stats.messages += fast
+            self.stats.reports += fast
             if offset:
                 del buffer[:offset]
         return events
@@ -345,6 +372,10 @@ class Decoder:
                 self.senders[header.sender_id] = name
                 return Described("sender", header.sender_id, name)
             self.types[header.sender_id] = name
+            if name == POS_QUAT_TYPE:
+                self._pos_quat_ids.add(header.sender_id)
+            else:
+                self._pos_quat_ids.discard(header.sender_id)
             return Described("type", header.sender_id, name)
         if type_id == DISCONNECT_MESSAGE:
             return Disconnect(header)
