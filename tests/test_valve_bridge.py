@@ -14,6 +14,7 @@ import time
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from pymodbus.client import ModbusTcpClient
+from pymodbus.constants import ExcCodes
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
@@ -275,3 +276,35 @@ def test_parameters_out_of_range_are_refused_by_name(launch, io, board) -> None:
     assert bridge.wait(20) == 2
     assert "max_pressure_kpa" in bridge.log()
     assert board.setpoint_counts() == [0] * 6
+
+
+def test_board_side_estop_and_exception_responses_vent_until_reenabled(
+    launch, probe: Probe, io, board: ValveBoard
+) -> None:
+    start_bridge(launch, board.port, io, start_enabled=True)
+    probe.wait_for_subscribers(io["command"])
+    connected(io)
+    io["command"].publish(command([50.0] * 6))
+    wait_until(lambda: board.setpoint_counts() == [5000] * 6 and board.enabled(), 10)
+
+    # The board's own e-stop clears its coil: the bridge must not set it again.
+    board.drop_enable()
+    stopped = io["state"].wait(lambda m: m.status == ValveState.ESTOP)
+    assert not stopped.enabled and list(stopped.commanded_kpa) == [0.0] * 6
+    wait_until(lambda: board.setpoint_counts() == [0] * 6, 10)
+    io["command"].publish(command([50.0] * 6))
+    time.sleep(0.3)
+    assert not board.enabled() and board.setpoint_counts() == [0] * 6
+    assert probe.call(SetBool, f"{NS}/enable", SetBool.Request(data=True)).success
+    io["command"].publish(command([25.0] * 6))
+    wait_until(lambda: board.setpoint_counts() == [2500] * 6 and board.enabled(), 10)
+
+    # An exception response is a device fault, named in the status detail.
+    board.fail_with(ExcCodes.DEVICE_FAILURE)
+    failed = io["state"].wait(lambda m: m.status == ValveState.DEVICE_ERROR)
+    assert "DEVICE_FAILURE" in failed.detail and not failed.enabled
+    board.fail_with(None)
+    wait_until(lambda: board.setpoint_counts() == [0] * 6 and not board.enabled(), 10)
+    assert probe.call(SetBool, f"{NS}/enable", SetBool.Request(data=True)).success
+    io["command"].publish(command([10.0] * 6))
+    wait_until(lambda: board.setpoint_counts() == [1000] * 6 and board.enabled(), 10)

@@ -40,6 +40,8 @@ def test_setpoints_coil_and_measurements_cross_the_wire_scaled(
     assert not board.enabled()
     assert not client.write_registers(0, [0, 1, 1250, 9999, 20000, 25000], device_id=1).isError()
     np.testing.assert_allclose(board.setpoints_kpa(), [0, 0.01, 12.5, 99.99, 200, 250])
+    assert board.wait_for_setpoints([0, 1, 1250, 9999, 20000, 25000], timeout=0.0)
+    assert not board.wait_for_setpoints([0] * 6, timeout=0.05)
     # Vented while the coil is off: nothing reaches the valves.
     np.testing.assert_array_equal(board.applied_kpa(), np.zeros(6))
     assert not client.write_coil(0, True, device_id=1).isError()

@@ -52,6 +52,7 @@ class ValveBoard:
         self._requested_port = port
         self._port = 0
         self._lock = threading.Lock()
+        self._written = threading.Condition(self._lock)
         self._setpoints = [0] * N_CHANNELS
         self._measured = [self.register_map.no_reading] * N_CHANNELS
         self._coil = False
@@ -93,6 +94,12 @@ class ValveBoard:
         counts = self.register_map.measured_to_counts(values)
         with self._lock:
             self._measured = counts
+
+    def wait_for_setpoints(self, counts: Sequence[int], timeout: float) -> bool:
+        """Wait until a client has written exactly ``counts``; False on timeout."""
+        expected = [int(c) for c in counts]
+        with self._written:
+            return self._written.wait_for(lambda: self._setpoints == expected, timeout)
 
     @property
     def write_count(self) -> int:
@@ -202,6 +209,7 @@ class ValveBoard:
                 for i, value in enumerate(set_values):
                     self._setpoints[first + i] = int(value)
                 self._writes += 1
+                self._written.notify_all()
             elif function_code == _READ_HOLDING:
                 offset = m.setpoint_address - start_address
                 registers[offset : offset + N_CHANNELS] = self._setpoints

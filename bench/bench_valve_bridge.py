@@ -1,0 +1,120 @@
+"""Valve bridge benchmark: command-to-register latency beside a bare pymodbus round trip.
+
+1. Bridge: this process publishes a ``PressureCommand`` to a real ``valve_bridge``
+   process and waits until the new setpoints are in the holding registers of a
+   ``ValveBoard`` served from this process over Modbus TCP on loopback; the time
+   from publish to the register write is one sample (DDS, the safety step, the
+   link's worker thread and one Modbus write).
+2. Baseline, same run, same board: a bare pymodbus ``ModbusTcpClient`` doing
+   ``write_registers`` of six setpoints and ``read_holding_registers`` back.
+
+Usage: ``source env.sh && python bench/bench_valve_bridge.py [samples]`` (default 300).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", "212")
+
+import numpy as np
+from pymodbus.client import ModbusTcpClient
+
+from softarm_common.ros import COMMAND_QOS, STATE_QOS
+from softarm_driver.valves.board import ValveBoard
+from softarm_msgs.msg import PressureCommand, ValveState
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+from harness import Launcher, Probe, fresh_log_dir  # noqa: E402 (tests/ is not a package)
+
+GAP_S = 0.01  # between samples, so commands never queue
+
+
+def percentiles(samples_s: list[float]) -> tuple[float, float]:
+    """Median and 99th percentile, in milliseconds."""
+    ms = np.asarray(samples_s) * 1e3
+    return float(np.median(ms)), float(np.percentile(ms, 99))
+
+
+def bridge_latency(board: ValveBoard, samples: int) -> list[float]:
+    launcher = Launcher(fresh_log_dir("bench-valve-bridge"))
+    probe = Probe("bench_valve_bridge")
+    try:
+        launcher.node(
+            "softarm_driver",
+            "valve_bridge",
+            params={
+                "port": board.port,
+                "start_enabled": True,
+                "slew_rate_kpa_per_s": 1.0e6,
+                "rate_hz": 50.0,
+            },
+            namespace="/softarm",
+        )
+        publisher = probe.publisher(PressureCommand, "/softarm/pressure_command", COMMAND_QOS)
+        states = probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
+        probe.wait_for_subscribers(publisher)
+        states.wait(lambda m: m.enabled, timeout=30)
+        latencies = []
+        for k in range(samples + 10):
+            kpa = 1.0 + (k % 200) * 0.5
+            msg = PressureCommand()
+            msg.header.frame_id = "softarm_base"
+            msg.pressure_kpa = [kpa] * 6
+            expected = [round(kpa * 100)] * 6
+            start = time.perf_counter()
+            publisher.publish(msg)
+            if not board.wait_for_setpoints(expected, timeout=5.0):
+                raise RuntimeError(f"sample {k}: {expected} never reached the registers")
+            if k >= 10:  # the first few warm up DDS and the link
+                latencies.append(time.perf_counter() - start)
+            time.sleep(GAP_S)
+        return latencies
+    finally:
+        launcher.stop_all()
+        probe.close()
+
+
+def bare_round_trip(board: ValveBoard, samples: int) -> list[float]:
+    client = ModbusTcpClient("127.0.0.1", port=board.port, timeout=1.0, retries=0)
+    assert client.connect()
+    try:
+        latencies = []
+        for k in range(samples + 10):
+            counts = [(k * 7 + i) % 25000 for i in range(6)]
+            start = time.perf_counter()
+            client.write_registers(0, counts, device_id=1)
+            back = client.read_holding_registers(0, count=6, device_id=1).registers
+            elapsed = time.perf_counter() - start
+            assert back == counts
+            if k >= 10:
+                latencies.append(elapsed)
+            time.sleep(GAP_S)
+        return latencies
+    finally:
+        client.close()
+
+
+def main() -> None:
+    samples = int(sys.argv[1]) if len(sys.argv) > 1 else 300
+    with ValveBoard() as board:
+        bare = bare_round_trip(board, samples)
+        bridge = bridge_latency(board, samples)
+    bridge_med, bridge_p99 = percentiles(bridge)
+    bare_med, bare_p99 = percentiles(bare)
+    print(f"valve bridge, {samples} samples: PressureCommand publish -> holding registers")
+    print(f"  bridge command-to-register   median {bridge_med:7.3f} ms   p99 {bridge_p99:7.3f} ms")
+    print(f"  bare pymodbus write+read     median {bare_med:7.3f} ms   p99 {bare_p99:7.3f} ms")
+    print(
+        f"  ratio bridge / bare          median {bridge_med / bare_med:7.2f} x   "
+        f"p99 {bridge_p99 / bare_p99:7.2f} x"
+    )
+
+
+if __name__ == "__main__":
+    main()
