@@ -24,6 +24,8 @@ setup(
         "console_scripts": [
             "ik_controller = softarm_ik.ik_controller:main",
             "softarm_train = softarm_ik.train:main",
+            "softarm_evaluate = softarm_ik.evaluate:main",
+            "softarm_ablation = softarm_ik.ablation:main",
         ],
     },
 )

@@ -33,6 +33,21 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))
 
 
+def numeric_jacobian(forward: Any, pressure_window_kpa: np.ndarray) -> np.ndarray:
+    """Jacobian d position / d target-step pressure (3, 6) of ``forward``, central differences.
+
+    ``forward`` maps pressure windows (B, rows, 6) to positions (B, 3); the last row of
+    ``pressure_window_kpa`` (rows, 6) is the target step, the one perturbed.
+    """
+    u = np.asarray(pressure_window_kpa, dtype=float)
+    probes = np.repeat(u[None], 12, axis=0)
+    for channel in range(6):
+        probes[2 * channel, -1, channel] += JACOBIAN_STEP_KPA
+        probes[2 * channel + 1, -1, channel] -= JACOBIAN_STEP_KPA
+    p = forward(probes)
+    return ((p[0::2] - p[1::2]) / (2.0 * JACOBIAN_STEP_KPA)).T
+
+
 class _Lstm:
     """A stacked LSTM with torch's gate order (input, forget, cell, output)."""
 
@@ -184,13 +199,7 @@ class DualModel:
 
     def jacobian(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
         """Jacobian of F: d tip position (m) / d target-step pressure (kPa), (3, 6), numeric."""
-        u = np.asarray(pressure_window_kpa, dtype=float).reshape(self.window + 1, 6)
-        probes = np.repeat(u[None], 12, axis=0)
-        for channel in range(6):
-            probes[2 * channel, -1, channel] += JACOBIAN_STEP_KPA
-            probes[2 * channel + 1, -1, channel] -= JACOBIAN_STEP_KPA
-        p = self.forward(probes)
-        return ((p[0::2] - p[1::2]) / (2.0 * JACOBIAN_STEP_KPA)).T
+        return numeric_jacobian(self.forward, pressure_window_kpa)
 
     def _rows(self, values: np.ndarray, rows: int, columns: int, name: str) -> np.ndarray:
         array = np.asarray(values, dtype=float)

@@ -264,8 +264,8 @@ def train(
     )
 
 
-def save(trained: Trained, path: str | Path) -> Path:
-    """Write the one model file (weights, normalization, config, arm, metrics, sources)."""
+def to_arrays_meta(trained: Trained) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The model file's content: arrays (weights, buffers) and the meta document."""
     arrays = {
         **state_arrays(trained.forward, "forward"),
         **state_arrays(trained.inverse, "inverse"),
@@ -289,7 +289,12 @@ def save(trained: Trained, path: str | Path) -> Path:
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "torch_version": torch.__version__,
     }
-    return write_model_file(path, arrays, meta)
+    return arrays, meta
+
+
+def save(trained: Trained, path: str | Path) -> Path:
+    """Write the one model file (weights, normalization, config, arm, metrics, sources)."""
+    return write_model_file(path, *to_arrays_meta(trained))
 
 
 def load_networks(path: str | Path) -> tuple[ForwardModel, InverseModel, dict[str, Any]]:
