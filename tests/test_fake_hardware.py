@@ -14,7 +14,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
 from harness import Probe, wait_until
-from softarm_common.ros import COMMAND_QOS, STATE_QOS, from_stamp, to_stamp
+from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, from_stamp, to_stamp
 from softarm_driver.sim import ArmConfig, SimulatedArm
 from softarm_driver.sim.hardware import HardwareSim, PoseSample, ValveSample
 from softarm_driver.valves.safety import SafetyConfig, SafetyMachine
@@ -156,6 +156,7 @@ def test_free_run_advances_the_clock_and_the_watchdog_vents_in_sim_time(
 def test_devices_serve_a_modbus_board_and_vrpn(launch, probe: Probe) -> None:
     from pymodbus.client import ModbusTcpClient
 
+    from softarm_mocap.tracking import DEFAULT_TIP_BODY
     from softarm_mocap.vrpn import VrpnClient
 
     params = {"interface": "devices", "real_time_factor": 5.0, "pose_rate_hz": 20.0}
@@ -170,7 +171,7 @@ def test_devices_serve_a_modbus_board_and_vrpn(launch, probe: Probe) -> None:
         tips = []
         deadline = time.monotonic() + 10
         for report, _ in vrpn.reports(timeout=5):
-            if report.sender == "softarm_tip":
+            if report.sender == DEFAULT_TIP_BODY:
                 tips.append(report.position)
             if len(tips) >= 3 or time.monotonic() > deadline:
                 break
@@ -194,7 +195,7 @@ def test_devices_serve_a_modbus_board_and_vrpn(launch, probe: Probe) -> None:
         mark_ns = time.time_ns()
         bent = None
         for report, arrival_ns in vrpn.reports(timeout=5):
-            if report.sender == "softarm_tip" and arrival_ns > mark_ns:
+            if report.sender == DEFAULT_TIP_BODY and arrival_ns > mark_ns:
                 bent = np.array(report.position)
                 break
         assert bent is not None
@@ -213,3 +214,46 @@ def test_bad_parameters_fail_at_start(launch, params: dict, message: str) -> Non
     node = launch.node("softarm_driver", "fake_hardware", params=params, namespace="/bad")
     assert node.wait(20) == 2
     assert message in node.log()
+
+
+def test_valve_bridge_and_mocap_node_run_unchanged_against_the_devices(
+    launch, probe: Probe
+) -> None:
+    params = {"interface": "devices", "real_time_factor": 2.0, "pose_rate_hz": 100.0}
+    fake = launch.node("softarm_driver", "fake_hardware", params=params, namespace="/rig")
+    log = fake.wait_for_log("VRPN on")
+    modbus_port, vrpn_port = (
+        int(p) for p in re.search(r"127\.0\.0\.1:(\d+), VRPN on 127\.0\.0\.1:(\d+)", log).groups()
+    )
+    launch.node(
+        "softarm_driver",
+        "valve_bridge",
+        params={"port": modbus_port, "start_enabled": True},
+        namespace="/softarm",
+    )
+    launch.node(
+        "softarm_mocap",
+        "mocap_node",
+        params={"port": vrpn_port, "expected_rate_hz": 0.0},
+        namespace="/softarm",
+    )
+    states = probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
+    poses = probe.subscribe(PoseStamped, "/softarm/tip_pose", POSE_QOS)
+    rest = poses.wait(timeout=20)
+    # Resting, the tip sags under gravity (-y of softarm_base): the frames line up.
+    assert abs(rest.pose.position.x) < 0.01 and -0.03 < rest.pose.position.y < -0.005
+    assert rest.pose.position.z == pytest.approx(0.3, abs=0.01)
+    publisher = probe.publisher(PressureCommand, "/softarm/pressure_command", COMMAND_QOS)
+    probe.wait_for_subscribers(publisher)
+    bend = [200.0, 0, 0, 200.0, 0, 0]
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        publisher.publish(command(bend))
+        if any(m.measured_kpa[0] > 190 for m in states.messages):
+            break
+        time.sleep(0.1)
+    state = states.wait(lambda m: m.measured_kpa[0] > 190)
+    assert list(state.commanded_kpa) == bend and state.status == ValveState.OK
+    assert state.measured_kpa[1] < 5  # the sensors of the board, through the bridge
+    bent = poses.wait(lambda m: m.pose.position.x < -0.08, timeout=20)
+    assert bent.header.frame_id == "softarm_base"

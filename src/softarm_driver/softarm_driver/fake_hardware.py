@@ -43,6 +43,7 @@ from softarm_driver.sim.hardware import (
 )
 from softarm_driver.valves.board import ValveBoard
 from softarm_driver.valves.safety import SafetyConfig, SafetyMachine
+from softarm_mocap.tracking import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY
 from softarm_mocap.vrpn import VrpnServer
 from softarm_msgs.msg import PressureCommand, ValveState
 
@@ -162,10 +163,16 @@ class FakeHardware(Node):
             self, "vrpn_port", 0, "devices: VRPN TCP port (0 = pick a free one)", lo=0, hi=65535
         )
         self._base_tracker = declare(
-            self, "base_tracker", "softarm_base", "devices: VRPN tracker name of the base body"
+            self,
+            "base_tracker",
+            DEFAULT_BASE_BODY,
+            "devices: VRPN tracker name of the base body (the mocap node's base_body)",
         )
         self._tip_tracker = declare(
-            self, "tip_tracker", "softarm_tip", "devices: VRPN tracker name of the tip body"
+            self,
+            "tip_tracker",
+            DEFAULT_TIP_BODY,
+            "devices: VRPN tracker name of the tip body (the mocap node's tip_body)",
         )
         if self._lockstep and safety.command_timeout_s <= self._period_s:
             raise ConfigError(
@@ -292,15 +299,14 @@ class FakeHardware(Node):
             "mocap_dropouts": counters.dropouts,
             "clock_ticks": counters.clock_ticks,
         }
-        # The diagnostic_msgs constants are bytes; Diagnostics.publish takes the number.
-        level, message = OK[0], f"simulated arm at {self._sim.now_s:.3f} s"
+        level, message = OK, f"simulated arm at {self._sim.now_s:.3f} s"
         safety = self._sim.safety
         if safety is not None:
             values.update(safety.counters())
             values["status"] = safety.status.name
             values["last_rejection"] = safety.last_rejection
             if sum(safety.rejected.values()):
-                level = WARN[0]
+                level = WARN
                 message += f"; {sum(safety.rejected.values())} commands rejected"
         if self._board is not None and self._vrpn is not None:
             values["board_enabled"] = self._board.enabled()
