@@ -154,3 +154,17 @@ def test_bad_configurations_are_clear_errors(tmp_path: Path, prefix: Path) -> No
         find_executable("fakepkg", "nope")
     with pytest.raises(SoftarmError, match=r"node\.parameter=value"):
         parse_overrides(["seed=3"])
+
+
+CONFIGS = sorted((Path(__file__).parents[1] / "config").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=[c.name for c in CONFIGS])
+def test_every_shipped_configuration_names_installed_nodes(config: Path) -> None:
+    specs = load_config(config)
+    assert specs, config
+    for node in specs:
+        assert find_executable(node.package, node.executable).name == node.executable
+    # Stop order is the reverse of start order: the recorder must start first.
+    assert specs[0].executable == "recorder"
+    assert sum(s.ends_run for s in specs) == 1

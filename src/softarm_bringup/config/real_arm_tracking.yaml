@@ -1,0 +1,48 @@
+# Trajectory tracking on the REAL arm: valve board over Modbus, XINGYING
+# over VRPN, real time. Edit the addresses, body names and limits, then
+#   bringup real_arm_tracking.yaml            (here)
+#   ros2 run softarm_bringup bringup real_arm_tracking.yaml   (Jazzy install)
+# and enable the valves by hand when the wearer is ready:
+#   (Jazzy) ros2 service call /softarm/enable std_srvs/srv/SetBool "{data: true}"
+# Ctrl-C stops the controller, then the bridge vents, then the recorder closes the bag.
+namespace: /softarm
+nodes:
+  - package: softarm_driver
+    executable: recorder
+    ready: "recording into"
+    parameters:
+      output_dir: bags
+      name: tracking
+  - package: softarm_driver
+    executable: valve_bridge
+    ready: "valve bridge to"
+    parameters:
+      transport: tcp             # or rtu, with serial_port and baudrate
+      host: 127.0.0.1            # set to your valve board's address
+      port: 502
+      unit_id: 1
+      max_pressure_kpa: 250.0    # lower it for a new wearer; never above 250
+      slew_rate_kpa_per_s: 500.0
+      command_timeout_s: 7.0     # no command for this long: vent
+      start_enabled: false       # a person enables the valves
+  - package: softarm_mocap
+    executable: mocap_node
+    ready: "VRPN"
+    parameters:
+      host: 127.0.0.1            # set to the XINGYING computer's address
+      port: 3883
+      tip_body: softarm_tip      # rigid body names as XINGYING streams them
+      base_body: softarm_base
+      position_scale: 0.001      # XINGYING VRPN in mm: check once with a ruler
+      up_axis: z_up
+      reliable: false            # sensor data: the newest pose matters, not every one
+  - package: softarm_ik
+    executable: ik_controller
+    ends_run: true
+    parameters:
+      model: models/arm.npz      # trained on THIS arm's data (the fingerprint is checked)
+      arm_config: ""             # this arm's configuration file ('' = packaged default)
+      trajectory: circle         # circle, u_shape, figure8, star, or a path file
+      closed_loop: true          # uses tip_pose; falls back to open loop when stale
+      max_pressure_kpa: 250.0
+      wait_for_recorder: true

@@ -1,0 +1,32 @@
+# A data collection campaign on the simulated arm (paper II.B), in lock-step
+# simulated time: each command moves the arm's clock on by one 3-s period, so
+# 13,000 frames take minutes and the same seed gives the same bag on any machine.
+# Start order = this order; stop order = the reverse (the recorder stops last).
+namespace: /softarm
+nodes:
+  - package: softarm_driver
+    executable: recorder
+    ready: "recording into"
+    parameters:
+      use_sim_time: true
+      output_dir: bags
+      name: campaign
+      exclude: ["/clock"]
+  - package: softarm_driver
+    executable: fake_hardware
+    ready: "fake hardware ("
+    parameters:
+      interface: topics
+      lockstep: true
+      lockstep_period_s: 3.0
+      pose_reliable: true       # a campaign wants every pose in the bag
+      seed: 0
+  - package: softarm_driver
+    executable: collector
+    ends_run: true
+    parameters:
+      use_sim_time: true
+      period_s: 3.0
+      n_frames: 13000
+      seed: 0
+      min_subscribers: 2        # fake_hardware and the recorder

@@ -1,0 +1,52 @@
+# Trajectory tracking on the simulated arm through the real-hardware path: the
+# fake hardware serves a Modbus TCP valve board and a VRPN mocap server on
+# 127.0.0.1; valve_bridge and mocap_node talk to them exactly as to the real
+# board and XINGYING. The clock runs free at real_time_factor (no lock-step: real
+# devices do not wait), so a 3-s period takes 0.3 s of wall time here.
+namespace: /softarm
+nodes:
+  - package: softarm_driver
+    executable: recorder
+    ready: "recording into"
+    parameters:
+      use_sim_time: true
+      output_dir: bags
+      name: tracking_devices
+      exclude: ["/clock"]
+  - package: softarm_driver
+    executable: fake_hardware
+    ready: "fake hardware ("
+    parameters:
+      interface: devices
+      real_time_factor: 10.0
+      modbus_port: 15020
+      vrpn_port: 13883
+      seed: 0
+  - package: softarm_driver
+    executable: valve_bridge
+    ready: "valve bridge to"
+    parameters:
+      use_sim_time: true
+      transport: tcp
+      host: 127.0.0.1
+      port: 15020
+      start_enabled: true       # simulation only: on the real arm a person enables
+      rate_hz: 50.0
+  - package: softarm_mocap
+    executable: mocap_node
+    ready: "VRPN 127.0.0.1"
+    parameters:
+      use_sim_time: true
+      host: 127.0.0.1
+      port: 13883
+      tip_body: softarm_tip
+      base_body: softarm_base
+  - package: softarm_ik
+    executable: ik_controller
+    ends_run: true
+    parameters:
+      use_sim_time: true
+      model: ""
+      trajectory: circle
+      closed_loop: false
+      wait_for_recorder: true
