@@ -160,6 +160,13 @@ def test_a_non_vrpn_peer_is_a_clear_protocol_error() -> None:
     decoder = Decoder()
     with pytest.raises(VrpnProtocolError, match="length"):
         decoder.feed(codec.pack_cookie() + struct.pack(">iiiiiI", 7, 0, 0, 0, 0, 0))
+    # What came before the break in the same chunk is still delivered, then it raises.
+    decoder = Decoder()
+    stream = _stream(REPORTS[:2]) + struct.pack(">iiiiiI", 2**30, 0, 0, 0, 0, 0)
+    assert len(_reports(decoder.feed(stream))) == 2
+    assert decoder.failure is not None
+    with pytest.raises(VrpnProtocolError, match="length"):
+        decoder.feed(b"")
 
 
 @st.composite
@@ -378,3 +385,84 @@ def test_client_reports_a_server_that_is_not_vrpn() -> None:
         stop.set()
         thread.join()
         listener.close()
+
+
+class RawServer:
+    """A TCP server that sends each new connection the next scripted byte string, then closes."""
+
+    def __init__(self, payloads: list[bytes]) -> None:
+        self.payloads = list(payloads)
+        self.served = 0
+        self.listener = socket.socket()
+        self.listener.bind(("127.0.0.1", 0))
+        self.listener.listen(8)
+        self.listener.settimeout(0.1)
+        self.port = self.listener.getsockname()[1]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self.listener.accept()
+            except TimeoutError:
+                continue
+            with conn:
+                if self.served < len(self.payloads):
+                    conn.sendall(self.payloads[self.served])
+                    conn.recv(24)  # the client's cookie
+                    self.served += 1
+                    time.sleep(0.02)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.listener.close()
+
+
+def test_client_counts_damaged_messages_and_survives_a_broken_stream() -> None:
+    good = codec.pack_message(1, 0, codec.pack_pos_quat(0, (1, 2, 3), (0, 0, 0, 1)))
+    payload = b"".join(
+        [
+            codec.pack_cookie(),
+            codec.pack_description(TYPE_DESCRIPTION, 0, POS_QUAT_TYPE),
+            codec.pack_description(SENDER_DESCRIPTION, 1, "Tip"),
+            codec.pack_message(1, 0, b"\0" * 16),  # short Pos_Quat: rejected
+            codec.pack_message(2, SENDER_DESCRIPTION, struct.pack(">i", 500) + b"x"),  # rejected
+            codec.pack_message(9, 0, b"\0" * 64),  # undescribed sender: unknown
+            good,
+            struct.pack(">iiiiiI", -4, 0, 0, 0, 0, 0),  # unframeable: protocol error
+            good,
+        ]
+    )
+    server = RawServer([payload, payload])
+    client = VrpnClient(port=server.port, backoff_min_s=0.02, backoff_max_s=0.05).start()
+    try:
+        reports = client.reports(timeout=5)
+        assert [next(reports)[0].position for _ in range(2)] == [(1.0, 2.0, 3.0)] * 2
+        wait_until(lambda: client.stats.protocol_errors == 2, 5, "two broken streams")
+        stats = client.stats
+        assert (stats.rejected, stats.unknown, stats.reports, stats.connects) == (4, 2, 2, 2)
+        assert "length -4" in client.last_error
+        assert client.running
+    finally:
+        client.stop()
+        server.close()
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.binary(min_size=0, max_size=300), min_size=1, max_size=3))
+def test_fuzz_the_client_never_dies_on_garbage(garbage: list[bytes]) -> None:
+    payloads = [codec.pack_cookie() + g for g in garbage]
+    server = RawServer(payloads)
+    client = VrpnClient(port=server.port, backoff_min_s=0.01, backoff_max_s=0.02).start()
+    try:
+        wait_until(lambda: client.stats.connects == len(payloads), 10, "every payload read")
+        wait_until(lambda: client.state is not ConnectionState.CONNECTED, 5, "closed")
+        assert client.running
+        stats = client.stats
+        assert stats.reports + stats.rejected + stats.unknown <= stats.messages
+    finally:
+        client.stop()
+        server.close()

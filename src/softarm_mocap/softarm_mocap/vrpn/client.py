@@ -29,6 +29,7 @@ from softarm_mocap.vrpn.codec import (
     VrpnProtocolError,
     pack_cookie,
 )
+from softarm_mocap.vrpn.worker import Worker
 
 ReportCallback = Callable[[TrackerReport, int], None]
 StateCallback = Callable[["ConnectionState", str], None]
@@ -96,8 +97,8 @@ class VrpnClient:
         self._backoff_min_s = backoff_min_s
         self._backoff_max_s = backoff_max_s
         self._queue: queue.Queue[tuple[TrackerReport, int]] = queue.Queue(queue_size)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._worker = Worker("vrpn-client")
+        self._stop = self._worker.stopping
         self._lock = threading.Lock()
         self._stats = ClientStats()
         self._decoder: Decoder | None = None
@@ -123,21 +124,19 @@ class VrpnClient:
         with self._lock:
             return dict(self._senders_seen)
 
+    @property
+    def running(self) -> bool:
+        """True while the client's thread runs (it survives every connection failure)."""
+        return self._worker.alive
+
     def start(self) -> VrpnClient:
         """Connect (and keep reconnecting) on a background thread; return self."""
-        if self._thread is not None:
-            raise RuntimeError("VrpnClient already started")
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="vrpn-client", daemon=True)
-        self._thread.start()
+        self._worker.start(self._run)
         return self
 
     def stop(self) -> None:
         """Close the connection and stop the thread."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-            self._thread = None
+        self._worker.stop()
         self._set_state(ConnectionState.STOPPED, "stopped")
 
     def __enter__(self) -> VrpnClient:
@@ -214,27 +213,33 @@ class VrpnClient:
                 if not data:
                     raise ConnectionResetError(0, "closed by the server")
                 arrival_ns = self._clock()
-                events = decoder.feed(data)
-                if (
-                    decoder.peer_version is not None
-                    and self.state is not ConnectionState.CONNECTED
-                ):
-                    with self._lock:
-                        self._stats.connects += 1
-                    self._set_state(
-                        ConnectionState.CONNECTED,
-                        f"connected to VRPN {decoder.peer_version} server {self.host}:{self.port}",
-                    )
+                try:
+                    events = decoder.feed(data)
+                finally:
+                    if decoder.peer_version is not None:
+                        self._connected(decoder.peer_version)
                 for event in events:
                     if isinstance(event, TrackerReport):
                         self._deliver(event, arrival_ns)
                     elif isinstance(event, Disconnect):
                         raise ConnectionResetError(0, "the server sent a disconnect message")
+                if decoder.failure is not None:
+                    raise decoder.failure
         finally:
             sock.close()
             with self._lock:
                 _add(self._stats, decoder.stats)
                 self._decoder = None
+
+    def _connected(self, version: str) -> None:
+        """The server's cookie checked out (counted once per connection)."""
+        if self.state is not ConnectionState.CONNECTED:
+            with self._lock:
+                self._stats.connects += 1
+            self._set_state(
+                ConnectionState.CONNECTED,
+                f"connected to VRPN {version} server {self.host}:{self.port}",
+            )
 
     def _deliver(self, report: TrackerReport, arrival_ns: int) -> None:
         with self._lock:

@@ -249,8 +249,9 @@ class Decoder:
 
     Holds the connection's id maps (the peer's sender and type ids to names).
     ``expect_cookie`` makes the first 24 bytes the peer's cookie, checked
-    before anything else. After a ``VrpnProtocolError`` the decoder stays
-    failed: the connection must be dropped.
+    before anything else. When the stream breaks, ``feed`` still returns the
+    events completed before the break (``failure`` is then set) and raises
+    ``VrpnProtocolError`` from then on: the connection must be dropped.
     """
 
     def __init__(self, expect_cookie: bool = True) -> None:
@@ -262,6 +263,11 @@ class Decoder:
         self._need_cookie = expect_cookie
         self._failed: VrpnProtocolError | None = None
         self._pos_quat_ids: set[int] = set()
+
+    @property
+    def failure(self) -> VrpnProtocolError | None:
+        """Why the stream broke (then every further ``feed`` raises it), or None."""
+        return self._failed
 
     @property
     def buffered(self) -> int:
@@ -328,7 +334,9 @@ class Decoder:
                     append(event)
         except VrpnProtocolError as error:
             self._failed = error
-            raise
+            if not events:
+                raise
+            # Deliver what came before the break; the next feed raises.
         finally:
             self.stats.messages += fast
             self.stats.reports += fast

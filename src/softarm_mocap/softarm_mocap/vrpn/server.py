@@ -39,6 +39,7 @@ from softarm_mocap.vrpn.codec import (
     pack_pos_quat,
     sender_name,
 )
+from softarm_mocap.vrpn.worker import Worker
 
 _log = logging.getLogger(__name__)
 
@@ -69,8 +70,8 @@ class VrpnServer:
         self._requested_port = port
         self._send_timeout_s = send_timeout_s
         self._listener: socket.socket | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._worker = Worker("vrpn-server")
+        self._stop = self._worker.stopping
         self._lock = threading.Lock()
         self._clients: list[_Client] = []
         self._changed = threading.Condition(self._lock)
@@ -95,7 +96,7 @@ class VrpnServer:
 
     def start(self) -> VrpnServer:
         """Bind, listen and serve on a background thread; return self."""
-        if self._thread is not None:
+        if self._listener is not None:
             raise RuntimeError("VrpnServer already started")
         listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -109,17 +110,12 @@ class VrpnServer:
         listener.listen(8)
         listener.setblocking(False)
         self._listener = listener
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._serve, name="vrpn-server", daemon=True)
-        self._thread.start()
+        self._worker.start(self._serve)
         return self
 
     def stop(self) -> None:
         """Close every connection and the listening socket; wait for the thread."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-            self._thread = None
+        self._worker.stop()
         with self._lock:
             for client in self._clients:
                 client.sock.close()
@@ -272,6 +268,9 @@ class VrpnServer:
                     return
                 if isinstance(event, Message) and event.type == PING_TYPE:
                     self._pong(client, event.sender)
+            if client.decoder.failure is not None:
+                _log.info("VRPN client %s:%d gone: %s", *client.address, client.decoder.failure)
+                self._forget(selector, client)
 
     def _greet(self, client: _Client) -> None:
         """The client's cookie checked out: describe every sender and type (lock held)."""
