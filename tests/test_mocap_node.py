@@ -227,3 +227,19 @@ def test_simulated_time_stamps_and_connected_but_silent(launch, probe: Probe) ->
         assert from_stamp(tip.header.stamp) == sim_ns
         assert near(tip, [0, 0, 0.25])
         assert node.stop(signal.SIGINT) == 0
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        ({"base_body": "", "base_transform": [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]}, "7 numbers"),
+        ({"base_body": "", "base_transform": [0.0] * 7}, "zero_quaternion"),
+        ({"tip_body": "Tip", "base_body": "Tip@host"}, "both 'Tip'"),
+        ({"up_axis": "x_up"}, "up_axis"),
+    ],
+)
+def test_bad_parameters_exit_with_one_clear_line(launch, params: dict, message: str) -> None:
+    node = launch.node("softarm_mocap", "mocap_node", params=params, namespace="/softarm")
+    assert node.wait(timeout=20) == 2
+    log = node.log()
+    assert message in log and "Traceback" not in log, log

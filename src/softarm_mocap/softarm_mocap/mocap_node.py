@@ -288,8 +288,7 @@ class MocapNode(Node):
             level, message = WARN, "; ".join(problems)
         else:
             level, message = OK, "tracking"
-        # The status constants are one-byte ``bytes``; Diagnostics.publish takes the int.
-        self._diagnostics.publish(level[0], message, values)
+        self._diagnostics.publish(level, message, values)
 
 
 def _base_pose(values: list[float]) -> Pose:
