@@ -27,7 +27,6 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 
-from softarm_common.channels import PRESSURE_CEILING_KPA
 from softarm_common.errors import ConfigError
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
 from softarm_common.ros.diagnostics import OK, WARN
@@ -41,8 +40,9 @@ from softarm_driver.sim.hardware import (
     PoseSample,
     ValveSample,
 )
+from softarm_driver.valve_params import declare_register_map, declare_safety_config
 from softarm_driver.valves.board import ValveBoard
-from softarm_driver.valves.safety import SafetyConfig, SafetyMachine
+from softarm_driver.valves.safety import SafetyMachine
 from softarm_mocap.tracking import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY
 from softarm_mocap.vrpn import VrpnServer
 from softarm_msgs.msg import PressureCommand, ValveState
@@ -114,34 +114,9 @@ class FakeHardware(Node):
         arm_config = declare(
             self, "arm_config", "", "Arm configuration YAML ('' = the packaged arm.yaml)"
         )
-        max_pressure_kpa = declare(
-            self,
-            "max_pressure_kpa",
-            PRESSURE_CEILING_KPA,
-            "Highest pressure ever applied, kPa",
-            lo=0.0,
-            hi=PRESSURE_CEILING_KPA,
-        )
-        safety = SafetyConfig(
-            max_pressure_kpa=max_pressure_kpa,
-            slew_rate_kpa_per_s=declare(
-                self,
-                "slew_rate_kpa_per_s",
-                500.0,
-                "Fastest setpoint change, kPa/s (as the valve bridge)",
-                lo=1.0,
-                hi=1.0e6,
-            ),
-            command_timeout_s=declare(
-                self,
-                "command_timeout_s",
-                7.0,
-                "Watchdog: vent after this long in sim time without a valid command, s",
-                lo=0.05,
-                hi=3600.0,
-            ),
-            frame_ids=(_FRAME, ""),
-        )
+        # The valve bridge's own parameters (names, defaults, ranges), and its rules.
+        safety = declare_safety_config(self)
+        registers = declare_register_map(self)
         start_enabled = declare(
             self, "start_enabled", True, "Valves enabled at start (a simulation needs no person)"
         )
@@ -181,7 +156,9 @@ class FakeHardware(Node):
             )
 
         config = ArmConfig.load(arm_config or None)
-        config = config.replace(max_pressure_kpa=min(config.max_pressure_kpa, max_pressure_kpa))
+        config = config.replace(
+            max_pressure_kpa=min(config.max_pressure_kpa, safety.max_pressure_kpa)
+        )
         self._arm = SimulatedArm(config, seed=seed)
         topics = self._interface == "topics"
         self._sim = HardwareSim(
@@ -208,7 +185,7 @@ class FakeHardware(Node):
             self.create_service(Trigger, "vent", self._on_vent)
             where = "topics"
         else:
-            self._board = ValveBoard(port=modbus_port).start()
+            self._board = ValveBoard(registers, port=modbus_port).start()
             try:
                 self._vrpn = VrpnServer(host="127.0.0.1", port=vrpn_port).start()
             except OSError:
