@@ -1,0 +1,139 @@
+"""``softarm topic list | echo | hz``: what a running stack is publishing.
+
+The thin ROS side: discovery through the node's graph queries, the type and a
+compatible QoS from the publishers found (``qos.subscription_qos``), printing
+through ``yamlfmt`` and ``rate``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, TextIO
+
+from softarm_common.errors import SoftarmError
+from softarm_driver.cli.msgtypes import message_class
+from softarm_driver.cli.qos import subscription_qos
+from softarm_driver.cli.rate import RateWindow
+from softarm_driver.cli.ros import Session, from_rclpy, to_rclpy
+from softarm_driver.cli.yamlfmt import message_to_yaml
+
+#: The graph is taken as discovered once it has not changed for this long.
+_SETTLE_S = 0.5
+
+
+class TopicError(SoftarmError):
+    """A topic cannot be echoed or measured (no publisher, ambiguous type)."""
+
+
+def list_topics(session: Session, spin_time_s: float, out: TextIO = sys.stdout) -> int:
+    """Print every discovered topic with its types, waiting up to ``spin_time_s`` for discovery."""
+    node = session.node
+    deadline = time.monotonic() + spin_time_s
+    seen = node.get_topic_names_and_types()
+    settled = time.monotonic()
+    while time.monotonic() < deadline and not session.stop.is_set():
+        session.spin(0.05)
+        now = node.get_topic_names_and_types()
+        if now != seen:
+            seen, settled = now, time.monotonic()
+        elif time.monotonic() - settled >= _SETTLE_S:
+            break
+    for name, types in sorted(seen):
+        print(f"{name} [{', '.join(types)}]", file=out)
+    return 0
+
+
+def _discover(
+    session: Session, topic: str, type_name: str | None, timeout_s: float
+) -> tuple[str, Any]:
+    """The topic's type and a QoS every current publisher matches.
+
+    Without ``type_name`` this waits up to ``timeout_s`` for a publisher to
+    learn the type from; with it, only a moment for discovery, and with no
+    publisher yet it subscribes best effort and volatile, which match any.
+    """
+    node = session.node
+    wait_s = min(timeout_s, _SETTLE_S) if type_name else timeout_s
+    deadline = time.monotonic() + wait_s
+    infos = node.get_publishers_info_by_topic(topic)
+    while not infos and time.monotonic() < deadline and not session.stop.is_set():
+        session.spin(0.05)
+        infos = node.get_publishers_info_by_topic(topic)
+    if not infos and type_name is None:
+        raise TopicError(
+            f"topic {topic}: no publisher found in {timeout_s:g} s; give its type "
+            "(e.g. 'softarm topic echo TOPIC std_msgs/msg/String') to wait for one"
+        )
+    types = sorted({info.topic_type for info in infos})
+    if type_name is None:
+        if len(types) > 1:
+            raise TopicError(f"topic {topic} has publishers of several types: {', '.join(types)}")
+        type_name = types[0]
+    qos = subscription_qos([from_rclpy(info.qos_profile) for info in infos])
+    return type_name, to_rclpy(qos)
+
+
+def echo(
+    session: Session,
+    topic: str,
+    type_name: str | None,
+    *,
+    count: int | None,
+    timeout_s: float,
+    out: TextIO = sys.stdout,
+) -> int:
+    """Print each message on ``topic`` as YAML (``---`` between), ``count`` of them or forever."""
+    node = session.node
+    topic = node.resolve_topic_name(topic)
+    type_name, qos = _discover(session, topic, type_name, timeout_s)
+    printed = 0
+
+    def on_message(message: Any) -> None:
+        nonlocal printed
+        if count is not None and printed >= count:
+            return
+        out.write(message_to_yaml(message) + "---\n")
+        out.flush()
+        printed += 1
+
+    node.create_subscription(message_class(type_name, topic=topic), topic, on_message, qos)
+    while not session.stop.is_set() and (count is None or printed < count):
+        session.spin(0.1)
+    return 0
+
+
+def hz(
+    session: Session,
+    topic: str,
+    type_name: str | None,
+    *,
+    window: int,
+    reports: int | None,
+    timeout_s: float,
+    out: TextIO = sys.stdout,
+) -> int:
+    """Print the rate of ``topic`` once a second (``reports`` times or forever)."""
+    node = session.node
+    topic = node.resolve_topic_name(topic)
+    type_name, qos = _discover(session, topic, type_name, timeout_s)
+    rates = RateWindow(window)
+    node.create_subscription(
+        message_class(type_name, topic=topic),
+        topic,
+        lambda _raw: rates.add(time.monotonic()),
+        qos,
+        raw=True,
+    )
+    printed = 0
+    next_report = time.monotonic() + 1.0
+    while not session.stop.is_set() and (reports is None or printed < reports):
+        session.spin(max(0.0, next_report - time.monotonic()))
+        if time.monotonic() < next_report:
+            continue
+        next_report += 1.0
+        stats = rates.stats()
+        print(stats.format() if stats else "no new messages", file=out, flush=True)
+        if stats:
+            printed += 1
+    return 0
