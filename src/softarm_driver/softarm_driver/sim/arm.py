@@ -24,12 +24,13 @@ from softarm_common.errors import CommandRejectedError, SoftarmError
 from softarm_driver.sim.actuator import ActuatorBank
 from softarm_driver.sim.config import ArmConfig
 from softarm_driver.sim.kinematics import (
-    arm_curvatures,
     compose,
+    curvature_from_lengths,
     quat_conjugate,
     quat_from_rotation_vector,
     quat_multiply,
     quat_rotate,
+    ring_directions,
     segment_transform,
     tip_from_curvatures,
 )
@@ -66,6 +67,12 @@ class SimulatedArm:
         self._gravity = gravity / np.linalg.norm(gravity)
         self._base_position = np.asarray(config.base_in_world_position_m, dtype=float)
         self._base_orientation = np.asarray(config.base_in_world_orientation_xyzw, dtype=float)
+        self._rings = np.stack(
+            (
+                ring_directions(config.actuator_angles_deg),
+                ring_directions(config.actuator_angles_deg, config.segment2_twist_deg),
+            )
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -123,33 +130,27 @@ class SimulatedArm:
     def _shape(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
         config = self.config
         length = config.segment_length_m
-        actuated = arm_curvatures(
-            length + self._actuators.elongation_m,
-            length,
-            config.actuator_offset_m,
-            config.actuator_angles_deg,
-            config.segment2_twist_deg,
-        )
+        # The fit ignores common-mode length, so elongations serve as well as lengths.
+        elongation = self._actuators.elongation_m.reshape(self.batch, 2, 1, 3)
+        actuated = curvature_from_lengths(
+            elongation, length, config.actuator_offset_m, self._rings
+        )[:, :, 0]
         if config.sag_compliance_per_m2 == 0:
             return actuated, tip_from_curvatures(actuated, length)
         position, orientation = segment_transform(actuated, length)
-        mid_position, mid_orientation = position[:, 0], orientation[:, 0]
-        tip_position = mid_position + quat_rotate(mid_orientation, position[:, 1])
+        mid_orientation = orientation[:, 0]
+        reach = quat_rotate(mid_orientation, position[:, 1])  # segment 2, in softarm_base
         gravity = self._gravity
-        levers = np.stack((tip_position, tip_position - mid_position), axis=1)
+        levers = np.stack((position[:, 0] + reach, reach), axis=1)
         levers = np.linalg.norm(levers - (levers @ gravity)[..., None] * gravity, axis=-1)
         pressure = self._actuators.pressure_kpa.reshape(self.batch, 2, 3).mean(axis=-1)
         magnitude = (
             config.sag_compliance_per_m2 * levers / (1.0 + pressure / config.sag_stiffening_kpa)
         )
-        gravity_local = np.stack(
-            (
-                np.broadcast_to(gravity, (self.batch, 3)),
-                quat_rotate(quat_conjugate(mid_orientation), gravity),
-            ),
-            axis=1,
-        )
-        curvatures = actuated + magnitude[..., None] * gravity_local[..., :2]
+        curvatures = actuated.copy()
+        curvatures[:, 0] += magnitude[:, :1] * gravity[:2]
+        local = quat_rotate(quat_conjugate(mid_orientation), gravity)  # in segment 2's base
+        curvatures[:, 1] += magnitude[:, 1:] * local[:, :2]
         return curvatures, tip_from_curvatures(curvatures, length)
 
     def _tip(self) -> tuple[np.ndarray, np.ndarray]:
