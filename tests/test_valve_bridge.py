@@ -71,9 +71,8 @@ def command(values, frame: str = "softarm_base", stamp_ns: int = 0) -> PressureC
 
 
 def connected(io) -> None:
-    """Wait for the bridge: its subscription matched and it talking to the board."""
-    io["state"].clear()
-    io["state"].wait(timeout=30)
+    """Wait for the bridge to be connected and enabled (start_enabled: at connection)."""
+    io["state"].wait(lambda m: m.enabled, timeout=30)
 
 
 def diagnostics_value(io, key: str, predicate, timeout: float = 10.0) -> str:
@@ -165,7 +164,12 @@ def test_watchdog_vents_on_time_in_simulated_time(launch, probe: Probe, io, boar
 
     io["state"].clear()
     now_ns = 1_000_000_000
-    wait_until(lambda: bool(io["state"].messages) or advance_to_quiet(clock_pub, now_ns), 30)
+    wait_until(
+        lambda: (
+            any(m.enabled for m in io["state"].messages) or advance_to_quiet(clock_pub, now_ns)
+        ),
+        30,
+    )
     io["command"].publish(command([30.0] * 6))
     # Taken at the held instant; with no simulated time passing, the slew limit holds it.
     diagnostics_value(io, "accepted", lambda v: v == "1")
@@ -308,3 +312,18 @@ def test_board_side_estop_and_exception_responses_vent_until_reenabled(
     assert probe.call(SetBool, f"{NS}/enable", SetBool.Request(data=True)).success
     io["command"].publish(command([10.0] * 6))
     wait_until(lambda: board.setpoint_counts() == [1000] * 6 and board.enabled(), 10)
+
+
+def test_start_enabled_waits_for_the_board(launch, probe: Probe, io) -> None:
+    port = free_port()
+    start_bridge(launch, port, io, start_enabled=True)
+    probe.wait_for_subscribers(io["command"])
+    waiting = io["state"].wait(lambda m: True, timeout=30)
+    assert not waiting.enabled and waiting.status == ValveState.VENTED_COMMAND
+    io["command"].publish(command([90.0] * 6))
+    with ValveBoard(port=port) as board:
+        io["state"].wait(lambda m: m.enabled and m.status == ValveState.OK, timeout=15)
+        # The command from before the connection is not applied.
+        assert board.setpoint_counts() == [0] * 6
+        io["command"].publish(command([9.0] * 6))
+        wait_until(lambda: board.setpoint_counts() == [900] * 6 and board.enabled(), 10)

@@ -117,14 +117,14 @@ class ValveBridge(Node):
             self._on_diagnostics,
             clock=Clock(clock_type=ClockType.STEADY_TIME),
         )
-        if start_enabled:
-            self._safety.enable(self._now())
+        # Enabled at the first connection, not before: nothing is decided blind.
+        self._enable_on_connect = start_enabled
         self._output = self._safety.step(self._now())
         self.get_logger().info(
             f"valve bridge to {self._where}, unit {registers.unit_id}, max "
             f"{safety.max_pressure_kpa} kPa, slew {safety.slew_rate_kpa_per_s} kPa/s, "
             f"watchdog {safety.command_timeout_s} s, "
-            f"{'enabled' if start_enabled else 'disabled until enable'}"
+            f"{'enabled once connected' if start_enabled else 'disabled until enable'}"
         )
 
     # ----- callbacks
@@ -188,15 +188,22 @@ class ValveBridge(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _handle_link_events(self) -> None:
-        """Turn faults the link saw since the last look into safety events."""
+        """Turn what the link saw since the last look into safety events."""
         generation, drops = self._link.fault_generation, self._link.board_drops
+        connected = self._link.connected
         if drops != self._seen_drops:
             self._safety.estop(f"board cleared its enable coil ({self._where})")
             self.get_logger().error("ESTOP: the board cleared its enable coil; vented")
         elif generation != self._seen_faults:
             self._safety.device_fault(self._link.last_error)
             self.get_logger().error(f"DEVICE_ERROR: {self._link.last_error}; vented")
+        elif self._safety.enabled and not connected:
+            self._safety.device_fault(f"board not connected: {self._link.last_error}")
+            self.get_logger().error(f"DEVICE_ERROR: {self._where} not connected; vented")
         self._seen_faults, self._seen_drops = generation, drops
+        if connected and self._enable_on_connect:
+            self._enable_on_connect = False
+            self._safety.enable(self._now())
 
     def _apply(self, now: float) -> None:
         self._handle_link_events()

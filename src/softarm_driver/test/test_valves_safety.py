@@ -20,6 +20,7 @@ FAST = SafetyConfig(slew_rate_kpa_per_s=1e6, command_timeout_s=1.0)
 def enabled_machine(config: SafetyConfig = FAST, now: float = 0.0) -> SafetyMachine:
     machine = SafetyMachine(config)
     machine.enable(now)
+    machine.step(now)
     return machine
 
 
@@ -153,6 +154,14 @@ def test_faults_and_estop_vent_until_reenabled(status: Status) -> None:
     machine.enable(0.3)
     machine.command([5.0] * 6, now_s=0.4)
     assert machine.step(0.5).setpoint_kpa.tolist() == [5.0] * 6
+
+
+def test_enabling_at_a_later_instant_than_the_next_step_is_not_a_clock_jump() -> None:
+    machine = SafetyMachine(FAST)
+    machine.step(10.0)
+    machine.enable(10.5)  # the caller read its clock after deciding the step's time
+    out = machine.step(10.2)
+    assert out.status is Status.OK and out.enabled and "enabled at 10.500 s" in out.detail
 
 
 def test_a_clock_going_back_vents() -> None:

@@ -104,6 +104,7 @@ class SafetyMachine:
         self._target: np.ndarray | None = None
         self._last_command_s: float | None = None
         self._last_step_s: float | None = None
+        self._enabled_s: float | None = None
         self._applied = np.zeros(N_CHANNELS)
         #: Rejected commands by reason (see ``REJECT_REASONS``).
         self.rejected: Counter[str] = Counter()
@@ -143,10 +144,10 @@ class SafetyMachine:
         if self._enabled and self._vent is None:
             return
         self._enabled = True
+        self._enabled_s = float(now_s)
         self._vent = None
         self._target = None
         self._last_command_s = None
-        self._last_step_s = float(now_s)
 
     def disable(self, detail: str = "disabled on request") -> None:
         """Vent and disable: valves stay vented until re-enabled."""
@@ -243,7 +244,8 @@ class SafetyMachine:
         if not self._enabled:
             return "disabled: call enable"
         if self._target is None or self._last_command_s is None:
-            return "enabled, waiting for a command"
+            since = "" if self._enabled_s is None else f" (enabled at {self._enabled_s:.3f} s)"
+            return f"enabled, waiting for a command{since}"
         return f"following commands (last valid one {now_s - self._last_command_s:.3f} s ago)"
 
 
