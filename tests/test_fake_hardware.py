@@ -122,6 +122,9 @@ def test_lockstep_is_one_period_per_command_and_deterministic(launch, probe: Pro
     assert not last.enabled and list(last.commanded_kpa) == [0.0] * 6
     assert max(abs(v) for v in last.measured_kpa) < 3.0
     assert node.stop() == 0
+    # On the way out it says it vented, while ROS still worked.
+    goodbye = states.wait(lambda m: m.detail == "vented on shutdown")
+    assert goodbye.status == ValveState.VENTED_COMMAND and not goodbye.enabled
 
 
 def test_free_run_advances_the_clock_and_the_watchdog_vents_in_sim_time(
