@@ -31,8 +31,8 @@ nodes:
     parameters:
       host: 127.0.0.1            # set to the XINGYING computer's address
       port: 3883
-      tip_body: softarm_tip      # rigid body names as XINGYING streams them
-      base_body: softarm_base
+      tip_body: arm_tip          # rigid body names as XINGYING streams them
+      base_body: arm_base
       position_scale: 0.001      # XINGYING VRPN in mm: check once with a ruler
       up_axis: z_up
       reliable: false            # sensor data: the newest pose matters, not every one

@@ -39,8 +39,8 @@ nodes:
       use_sim_time: true
       host: 127.0.0.1
       port: 13883
-      tip_body: softarm_tip
-      base_body: softarm_base
+      tip_body: arm_tip
+      base_body: arm_base
   - package: softarm_ik
     executable: ik_controller
     ends_run: true
