@@ -1,0 +1,240 @@
+"""softarm bag play: raw bytes as recorded, recorded timing and QoS, rate, /clock, selection.
+
+Every test plays a bag with known content through the installed ``softarm``
+command in its own process and checks what arrives over DDS in the probe.
+"""
+
+from __future__ import annotations
+
+import os
+import pty
+import signal
+import statistics
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from bagmaker import PRESSURE, periodic, pressure_cdr, qos, string_cdr, write_bag
+from mcap.writer import Writer as McapWriter
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from harness import MessageQueue, Probe, executable, wait_until
+from softarm_driver.cli import main
+from softarm_msgs.msg import PressureCommand
+
+S = 1_000_000_000
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def softarm(*args: str) -> list[str]:
+    return [str(executable("softarm_driver", "softarm")), *args]
+
+
+def arrivals(
+    probe: Probe, msg_type: type, topic: str, qos_profile: QoSProfile = RELIABLE
+) -> MessageQueue:
+    """Raw messages on ``topic`` as (monotonic receive time, bytes)."""
+    queue = MessageQueue()
+    probe.node.create_subscription(
+        msg_type, topic, lambda raw: queue._push((time.monotonic(), raw)), qos_profile, raw=True
+    )
+    return queue
+
+
+def timing_errors(
+    received: list[tuple[float, bytes]], recorded: list[tuple[int, bytes]], rate: float = 1.0
+) -> list[float]:
+    """How late each message arrived relative to the first, against the bag's spacing / rate."""
+    t0, b0 = received[0][0], recorded[0][0]
+    return [
+        (t - t0) - (b - b0) / S / rate for (t, _), (b, _) in zip(received, recorded, strict=True)
+    ]
+
+
+def test_played_messages_are_the_recorded_bytes_at_the_recorded_timing(
+    tmp_path: Path, launch, probe: Probe
+) -> None:
+    commands = [(1 * S + i * 50_000_000, pressure_cdr(i)) for i in range(20)]
+    chatter = periodic("/chatter", 50, 50)
+    bag = write_bag(
+        tmp_path / "source",
+        {"/softarm/pressure_command": commands, "/chatter": chatter},
+        types={"/softarm/pressure_command": PRESSURE},
+    )
+    got_commands = arrivals(probe, PressureCommand, "/softarm/pressure_command")
+    got_chatter = arrivals(probe, String, "/chatter")
+    player = launch.command(softarm("bag", "play", str(bag), "--wait-for-subscribers"))
+    got_commands.wait_for(count=20, timeout=20)
+    got_chatter.wait_for(count=50, timeout=20)
+    assert player.wait(20) == 0
+    assert [raw for _, raw in got_commands.messages] == [raw for _, raw in commands]
+    assert [raw for _, raw in got_chatter.messages] == [raw for _, raw in chatter]
+    merged = sorted(got_commands.messages + got_chatter.messages)
+    recorded = sorted(commands + chatter)
+    errors = timing_errors(merged, recorded)
+    assert statistics.median(abs(e) for e in errors) < 0.02, errors
+    assert max(abs(e) for e in errors) < 0.15, errors
+    assert "Played 70 messages" in player.log()
+
+
+def test_rate_10_plays_ten_times_faster(tmp_path: Path, launch, probe: Probe) -> None:
+    ticks = periodic("/tick", 20, 41)  # 2 s of bag
+    bag = write_bag(tmp_path / "ticks", {"/tick": ticks})
+    got = arrivals(probe, String, "/tick")
+    player = launch.command(
+        softarm("bag", "play", str(bag), "--rate", "10", "--wait-for-subscribers")
+    )
+    got.wait_for(count=41, timeout=20)
+    assert player.wait(20) == 0
+    span = got.messages[-1][0] - got.messages[0][0]
+    assert 0.17 < span < 0.3, span
+    errors = timing_errors(got.messages, ticks, rate=10)
+    assert max(abs(e) for e in errors) < 0.06, errors
+
+
+def test_clock_from_the_bag_drives_a_node_under_use_sim_time(
+    tmp_path: Path, launch, probe: Probe
+) -> None:
+    ticks = periodic("/tick", 10, 30, start_ns=1000 * S)  # bag time 1000.0 s to 1002.9 s
+    bag = write_bag(tmp_path / "clocked", {"/tick": ticks})
+    follower = Node(
+        "sim_time_follower",
+        context=probe.context,
+        parameter_overrides=[Parameter("use_sim_time", value=True)],
+    )
+    probe.executor.add_node(follower)
+    try:
+
+        def sim_ns() -> int:
+            return follower.get_clock().now().nanoseconds
+
+        player = launch.command(softarm("bag", "play", str(bag), "--rate", "2", "--clock", "50"))
+        wait_until(lambda: sim_ns() >= 1000.2 * S, timeout=20, what="sim time from the bag")
+        wall0, sim0 = time.monotonic(), sim_ns()
+        time.sleep(0.5)
+        wall1, sim1 = time.monotonic(), sim_ns()
+        assert (sim1 - sim0) / S / (wall1 - wall0) == pytest.approx(2.0, abs=0.4)
+        assert player.wait(20) == 0
+        # The last /clock is the bag's last message time.
+        wait_until(lambda: abs(sim_ns() - ticks[-1][0]) < 0.05 * S, timeout=5, what="final clock")
+    finally:
+        probe.executor.remove_node(follower)
+        follower.destroy_node()
+
+
+def test_topic_selection_remap_start_offset_and_recorded_qos(
+    tmp_path: Path, launch, probe: Probe
+) -> None:
+    a = periodic("/a", 20, 20)
+    bag = write_bag(
+        tmp_path / "two",
+        {"/a": a, "/b": periodic("/b", 20, 20)},
+        offered={"/a": [qos(reliable=False, transient=True, depth=5)]},
+    )
+    latched = QoSProfile(
+        depth=5,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+    remapped = arrivals(probe, String, "/replayed/a", latched)
+    original = arrivals(probe, String, "/a")
+    other = arrivals(probe, String, "/b")
+    player = launch.command(
+        softarm(
+            "bag",
+            "play",
+            str(bag),
+            "--topics",
+            "/a",
+            "--remap",
+            "/a:=/replayed/a",
+            "--start-offset",
+            "0.5",
+            "--wait-for-subscribers",
+        )
+    )
+    wait_until(
+        lambda: probe.node.get_publishers_info_by_topic("/replayed/a"), what="player's publisher"
+    )
+    (info,) = probe.node.get_publishers_info_by_topic("/replayed/a")
+    assert info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+    remapped.wait_for(count=10, timeout=20)
+    assert player.wait(20) == 0
+    assert [raw for _, raw in remapped.messages] == [raw for _, raw in a[10:]]
+    assert original.messages == [] and other.messages == []
+
+
+def test_loop_repeats_until_ctrl_c_which_stops_cleanly(
+    tmp_path: Path, launch, probe: Probe
+) -> None:
+    short = periodic("/looped", 20, 5)
+    bag = write_bag(tmp_path / "short", {"/looped": short})
+    got = arrivals(probe, String, "/looped")
+    player = launch.command(softarm("bag", "play", str(bag), "--loop", "--wait-for-subscribers"))
+    got.wait_for(count=12, timeout=20)
+    assert player.stop(signal.SIGINT, timeout=10) == 0
+    assert "(stopped)" in player.log()
+    received = [raw for _, raw in got.messages]
+    assert received[:12] == [raw for _, raw in short] * 2 + [raw for _, raw in short[:2]]
+
+
+def test_space_pauses_and_resumes_when_run_in_a_terminal(tmp_path: Path, probe: Probe) -> None:
+    ticks = periodic("/paused", 20, 30)  # 1.45 s of bag
+    bag = write_bag(tmp_path / "pausable", {"/paused": ticks})
+    got = arrivals(probe, String, "/paused")
+    master, slave = pty.openpty()
+    log = tmp_path / "play.log"
+    with log.open("wb") as out:
+        player = subprocess.Popen(
+            softarm("bag", "play", str(bag), "--wait-for-subscribers"),
+            stdin=slave,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+    os.close(slave)
+    try:
+        got.wait_for(count=5, timeout=20)
+        os.write(master, b" ")
+        wait_until(lambda: "[PAUSED]" in log.read_text(), timeout=5, what="pause")
+        paused_count = len(got.messages)
+        time.sleep(0.6)
+        assert len(got.messages) <= paused_count + 1
+        os.write(master, b" ")
+        got.wait_for(count=30, timeout=20)
+        assert player.wait(10) == 0
+        text = log.read_text()
+        assert "Press space to pause" in text and "[RUNNING]" in text
+        assert [raw for _, raw in got.messages] == [raw for _, raw in ticks]
+    finally:
+        if player.poll() is None:
+            player.kill()
+        os.close(master)
+
+
+def test_truncated_bag_and_unknown_type_are_clear_errors(tmp_path: Path, capsys) -> None:
+    bag = write_bag(tmp_path / "whole", {"/x": periodic("/x", 10, 50)})
+    (file,) = bag.glob("*.mcap")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(file.read_bytes()[:-200])
+    assert main(["bag", "play", str(cut)]) == 2
+    assert f"{cut}: truncated" in capsys.readouterr().err
+
+    foreign = tmp_path / "foreign.mcap"
+    with foreign.open("wb") as stream:
+        writer = McapWriter(stream)
+        writer.start(profile="ros2", library="test")
+        schema = writer.register_schema("nonexistent_msgs/msg/Thing", "ros2msg", b"int32 x")
+        channel = writer.register_channel("/thing", "cdr", schema, {"offered_qos_profiles": ""})
+        writer.add_message(channel, log_time=S, data=string_cdr("x"), publish_time=S)
+        writer.finish()
+    assert main(["bag", "play", str(foreign)]) == 2
+    err = capsys.readouterr().err
+    assert "nonexistent_msgs/msg/Thing (topic /thing)" in err and "not installed" in err
+    assert main(["bag", "play", str(bag), "--rate", "0"]) == 2
+    assert "--rate 0" in capsys.readouterr().err
