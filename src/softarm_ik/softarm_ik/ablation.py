@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from softarm_common.errors import SoftarmError
+from softarm_driver.collection import MODES, CollectionConfig
 from softarm_driver.sim import ArmConfig
 from softarm_ik.baselines import ConstantCurvatureModel, MlpModel
 from softarm_ik.dataset import from_simulation
@@ -51,6 +52,7 @@ def run_ablation(
     n_steps: int = 40,
     fill: float = 0.6,
     closed_loop: bool = False,
+    collection_mode: str = "duplicate",
     train_options: dict[str, Any] | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
@@ -59,7 +61,10 @@ def run_ablation(
     arm = {**arm_config.to_dict(), "fingerprint": arm_config.fingerprint()}
     options = dict(train_options or {})
     base = TrainConfig(**options)
-    dataset = from_simulation(arm_config, n_frames, seed=data_seed)
+    collection = CollectionConfig(
+        mode=collection_mode, max_pressure_kpa=arm_config.max_pressure_kpa
+    )
+    dataset = from_simulation(arm_config, n_frames, seed=data_seed, collection=collection)
     frames = frames_from_datasets(
         [dataset], ["simulation"], fingerprint=arm["fingerprint"], val_fraction=base.val_fraction
     )
@@ -113,6 +118,7 @@ def run_ablation(
     return {
         "setup": {
             "frames": n_frames,
+            "collection_mode": collection_mode,
             "valid_frames": int(frames.usable.sum()),
             "split": frames.split,
             "data_seed": data_seed,
@@ -138,6 +144,7 @@ def format_table(report: dict[str, Any]) -> str:
     names = setup["trajectories"]
     lines = [
         f"Simulated campaign of {setup['frames']} frames ({setup['valid_frames']} valid; "
+        f"collection mode {setup['collection_mode']}; "
         f"{setup['split']}), arm {setup['arm_fingerprint']}; seeds {setup['seeds']}; "
         f"{setup['n_steps']} commands per trajectory, "
         f"{'closed' if setup['closed_loop'] else 'open'} loop. Cells: mean over seeds ± "
@@ -174,6 +181,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=40, help="commands per trajectory")
     parser.add_argument("--fill", type=float, default=0.6)
     parser.add_argument("--closed-loop", action="store_true")
+    parser.add_argument(
+        "--collection-mode",
+        choices=MODES,
+        default="duplicate",
+        help="how the campaign expands its 3-D draws to six channels (softarm_driver.collection)",
+    )
     parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
     parser.add_argument("--patience", type=int, default=TrainConfig.patience)
     parser.add_argument("--consistency-weight", type=float, default=TrainConfig.consistency_weight)
@@ -191,6 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             n_steps=args.steps,
             fill=args.fill,
             closed_loop=args.closed_loop,
+            collection_mode=args.collection_mode,
             train_options={
                 "epochs": args.epochs,
                 "patience": args.patience,
