@@ -1,0 +1,184 @@
+"""The recorder node: nothing lost on SIGINT/SIGTERM, kill -9 then recover, losses counted."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+
+import pytest
+from rclpy.qos import QoSProfile
+from rosbags.rosbag2 import Reader
+
+from harness import Probe, wait_until
+from softarm_driver.bag import BagMetadata, read_messages, recover
+
+TOPIC = "/softarm/pressure_command"
+
+
+def start_recorder(launch, tmp_path, name: str, **params):
+    recorder = launch.node(
+        "softarm_driver",
+        "recorder",
+        params={
+            "output_dir": str(tmp_path),
+            "name": name,
+            "topics": [TOPIC],
+            "discovery_period_s": 0.2,
+            **params,
+        },
+    )
+    recorder.wait_for_log("recording into")
+    return recorder
+
+
+def connect(probe: Probe, recorder, depth: int = 1000):
+    from softarm_msgs.msg import PressureCommand
+
+    publisher = probe.publisher(PressureCommand, TOPIC, QoSProfile(depth=depth))
+    recorder.wait_for_log(f"recording {TOPIC}")
+    probe.wait_for_subscribers(publisher)
+    return publisher
+
+
+def command(i: int):
+    from softarm_msgs.msg import PressureCommand
+
+    message = PressureCommand()
+    message.header.stamp.sec = i
+    message.pressure_kpa = [float(i % 250)] * 6
+    return message
+
+
+def stamps(bag) -> list[int]:
+    from rclpy.serialization import deserialize_message
+
+    from softarm_msgs.msg import PressureCommand
+
+    return [
+        deserialize_message(m.data, PressureCommand).header.stamp.sec for m in read_messages(bag)
+    ]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_mid_stream_loses_nothing_received(launch, probe, tmp_path, signum) -> None:
+    recorder = start_recorder(launch, tmp_path, "sig")
+    publisher = connect(probe, recorder)
+    published: list[float] = []
+    stop = threading.Event()
+
+    def publish() -> None:
+        i = 0
+        while not stop.is_set():
+            publisher.publish(command(i))
+            published.append(time.monotonic())
+            i += 1
+            time.sleep(0.0005)
+
+    thread = threading.Thread(target=publish)
+    thread.start()
+    wait_until(lambda: len(published) > 1500, 20, "1500 messages published")
+    signalled = time.monotonic()
+    assert recorder.stop(signum) == 0  # while the stream still runs
+    stop.set()
+    thread.join()
+    got = stamps(tmp_path / "sig")
+    # Every message up to the end is there, in order, none missing in between.
+    assert got == list(range(len(got)))
+    settled = sum(1 for t in published if t < signalled - 0.2)
+    assert len(got) >= settled > 1000
+    info = BagMetadata.read(tmp_path / "sig")
+    assert info.message_count == len(got)
+    assert json.loads(info.custom_data["softarm_lost_messages"]) == {TOPIC: 0}
+    with Reader(tmp_path / "sig") as reader:  # complete: the strict reader opens it
+        assert reader.message_count == len(got)
+
+
+def test_kill_9_then_recover_keeps_every_flushed_chunk(launch, probe, tmp_path) -> None:
+    recorder = start_recorder(launch, tmp_path, "killed", chunk_flush_s=0.2)
+    publisher = connect(probe, recorder)
+    for i in range(400):
+        publisher.publish(command(i))
+        time.sleep(0.0005)
+    mcap = tmp_path / "killed" / "killed_0.mcap"
+    # Flushed: the file holds all 400 messages in whole chunks (no summary yet).
+    wait_until(lambda: len(stamps_quiet(tmp_path / "killed")) == 400, 20, "400 messages flushed")
+    recorder.send(signal.SIGKILL)
+    recorder.wait(10)
+    size = mcap.stat().st_size
+    report = recover(tmp_path / "killed")
+    assert report.messages == 400 and "killed_0.mcap" in report.rewritten
+    assert mcap.stat().st_size > size  # summary and indexes added
+    with Reader(tmp_path / "killed") as reader:
+        assert reader.message_count == 400
+        assert [c.msgtype for c in reader.connections] == ["softarm_msgs/msg/PressureCommand"]
+    assert stamps(tmp_path / "killed") == list(range(400))
+    assert "softarm_arm_config" in BagMetadata.read(tmp_path / "killed").custom_data
+
+
+def stamps_quiet(bag) -> list[int]:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return stamps(bag)
+
+
+def test_losses_are_counted_per_topic_in_metadata_and_diagnostics(launch, tmp_path) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    probe = Probe("lossy_publisher")  # its own node: one publisher on the topic
+    try:
+        diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
+        # A one-deep subscription and a burst: the middleware must drop some.
+        recorder = start_recorder(launch, tmp_path, "lossy", queue_depth=1)
+        publisher = connect(probe, recorder)
+        sent = 4000
+        for i in range(sent):
+            publisher.publish(command(i))
+        check_losses(recorder, diagnostics, tmp_path, sent)
+    finally:
+        probe.close()
+
+
+def check_losses(recorder, diagnostics, tmp_path, sent: int) -> None:
+
+    def lost_reported(array) -> bool:
+        return any(
+            kv.key == f"{TOPIC} lost" and int(kv.value) > 0
+            for status in array.status
+            if status.name.endswith("recorder")
+            for kv in status.values
+        )
+
+    diagnostics.wait(lost_reported, timeout=20)
+    wait_until(lambda: settled(diagnostics), 20, "the burst recorded")
+    assert recorder.stop() == 0
+    got = stamps(tmp_path / "lossy")
+    lost = json.loads(BagMetadata.read(tmp_path / "lossy").custom_data["softarm_lost_messages"])
+    assert 0 < lost[TOPIC] < sent
+    # Counted from the first message seen (what came before it was never this recorder's).
+    assert lost[TOPIC] + len(got) == sent - got[0]
+    assert got == sorted(got) and got[-1] == sent - 1
+
+
+def settled(diagnostics) -> bool:
+    """The recorder's last two reports show the same count: the burst is over."""
+    counts = [
+        {kv.key: kv.value for kv in status.values}.get(f"{TOPIC} messages")
+        for array in diagnostics.messages
+        for status in array.status
+        if status.name.endswith("recorder")
+    ]
+    return len(counts) >= 2 and counts[-1] == counts[-2]
+
+
+def test_an_unwritable_output_is_a_clear_error(launch, tmp_path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    recorder = launch.node(
+        "softarm_driver", "recorder", params={"output_dir": str(blocker), "name": "b"}
+    )
+    assert recorder.wait(20) == 2
+    assert f"cannot write bag file {blocker}/b" in recorder.log()
