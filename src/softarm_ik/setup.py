@@ -26,6 +26,7 @@ setup(
             "softarm_train = softarm_ik.train:main",
             "softarm_evaluate = softarm_ik.evaluate:main",
             "softarm_ablation = softarm_ik.ablation:main",
+            "softarm_dataset = softarm_ik.dataset:main",
         ],
     },
 )

@@ -9,11 +9,18 @@ says where the rows came from and ``arm_config`` which arm (with its
 ``fingerprint``), so a model trained on it can refuse another arm.
 
 A file is one ``.npz``: the arrays plus a ``metadata`` entry holding JSON.
+
+``from_bags`` makes one from recorded bags (one episode per bag) by the rule in
+``ALIGNMENT_RULE``; ``from_simulation`` runs the collection protocol on the
+simulated arm without ROS; ``main`` is the ``softarm_dataset`` command.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import struct
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -24,6 +31,16 @@ import numpy as np
 
 from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import SoftarmError
+from softarm_driver.bag import (
+    ARM_CONFIG_KEY,
+    LOST_MESSAGES_KEY,
+    METADATA_FILE,
+    BagError,
+    BagMetadata,
+    read_messages,
+)
+from softarm_driver.collection import simulate_campaign
+from softarm_driver.sim import ArmConfig
 
 #: The alignment rule, recorded in every dataset's provenance.
 ALIGNMENT_RULE = (
@@ -209,9 +226,6 @@ def from_simulation(
     ``config`` is an ``ArmConfig`` (None: the packaged default); ``kwargs`` go to
     ``simulate_campaign`` (``collection``, ``start_frame``, ``arm_seed``).
     """
-    from softarm_driver.collection import simulate_campaign  # noqa: PLC0415 (only here)
-    from softarm_driver.sim import ArmConfig  # noqa: PLC0415
-
     config = ArmConfig.default() if config is None else config
     arrays = simulate_campaign(config, n_frames, seed, **kwargs)
     return Dataset(
@@ -235,3 +249,199 @@ def from_simulation(
 
 def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+#: The message type each role's topic must carry.
+TOPIC_TYPES = {
+    "command": "softarm_msgs/msg/PressureCommand",
+    "state": "softarm_msgs/msg/ValveState",
+    "pose": "geometry_msgs/msg/PoseStamped",
+}
+_TOPIC_NAMES = {"command": "pressure_command", "state": "valve_state", "pose": "tip_pose"}
+
+
+def from_bags(
+    paths: Sequence[str | Path],
+    *,
+    namespace: str = "/softarm",
+    period_s: float | None = None,
+    arm_config: ArmConfig | None = None,
+) -> Dataset:
+    """Make a dataset from recorded bags, one episode per bag, by ``ALIGNMENT_RULE``.
+
+    The topics are ``pressure_command``, ``valve_state`` and ``tip_pose`` under
+    ``namespace``. ``period_s`` defaults to the median interval between commands.
+    The arm configuration comes from each bag's ``custom_data`` (``softarm_arm_config``,
+    written by the recorder); ``arm_config`` supplies it for bags without one and
+    must match the bags that have one. Raises ``DatasetError`` naming the bag and
+    the problem: truncated, not a bag, a topic missing or of the wrong type.
+    """
+    if not paths:
+        raise DatasetError("from_bags needs at least one bag")
+    topics = {role: f"{namespace.rstrip('/')}/{name}" for role, name in _TOPIC_NAMES.items()}
+    parts = [_episode(Path(p), i, topics, period_s) for i, p in enumerate(paths)]
+    prints = {part.arm_config.get("fingerprint", "") for part in parts} - {""}
+    given = None
+    if arm_config is not None:
+        given = {**arm_config.to_dict(), "fingerprint": arm_config.fingerprint()}
+        prints.add(given["fingerprint"])
+    if len(prints) > 1:
+        raise DatasetError(
+            f"the bags describe different arms (fingerprints {sorted(prints)}): "
+            + ", ".join(f"{p.provenance['bag']}: {p.fingerprint or 'none'}" for p in parts)
+        )
+    config = given or next((p.arm_config for p in parts if p.arm_config), None)
+    if config is None:
+        raise DatasetError(
+            f"no arm configuration in {', '.join(str(p) for p in paths)} (custom_data "
+            f"{ARM_CONFIG_KEY!r}): pass the arm's configuration (--arm-config)"
+        )
+    arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in _ARRAYS}
+    return Dataset(
+        **arrays,
+        provenance={
+            "source": "bags",
+            "bags": [str(Path(p).resolve()) for p in paths],
+            "topics": topics,
+            "episodes": [p.provenance for p in parts],
+            "alignment_rule": ALIGNMENT_RULE,
+            "created": _now(),
+        },
+        arm_config=dict(config),
+    )
+
+
+def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | None) -> Dataset:
+    """One bag's frames (a dataset of one episode)."""
+    wanted = {topic: role for role, topic in topics.items()}
+    rows: dict[str, list[tuple[int, tuple[float, ...]]]] = {role: [] for role in topics}
+    seen: dict[str, str] = {}
+    doubles = {"command": (0, 6), "state": (6, 12), "pose": (0, 7)}
+    try:
+        for message in read_messages(bag, strict=True):
+            seen.setdefault(message.topic, message.msgtype)
+            role = wanted.get(message.topic)
+            if role is None:
+                continue
+            if message.msgtype != TOPIC_TYPES[role]:
+                raise DatasetError(
+                    f"{bag}: topic {message.topic} is {message.msgtype or 'untyped'}, "
+                    f"expected {TOPIC_TYPES[role]}"
+                )
+            start, stop = doubles[role]
+            rows[role].append(_header_and_doubles(message.data, bag, start, stop))
+    except BagError as error:
+        raise DatasetError(f"{bag}: {error}") from error
+    for role in ("command", "pose"):
+        if not rows[role]:
+            raise DatasetError(
+                f"{bag}: no {TOPIC_TYPES[role]} messages on {topics[role]}; the bag has "
+                + (", ".join(f"{t} ({m})" for t, m in sorted(seen.items())) or "no messages")
+            )
+    command_ns = np.array([r[0] for r in rows["command"]], dtype=np.int64)
+    commanded = np.array([r[1] for r in rows["command"]], dtype=float)
+    n = len(command_ns)
+    if period_s is None:
+        if n < 2:
+            raise DatasetError(f"{bag}: one command only: give the frame period (--period-s)")
+        period_s = float(np.median(np.diff(command_ns))) / 1e9
+    period_ns = round(period_s * 1e9)
+    end_ns = command_ns + period_ns
+    end_ns[:-1] = np.minimum(end_ns[:-1], command_ns[1:])
+    measured = _last_in_frames(rows["state"], command_ns, end_ns, N_CHANNELS)
+    poses = [r for r in rows["pose"] if _valid_pose(r[1])]
+    pose = _last_in_frames(poses, command_ns, end_ns, 7)
+    valid = np.isfinite(pose[:, 0])
+    metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
+    arm = json.loads(metadata.custom_data.get(ARM_CONFIG_KEY, "{}"))
+    return Dataset(
+        time_s=command_ns / 1e9,
+        commanded_kpa=commanded,
+        measured_kpa=measured,
+        tip_position_m=pose[:, :3],
+        tip_orientation_xyzw=pose[:, 3:],
+        valid=valid,
+        episode=np.full(n, episode),
+        provenance={
+            "bag": str(bag),
+            "episode": episode,
+            "frames": n,
+            "valid": int(valid.sum()),
+            "messages": {role: len(r) for role, r in rows.items()},
+            "period_s": period_s,
+            "lost_messages": json.loads(metadata.custom_data.get(LOST_MESSAGES_KEY, "{}")),
+        },
+        arm_config=arm,
+    )
+
+
+def _header_and_doubles(
+    data: bytes, bag: Path, start: int, stop: int
+) -> tuple[int, tuple[float, ...]]:
+    """Return the header stamp (ns) and float64 fields ``start:stop`` after the header.
+
+    ``PressureCommand``, ``ValveState`` and ``PoseStamped`` all begin with a
+    ``std_msgs/Header`` followed by float64s, so reading the CDR bytes directly gives
+    those numbers without deserializing each message.
+    """
+    try:
+        endian = "<" if data[1] == 1 else ">"
+        sec, nanosec, length = struct.unpack_from(endian + "iII", data, 4)
+        body = 12 + length  # CDR offsets count from after the 4-byte encapsulation
+        body += -body % 8
+        values = struct.unpack_from(f"{endian}{stop}d", data, 4 + body)
+    except (struct.error, IndexError) as error:
+        raise DatasetError(f"{bag}: a message too short for its type: {error}") from error
+    return sec * 1_000_000_000 + nanosec, values[start:]
+
+
+def _valid_pose(values: tuple[float, ...]) -> bool:
+    """A usable mocap pose: finite, with a non-zero quaternion."""
+    array = np.asarray(values)
+    return bool(np.isfinite(array).all() and np.linalg.norm(array[3:]) > 1e-6)
+
+
+def _last_in_frames(
+    rows: list[tuple[int, tuple[float, ...]]],
+    start_ns: np.ndarray,
+    end_ns: np.ndarray,
+    width: int,
+) -> np.ndarray:
+    """For each frame ``(start, end]``, the values of the last row stamped in it (else NaN)."""
+    out = np.full((len(start_ns), width), np.nan)
+    if not rows:
+        return out
+    stamps = np.array([r[0] for r in rows], dtype=np.int64)
+    values = np.array([r[1] for r in rows], dtype=float)
+    order = np.argsort(stamps, kind="stable")
+    stamps, values = stamps[order], values[order]
+    last = np.searchsorted(stamps, end_ns, side="right") - 1
+    hit = (last >= 0) & (stamps[np.maximum(last, 0)] > start_ns)
+    out[hit] = values[last[hit]]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console script ``softarm_dataset BAG... -o FILE``: bags into a training dataset."""
+    parser = argparse.ArgumentParser(
+        prog="softarm_dataset",
+        description="Turn recorded bags into a training dataset (one row per frame).",
+    )
+    parser.add_argument("bags", nargs="+", type=Path, help="bag directories (one episode each)")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="dataset file (.npz)")
+    parser.add_argument("--namespace", default="/softarm", help="namespace of the topics")
+    parser.add_argument("--period-s", type=float, default=None, help="frame period, s")
+    parser.add_argument("--arm-config", type=Path, default=None, help="arm YAML for bags without")
+    args = parser.parse_args(argv)
+    try:
+        arm = ArmConfig.load(args.arm_config) if args.arm_config else None
+        dataset = from_bags(
+            args.bags, namespace=args.namespace, period_s=args.period_s, arm_config=arm
+        )
+        path = dataset.save(args.output)
+    except SoftarmError as error:
+        print(f"[ERROR] {error}", file=sys.stderr)
+        return 1
+    print(f"wrote {path}")
+    print(dataset.summary())
+    return 0

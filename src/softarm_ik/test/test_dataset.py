@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -69,3 +71,177 @@ def test_from_simulation_makes_one_episode_with_the_arm_fingerprint() -> None:
     assert np.isnan(data.tip_position_m[~data.valid]).all()
     assert np.isfinite(data.tip_position_m[data.valid]).all()
     assert data.provenance["collection"]["seed"] == 2
+
+
+# ---- from_bags: a synthetic bag with known values gives exactly those values ----
+
+P_NS = 3_000_000_000
+T0 = 1_000_000_000
+NS = "/softarm"
+
+
+def _store():
+    from softarm_driver.bag import typestore
+
+    return typestore()
+
+
+def _header(store, ns: int):
+    return store.types["std_msgs/msg/Header"](
+        stamp=store.types["builtin_interfaces/msg/Time"](
+            sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000
+        ),
+        frame_id="softarm_base",
+    )
+
+
+def synthetic_bag(path, frames: int = 6, arm: dict | None = None, pose_type: str | None = None):
+    """Commands every 3 s; valve states and poses at 1 s steps; frame 2 has no pose."""
+    from softarm_driver.bag import BagWriter, TopicInfo, qos_profile
+
+    store = _store()
+    t = store.types
+    custom = {"softarm_arm_config": json.dumps(arm or {"fingerprint": "f00d", "x": 1})}
+    writer = BagWriter(path, custom_data=custom)
+    pose_type = pose_type or "geometry_msgs/msg/PoseStamped"
+    for topic, msgtype in (
+        ("pressure_command", "softarm_msgs/msg/PressureCommand"),
+        ("valve_state", "softarm_msgs/msg/ValveState"),
+        ("tip_pose", pose_type),
+        ("other", "softarm_msgs/msg/PressureCommand"),
+    ):
+        writer.add_topic(TopicInfo(f"{NS}/{topic}", msgtype, [qos_profile()]))
+    expected = {"cmd": [], "meas": [], "pos": [], "quat": [], "valid": []}
+
+    def put(topic, msg, msgtype, ns):
+        writer.write(f"{NS}/{topic}", bytes(store.serialize_cdr(msg, msgtype)), ns, ns)
+
+    for k in range(frames):
+        tk = T0 + k * P_NS
+        cmd = np.array([k, 10 + k, 20 + k, 30 + k, 40 + k, 50.5 + k])
+        put(
+            "pressure_command",
+            t["softarm_msgs/msg/PressureCommand"](header=_header(store, tk), pressure_kpa=cmd),
+            "softarm_msgs/msg/PressureCommand",
+            tk,
+        )
+        expected["cmd"].append(cmd)
+        for j in (1, 2, 3):  # stamped tk+1s, tk+2s, tk+3s (the last exactly at frame end)
+            s = tk + j * 1_000_000_000
+            meas = cmd + j * 0.25
+            state = t["softarm_msgs/msg/ValveState"](
+                header=_header(store, s),
+                commanded_kpa=cmd,
+                measured_kpa=meas,
+                enabled=True,
+                status=0,
+                detail="ok",
+            )
+            put("valve_state", state, "softarm_msgs/msg/ValveState", s)
+            if k == 2:
+                continue  # a mocap dropout for the whole frame
+            pos = np.array([0.001 * k, -0.002 * j, 0.3 + 0.0001 * k])
+            quat = np.array([0.0, 0.0, np.sin(0.1 * k), np.cos(0.1 * k)])
+            if k == 4 and j == 3:
+                pos = np.full(3, np.nan)  # the last sample of frame 4 is a NaN dropout
+            pose = t["geometry_msgs/msg/PoseStamped"](
+                header=_header(store, s),
+                pose=t["geometry_msgs/msg/Pose"](
+                    position=t["geometry_msgs/msg/Point"](x=pos[0], y=pos[1], z=pos[2]),
+                    orientation=t["geometry_msgs/msg/Quaternion"](
+                        x=quat[0], y=quat[1], z=quat[2], w=quat[3]
+                    ),
+                ),
+            )
+            if pose_type == "geometry_msgs/msg/PoseStamped":
+                put("tip_pose", pose, pose_type, s)
+            else:  # a wrong type on the topic
+                wrong = t[pose_type](header=_header(store, s), pressure_kpa=cmd)
+                put("tip_pose", wrong, pose_type, s)
+        expected["meas"].append(cmd + 0.75)
+        if k == 2:
+            expected["pos"].append(np.full(3, np.nan))
+            expected["quat"].append(np.full(4, np.nan))
+        elif k == 4:  # the last valid one: stamped tk + 2 s
+            expected["pos"].append(np.array([0.001 * k, -0.004, 0.3 + 0.0001 * k]))
+            expected["quat"].append(quat)
+        else:
+            expected["pos"].append(np.array([0.001 * k, -0.006, 0.3 + 0.0001 * k]))
+            expected["quat"].append(quat)
+        expected["valid"].append(k != 2)
+    writer.close()
+    return {key: np.array(value) for key, value in expected.items()}
+
+
+def test_from_bags_gives_exactly_the_known_values(tmp_path) -> None:
+    from softarm_ik.dataset import ALIGNMENT_RULE, from_bags
+
+    expected = synthetic_bag(tmp_path / "bag")
+    data = from_bags([tmp_path / "bag"])
+    assert len(data) == 6
+    assert np.array_equal(data.time_s, (T0 + np.arange(6) * P_NS) / 1e9)
+    assert np.array_equal(data.commanded_kpa, expected["cmd"])
+    assert np.array_equal(data.measured_kpa, expected["meas"])
+    assert np.array_equal(data.tip_position_m, expected["pos"], equal_nan=True)
+    assert np.array_equal(data.tip_orientation_xyzw, expected["quat"], equal_nan=True)
+    assert list(data.valid) == list(expected["valid"])
+    assert data.arm_config == {"fingerprint": "f00d", "x": 1}
+    assert data.provenance["alignment_rule"] == ALIGNMENT_RULE
+    episode = data.provenance["episodes"][0]
+    assert episode["messages"] == {"command": 6, "state": 18, "pose": 15}
+    assert episode["period_s"] == 3.0
+
+
+def test_two_bags_are_two_episodes_and_save_load_keeps_them(tmp_path) -> None:
+    from softarm_ik.dataset import from_bags, main
+
+    synthetic_bag(tmp_path / "a", frames=4)
+    synthetic_bag(tmp_path / "b", frames=5)
+    data = from_bags([tmp_path / "a", tmp_path / "b"])
+    assert list(data.episode) == [0] * 4 + [1] * 5
+    assert main([str(tmp_path / "a"), str(tmp_path / "b"), "-o", str(tmp_path / "d")]) == 0
+    back = Dataset.load(tmp_path / "d.npz")
+    assert np.array_equal(back.commanded_kpa, data.commanded_kpa)
+    assert back.provenance["bags"] == [str((tmp_path / n).resolve()) for n in "ab"]
+
+
+def test_bad_bags_are_errors_naming_the_file_and_the_problem(tmp_path, capsys) -> None:
+    from softarm_ik.dataset import from_bags, main
+
+    synthetic_bag(tmp_path / "ok")
+    # Truncated: cut the file short.
+    synthetic_bag(tmp_path / "cut")
+    mcap = tmp_path / "cut" / "cut_0.mcap"
+    mcap.write_bytes(mcap.read_bytes()[:-300])
+    with pytest.raises(DatasetError, match=r"cut_0\.mcap is truncated.*bag_recover"):
+        from_bags([tmp_path / "cut"])
+    # Wrong type on tip_pose.
+    synthetic_bag(tmp_path / "wrong", pose_type="softarm_msgs/msg/PressureCommand")
+    with pytest.raises(
+        DatasetError, match=r"tip_pose is softarm_msgs/msg/PressureCommand, expected geometry_msgs"
+    ):
+        from_bags([tmp_path / "wrong"])
+    # Wrong namespace: the topics are not there; the message lists what is.
+    with pytest.raises(DatasetError, match=r"no softarm_msgs.*/softarm/pressure_command \("):
+        from_bags([tmp_path / "ok"], namespace="/elsewhere")
+    # Not a bag.
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DatasetError, match="empty"):
+        from_bags([tmp_path / "empty"])
+    # Two arms.
+    synthetic_bag(tmp_path / "other", arm={"fingerprint": "beef"})
+    with pytest.raises(DatasetError, match="different arms"):
+        from_bags([tmp_path / "ok", tmp_path / "other"])
+    assert main([str(tmp_path / "cut"), "-o", str(tmp_path / "x")]) == 1
+    assert "cut_0.mcap" in capsys.readouterr().err
+
+
+def test_softarm_dataset_prints_a_summary(tmp_path, capsys) -> None:
+    from softarm_ik.dataset import main
+
+    synthetic_bag(tmp_path / "bag")
+    assert main([str(tmp_path / "bag"), "-o", str(tmp_path / "out.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "frames 6, valid 5, episodes 1" in out
+    assert "tip mm: x 0.0 to 5.0" in out
+    assert "commanded kPa: 0.0 to 55.5" in out
