@@ -64,7 +64,7 @@ def _parser() -> argparse.ArgumentParser:
     topic_commands = topic.add_subparsers(dest="command", required=True)
     listing = topic_commands.add_parser("list", help="topics and their types")
     listing.add_argument(
-        "--spin-time", type=float, default=2.0, metavar="S", help="longest discovery wait"
+        "--spin-time", type=float, default=5.0, metavar="S", help="longest discovery wait"
     )
     for name, text in (("echo", "print messages"), ("hz", "measure the rate")):
         sub = topic_commands.add_parser(name, help=text)

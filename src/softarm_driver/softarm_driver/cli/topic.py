@@ -18,8 +18,12 @@ from softarm_driver.cli.rate import RateWindow
 from softarm_driver.cli.ros import Session, from_rclpy, to_rclpy
 from softarm_driver.cli.yamlfmt import message_to_yaml
 
-#: The graph is taken as discovered once it has not changed for this long.
-_SETTLE_S = 0.5
+#: The graph is taken as discovered once it has not changed for this long...
+_SETTLE_S = 1.0
+#: ... and at least this long after start (the first announcements take a moment).
+_MIN_DISCOVERY_S = 1.5
+#: With the type given, how long to look for publishers (to match their QoS).
+_TYPED_WAIT_S = 0.5
 
 
 class TopicError(SoftarmError):
@@ -27,18 +31,26 @@ class TopicError(SoftarmError):
 
 
 def list_topics(session: Session, spin_time_s: float, out: TextIO = sys.stdout) -> int:
-    """Print every discovered topic with its types, waiting up to ``spin_time_s`` for discovery."""
+    """Print every discovered topic with its types.
+
+    There is no discovery daemon here, so the graph is watched until it has not
+    changed for ``_SETTLE_S`` after at least ``_MIN_DISCOVERY_S``, or
+    ``spin_time_s`` has passed.
+    """
     node = session.node
-    deadline = time.monotonic() + spin_time_s
+    began = time.monotonic()
     seen = node.get_topic_names_and_types()
-    settled = time.monotonic()
-    while time.monotonic() < deadline and not session.stop.is_set():
-        session.spin(0.05)
-        now = node.get_topic_names_and_types()
-        if now != seen:
-            seen, settled = now, time.monotonic()
-        elif time.monotonic() - settled >= _SETTLE_S:
+    changed = began
+    while not session.stop.is_set():
+        now = time.monotonic()
+        if now - began >= spin_time_s:
             break
+        if now - began >= _MIN_DISCOVERY_S and now - changed >= _SETTLE_S:
+            break
+        session.spin(0.05)
+        current = node.get_topic_names_and_types()
+        if current != seen:
+            seen, changed = current, time.monotonic()
     for name, types in sorted(seen):
         print(f"{name} [{', '.join(types)}]", file=out)
     return 0
@@ -54,7 +66,7 @@ def _discover(
     publisher yet it subscribes best effort and volatile, which match any.
     """
     node = session.node
-    wait_s = min(timeout_s, _SETTLE_S) if type_name else timeout_s
+    wait_s = min(timeout_s, _TYPED_WAIT_S) if type_name else timeout_s
     deadline = time.monotonic() + wait_s
     infos = node.get_publishers_info_by_topic(topic)
     while not infos and time.monotonic() < deadline and not session.stop.is_set():
