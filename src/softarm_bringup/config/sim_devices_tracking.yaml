@@ -21,6 +21,7 @@ nodes:
       real_time_factor: 10.0
       modbus_port: 15020
       vrpn_port: 13883
+      pose_rate_hz: 10.0          # sim time: 100 Hz of wall time at 10x
       seed: 0
   - package: softarm_driver
     executable: valve_bridge
@@ -41,6 +42,7 @@ nodes:
       port: 13883
       tip_body: arm_tip
       base_body: arm_base
+      expected_rate_hz: 100.0     # wall time: 10 Hz of sim time at 10x
   - package: softarm_ik
     executable: ik_controller
     ends_run: true
