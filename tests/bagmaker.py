@@ -1,8 +1,8 @@
 """Writing small rosbag2 MCAP bags with known content, for the bag CLI tests.
 
 Uses ``rosbags`` (no ROS needed), so both the pure tests and the ROS tests
-make their bags the same way: messages (``std_msgs/msg/String`` unless told)
-at chosen log times, each topic with chosen offered QoS.
+make their bags the same way: ``std_msgs/msg/String`` messages at chosen log
+times, each topic with chosen offered QoS.
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import numpy as np
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -24,8 +23,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from softarm_driver.bag import typestore
 
-PRESSURE = "softarm_msgs/msg/PressureCommand"
-TYPESTORE = typestore(PRESSURE)
+TYPESTORE = typestore()
 STRING = "std_msgs/msg/String"
 _INFINITE = QosTime(2147483647, 4294967295)
 
@@ -56,17 +54,6 @@ def string_cdr(text: str) -> bytes:
     return wire(bytes(TYPESTORE.serialize_cdr(message, STRING)))
 
 
-def pressure_cdr(index: int) -> bytes:
-    """The wire bytes of a ``PressureCommand`` whose stamp and pressures depend on ``index``."""
-    types = TYPESTORE.types
-    header = types["std_msgs/msg/Header"](
-        stamp=types["builtin_interfaces/msg/Time"](sec=index, nanosec=7),
-        frame_id="softarm_base",
-    )
-    message = types[PRESSURE](header=header, pressure_kpa=np.full(6, 1.5 * index))
-    return wire(bytes(TYPESTORE.serialize_cdr(message, PRESSURE)))
-
-
 def periodic(
     topic: str, hz: float, count: int, start_ns: int = 1_000_000_000
 ) -> list[tuple[int, bytes]]:
@@ -80,19 +67,18 @@ def write_bag(
     streams: Mapping[str, Sequence[tuple[int, bytes]]],
     *,
     offered: Mapping[str, Sequence[Qos]] | None = None,
-    types: Mapping[str, str] | None = None,
     lost: Mapping[str, int] | None = None,
 ) -> Path:
     """A version-9 MCAP bag at ``path`` with one topic per entry of ``streams``.
 
-    A topic's type is ``types[topic]``, String if not given; its offered QoS
-    ``offered[topic]``, one reliable volatile depth-10 publisher if not given.
+    Each topic is a String topic; its offered QoS is ``offered[topic]``, or one
+    reliable volatile depth-10 publisher if not given.
     """
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         connections = {
             topic: writer.add_connection(
                 topic,
-                (types or {}).get(topic, STRING),
+                STRING,
                 typestore=TYPESTORE,
                 offered_qos_profiles=list((offered or {}).get(topic, [qos()])),
             )

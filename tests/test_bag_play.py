@@ -15,7 +15,8 @@ import time
 from pathlib import Path
 
 import pytest
-from bagmaker import PRESSURE, periodic, pressure_cdr, qos, string_cdr, write_bag
+from bagmaker import periodic, qos, string_cdr, write_bag
+from bagrecord import publish_streams, record
 from mcap.writer import Writer as McapWriter
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -23,6 +24,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from harness import MessageQueue, Probe, executable, wait_until
+from softarm_driver.bag import BagMetadata, RawMessage, read_messages
 from softarm_driver.cli import main
 from softarm_msgs.msg import PressureCommand
 
@@ -55,30 +57,64 @@ def timing_errors(
     ]
 
 
-def test_played_messages_are_the_recorded_bytes_at_the_recorded_timing(
+def command(i: int) -> PressureCommand:
+    message = PressureCommand(pressure_kpa=[1.5 * i] * 6)
+    message.header.stamp.sec = i
+    message.header.frame_id = "softarm_base"
+    return message
+
+
+def offsets(messages: list[RawMessage], topic: str, t0: int) -> list[float]:
+    return [(m.log_time_ns - t0) / S for m in messages if m.topic == topic]
+
+
+def test_a_recorded_bag_played_and_recorded_again_has_the_same_bytes_and_timing(
     tmp_path: Path, launch, probe: Probe
 ) -> None:
-    commands = [(1 * S + i * 50_000_000, pressure_cdr(i)) for i in range(20)]
-    chatter = periodic("/chatter", 50, 50)
-    bag = write_bag(
-        tmp_path / "source",
-        {"/softarm/pressure_command": commands, "/chatter": chatter},
-        types={"/softarm/pressure_command": PRESSURE},
+    streams = {
+        "/softarm/pressure_command": (
+            PressureCommand,
+            [(i * 0.05, command(i)) for i in range(20)],
+        ),
+        "/chatter": (String, [(i * 0.02, String(data=f"chatter #{i}")) for i in range(50)]),
+    }
+    topics = list(streams)
+    first = record(
+        launch,
+        tmp_path,
+        "first",
+        topics,
+        lambda rec: publish_streams(probe, rec, streams, RELIABLE),
     )
-    got_commands = arrivals(probe, PressureCommand, "/softarm/pressure_command")
-    got_chatter = arrivals(probe, String, "/chatter")
-    player = launch.command(softarm("bag", "play", str(bag), "--wait-for-subscribers"))
-    got_commands.wait_for(count=20, timeout=20)
-    got_chatter.wait_for(count=50, timeout=20)
-    assert player.wait(20) == 0
-    assert [raw for _, raw in got_commands.messages] == [raw for _, raw in commands]
-    assert [raw for _, raw in got_chatter.messages] == [raw for _, raw in chatter]
-    merged = sorted(got_commands.messages + got_chatter.messages)
-    recorded = sorted(commands + chatter)
-    errors = timing_errors(merged, recorded)
+
+    def replay(_recorder) -> None:
+        player = launch.command(softarm("bag", "play", str(first), "--wait-for-subscribers"))
+        assert player.wait(30) == 0
+        assert "Played 70 messages" in player.log()
+
+    second = record(launch, tmp_path, "second", topics, replay)
+    recorded, replayed = list(read_messages(first)), list(read_messages(second))
+    assert len(recorded) == 70
+    t0, t1 = recorded[0].log_time_ns, replayed[0].log_time_ns
+    errors = []
+    for topic in topics:
+        assert [m.data for m in replayed if m.topic == topic] == [
+            m.data for m in recorded if m.topic == topic
+        ]
+        errors += [
+            b - a
+            for a, b in zip(
+                offsets(recorded, topic, t0), offsets(replayed, topic, t1), strict=True
+            )
+        ]
     assert statistics.median(abs(e) for e in errors) < 0.02, errors
     assert max(abs(e) for e in errors) < 0.15, errors
-    assert "Played 70 messages" in player.log()
+    # The recorded QoS went through playback into the second recording.
+    for topic in topics:
+        assert (
+            BagMetadata.read(second).topics[topic].offered_qos
+            == BagMetadata.read(first).topics[topic].offered_qos
+        )
 
 
 def test_rate_10_plays_ten_times_faster(tmp_path: Path, launch, probe: Probe) -> None:

@@ -106,3 +106,9 @@ def test_subscription_matches_every_publisher() -> None:
         subscription_qos([QosSpec(durability="transient_local"), QosSpec()]).durability
         == "volatile"
     )
+
+
+def test_unknown_history_and_depth_0_from_discovery_play_as_keep_last_10() -> None:
+    discovered = QosSpec(history="unknown", depth=0, durability="transient_local")
+    assert playback_qos([discovered]) == QosSpec(durability="transient_local")
+    assert playback_qos([QosSpec(history="keep_all", depth=0)]).history == "keep_all"

@@ -10,7 +10,7 @@ that the ROS side turns into an ``rclpy`` profile. No rclpy in this module.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import yaml
@@ -136,6 +136,22 @@ def parse_offered_qos(
     return profiles
 
 
+#: Depth to publish with when the recording does not know it.
+DEFAULT_DEPTH = 10
+
+
+def _known_history(profile: QosSpec) -> QosSpec:
+    """Return ``profile`` with a usable history and depth.
+
+    DDS discovery does not carry the history or the depth, so a recorder that took
+    the QoS from discovered publishers (ours, rosbag2's) stores ``unknown`` and 0;
+    those become keep_last with the default depth.
+    """
+    if profile.history == "keep_all" or (profile.depth > 0 and profile.history == "keep_last"):
+        return profile
+    return replace(profile, history="keep_last", depth=profile.depth or DEFAULT_DEPTH)
+
+
 def playback_qos(offered: Sequence[QosSpec]) -> QosSpec:
     """The profile to publish a recorded topic with.
 
@@ -143,10 +159,12 @@ def playback_qos(offered: Sequence[QosSpec]) -> QosSpec:
     transient-local topic is transient-local again on playback. Publishers that
     disagreed: the offer every subscriber accepts (reliable if any was reliable,
     transient-local if any was), with the largest depth. Nothing recorded: the
-    ROS default (reliable, volatile, keep_last 10).
+    ROS default (reliable, volatile, keep_last 10). An unknown history or a depth
+    of 0 becomes keep_last with depth 10.
     """
     if not offered:
         return QosSpec()
+    offered = [_known_history(profile) for profile in offered]
     if all(profile == offered[0] for profile in offered):
         return offered[0]
     reliable = any(p.reliability == "reliable" for p in offered)
@@ -170,7 +188,7 @@ def subscription_qos(offered: Sequence[QosSpec]) -> QosSpec:
     transient = bool(offered) and all(p.durability == "transient_local" for p in offered)
     return QosSpec(
         history="keep_last",
-        depth=max([10, *(p.depth for p in offered)]),
+        depth=max([DEFAULT_DEPTH, *(p.depth for p in offered)]),
         reliability="reliable" if reliable else "best_effort",
         durability="transient_local" if transient else "volatile",
     )
