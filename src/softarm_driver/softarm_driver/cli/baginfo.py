@@ -387,6 +387,16 @@ def _size(nbytes: int) -> str:
     return f"{nbytes} B"
 
 
+#: Longest custom_data value printed whole.
+_CUSTOM_WIDTH = 60
+
+
+def _shorten(text: str) -> str:
+    if len(text) <= _CUSTOM_WIDTH:
+        return text
+    return f"{text[:_CUSTOM_WIDTH]}... ({len(text)} characters)"
+
+
 def _stamp(ns: int) -> str:
     seconds, rest = divmod(ns, _NS_PER_S)
     local = time.strftime("%b %d %Y %H:%M:%S", time.localtime(seconds))
@@ -435,7 +445,11 @@ def format_info(info: BagInfo) -> str:
         lines.append(
             f"{'Lost messages:':<19}{sum(lost.values())}" + (f" ({detail})" if detail else "")
         )
-    others = [f"{k}: {v}" for k, v in sorted(info.custom_data.items()) if k != LOST_MESSAGES_KEY]
+    others = [
+        f"{k}: {_shorten(v)}"
+        for k, v in sorted(info.custom_data.items())
+        if k != LOST_MESSAGES_KEY
+    ]
     if others:
         lines += _rows("Custom data:", others)
     return "\n".join(lines) + "\n"

@@ -65,7 +65,10 @@ class QosSpec:
 
     def describe(self) -> str:
         """One short line, as ``bag info`` prints it."""
-        history = f"keep_last({self.depth})" if self.history == "keep_last" else self.history
+        if self.history == "keep_last":
+            history = f"keep_last({self.depth})"
+        else:
+            history = self.history if self.history == "keep_all" else f"history {self.history}"
         return f"{self.reliability}, {self.durability}, {history}"
 
 

@@ -62,17 +62,6 @@ def to_rclpy(spec: QosSpec) -> QoSProfile:
     return profile
 
 
-def from_rclpy(profile: QoSProfile) -> QosSpec:
-    """The plain description of a discovered endpoint's profile (policies only)."""
-    return QosSpec(
-        history=profile.history.name.lower(),
-        depth=profile.depth,
-        reliability=profile.reliability.name.lower(),
-        durability=profile.durability.name.lower(),
-        liveliness=profile.liveliness.name.lower(),
-    )
-
-
 class Session:
     """rclpy initialised with one node; ``stop`` is set by SIGINT/SIGTERM."""
 

@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from typing import Any, TextIO
 
 from softarm_common.errors import SoftarmError
 from softarm_driver.cli.msgtypes import message_class
-from softarm_driver.cli.qos import subscription_qos
+from softarm_driver.cli.qos import parse_offered_qos, subscription_qos
 from softarm_driver.cli.rate import RateWindow
-from softarm_driver.cli.ros import Session, from_rclpy, to_rclpy
+from softarm_driver.cli.ros import Session, to_rclpy
 from softarm_driver.cli.yamlfmt import message_to_yaml
+from softarm_driver.recorder import offered_qos
 
 #: The graph is taken as discovered once it has not changed for this long...
 _SETTLE_S = 1.0
@@ -82,8 +84,24 @@ def _discover(
         if len(types) > 1:
             raise TopicError(f"topic {topic} has publishers of several types: {', '.join(types)}")
         type_name = types[0]
-    qos = subscription_qos([from_rclpy(info.qos_profile) for info in infos])
-    return type_name, to_rclpy(qos)
+    offered = parse_offered_qos([offered_qos(i.qos_profile) for i in infos], f"topic {topic}")
+    return type_name, to_rclpy(subscription_qos(offered))
+
+
+def _subscribe(
+    session: Session,
+    topic: str,
+    type_name: str | None,
+    timeout_s: float,
+    callback: Callable[[Any], None],
+    *,
+    raw: bool = False,
+) -> None:
+    """Subscribe ``callback`` to ``topic`` with its type and a QoS its publishers match."""
+    topic = session.node.resolve_topic_name(topic)
+    type_name, qos = _discover(session, topic, type_name, timeout_s)
+    cls = message_class(type_name, topic=topic)
+    session.node.create_subscription(cls, topic, callback, qos, raw=raw)
 
 
 def echo(
@@ -96,9 +114,6 @@ def echo(
     out: TextIO = sys.stdout,
 ) -> int:
     """Print each message on ``topic`` as YAML (``---`` between), ``count`` of them or forever."""
-    node = session.node
-    topic = node.resolve_topic_name(topic)
-    type_name, qos = _discover(session, topic, type_name, timeout_s)
     printed = 0
 
     def on_message(message: Any) -> None:
@@ -109,7 +124,7 @@ def echo(
         out.flush()
         printed += 1
 
-    node.create_subscription(message_class(type_name, topic=topic), topic, on_message, qos)
+    _subscribe(session, topic, type_name, timeout_s, on_message)
     while not session.stop.is_set() and (count is None or printed < count):
         session.spin(0.1)
     return 0
@@ -126,16 +141,9 @@ def hz(
     out: TextIO = sys.stdout,
 ) -> int:
     """Print the rate of ``topic`` once a second (``reports`` times or forever)."""
-    node = session.node
-    topic = node.resolve_topic_name(topic)
-    type_name, qos = _discover(session, topic, type_name, timeout_s)
     rates = RateWindow(window)
-    node.create_subscription(
-        message_class(type_name, topic=topic),
-        topic,
-        lambda _raw: rates.add(time.monotonic()),
-        qos,
-        raw=True,
+    _subscribe(
+        session, topic, type_name, timeout_s, lambda _raw: rates.add(time.monotonic()), raw=True
     )
     printed = 0
     next_report = time.monotonic() + 1.0

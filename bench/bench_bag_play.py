@@ -1,0 +1,76 @@
+"""``softarm bag play`` throughput: the highest playback rate in messages per second.
+
+A bag of N ``softarm_msgs/PressureCommand`` messages (84 bytes of CDR each, 1 ms
+apart) is played by the real ``Player`` (reading the bag, scheduling against the
+monotonic clock, publishing the raw bytes) at a rate so high that every message is
+already due, so the player runs as fast as it can. Baseline in the same run and
+process: a bare rclpy publisher publishing the same raw bytes N times in a loop.
+Both publish with the same QoS and no subscriber (the cost measured is the sender's).
+
+Usage: ``python bench/bench_bag_play.py [messages]`` (default 100000).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", "97")
+
+from rclpy.serialization import serialize_message
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from softarm_driver.bag import typestore
+from softarm_driver.cli.play import Player, PlayOptions
+from softarm_driver.cli.ros import Session
+from softarm_msgs.msg import PressureCommand
+
+TOPIC = "/softarm/pressure_command"
+TYPE = "softarm_msgs/msg/PressureCommand"
+
+
+def make_bag(path: Path, count: int) -> bytes:
+    message = PressureCommand(pressure_kpa=[12.5] * 6)
+    message.header.frame_id = "softarm_base"
+    raw = serialize_message(message)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection(TOPIC, TYPE, typestore=typestore())
+        for i in range(count):
+            writer.write(connection, 1_000_000_000 + i * 1_000_000, raw)
+    return raw
+
+
+def main() -> int:
+    count = int(sys.argv[1]) if len(sys.argv) > 1 else 100_000
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bench"
+        raw = make_bag(bag, count)
+        with Session("bench_bag_play") as session:
+            player_rates, bare_rates = [], []
+            for _ in range(3):
+                player = Player(session, PlayOptions(bag=bag, rate=1e9), out=io.StringIO())
+                start = time.perf_counter()
+                player.run()
+                player_rates.append(player.published / (time.perf_counter() - start))
+                publisher = session.node.create_publisher(PressureCommand, "/bench_bare", 10)
+                start = time.perf_counter()
+                for _ in range(count):
+                    publisher.publish(raw)
+                bare_rates.append(count / (time.perf_counter() - start))
+                session.node.destroy_publisher(publisher)
+    play, bare = statistics.median(player_rates), statistics.median(bare_rates)
+    print(f"messages: {count} x {len(raw)} B, median of 3 runs")
+    print(f"bag play (read + schedule + publish raw): {play:,.0f} msg/s")
+    print(f"bare publisher (publish raw in a loop):   {bare:,.0f} msg/s")
+    print(f"ratio play / bare: {play / bare:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
