@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from bagmaker import periodic, qos, string_cdr, write_bag
+from bagmaker import mcap_file, periodic, qos, string_cdr, write_bag
 from bagrecord import publish_streams, record
 from mcap.writer import Writer as McapWriter
 from rclpy.node import Node
@@ -121,8 +121,9 @@ def test_rate_10_plays_ten_times_faster(tmp_path: Path, launch, probe: Probe) ->
     ticks = periodic("/tick", 20, 41)  # 2 s of bag
     bag = write_bag(tmp_path / "ticks", {"/tick": ticks})
     got = arrivals(probe, String, "/tick")
+    # A lone .mcap file plays as well as its bag directory.
     player = launch.command(
-        softarm("bag", "play", str(bag), "--rate", "10", "--wait-for-subscribers")
+        softarm("bag", "play", str(mcap_file(bag)), "--rate", "10", "--wait-for-subscribers")
     )
     got.wait_for(count=41, timeout=20)
     assert player.wait(20) == 0

@@ -146,3 +146,24 @@ def test_command_line_prints_info_and_exits_2_on_errors(bag: Path, tmp_path: Pat
     assert main(["bag", "info", str(broken)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("softarm: error: ") and "b.mcap: truncated" in err
+
+
+def test_a_split_zstd_bag_of_our_writer_lists_every_file(tmp_path: Path) -> None:
+    from softarm_driver.bag import BagWriter, TopicInfo, qos_profile
+
+    writer = BagWriter(
+        tmp_path / "split", split_duration_ns=1_000_000_000, compression="zstd", chunk_size=512
+    )
+    writer.add_topic(TopicInfo("/tick", "std_msgs/msg/String", [qos_profile(depth=7)]))
+    for t, raw in periodic("/tick", 20, 60):  # 2.95 s: three files of 1 s
+        writer.write("/tick", raw, t, t)
+    writer.custom_data["softarm_lost_messages"] = '{"/tick": 1}'
+    writer.close()
+    info = read_info(tmp_path / "split")
+    assert [f.path.name for f in info.files] == ["split_0.mcap", "split_1.mcap", "split_2.mcap"]
+    assert sum(f.message_count for f in info.files) == 60 == info.message_count
+    assert info.topic("/tick").rate_hz(info.duration_ns) == pytest.approx(20.0)
+    assert info.compression == "zstd (chunk)"
+    text = format_info(info)
+    assert "Files:             split_0.mcap\n                   split_1.mcap\n" in text
+    assert "keep_last(7)" in text and "Lost: 1" in text
