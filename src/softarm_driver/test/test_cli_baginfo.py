@@ -10,7 +10,7 @@ from mcap.writer import Writer as McapWriter
 from softarm_driver.bag import BagError
 from softarm_driver.cli import main
 from softarm_driver.cli.baginfo import format_info, read_info
-from softarm_driver.cli.plan import PlanError, make_plan
+from softarm_driver.cli.plan import PlanError, make_plan, without_clock
 
 
 @pytest.fixture(scope="module")
@@ -137,6 +137,8 @@ def test_plan_selects_remaps_and_refuses_unknown_topics(bag: Path) -> None:
         make_plan(info, remaps=["/fast=/x"])
     with pytest.raises(PlanError, match="several topics to /x"):
         make_plan(info, remaps=["/fast:=/x", "/slow:=/x"])
+    kept, dropped = without_clock(make_plan(info, remaps=["/slow:=/clock"]))
+    assert [p.recorded for p in kept] == ["/fast"] and [p.recorded for p in dropped] == ["/slow"]
 
 
 def test_command_line_prints_info_and_exits_2_on_errors(bag: Path, tmp_path: Path, capsys) -> None:

@@ -51,18 +51,12 @@ def parse_remaps(remaps: Sequence[str]) -> dict[str, str]:
 
 
 def make_plan(
-    info: BagInfo,
-    topics: Sequence[str] = (),
-    remaps: Sequence[str] = (),
-    *,
-    own_clock: bool = False,
+    info: BagInfo, topics: Sequence[str] = (), remaps: Sequence[str] = ()
 ) -> list[TopicPlan]:
     """The topics to play (all, or those named), their output names and QoS.
 
     A named topic the bag does not hold, or a remap of one, is an error naming
     what the bag does hold; so is a remap that sends two topics to one name.
-    With ``own_clock`` (the player publishes ``/clock`` itself) a recorded
-    topic that would be published as ``/clock`` is left out.
     """
     mapping = parse_remaps(remaps)
     recorded = info.topic_names()
@@ -84,10 +78,14 @@ def make_plan(
                 count=topic.count,
             )
         )
-    if own_clock:
-        plans = [p for p in plans if p.published != CLOCK_TOPIC]
     outputs = [p.published for p in plans]
     clashes = sorted({o for o in outputs if outputs.count(o) > 1})
     if clashes:
         raise PlanError(f"--remap sends several topics to {', '.join(clashes)}")
     return plans
+
+
+def without_clock(plans: Sequence[TopicPlan]) -> tuple[list[TopicPlan], list[TopicPlan]]:
+    """Split off what would be published on ``/clock``, for when the player publishes it."""
+    kept = [p for p in plans if p.published != CLOCK_TOPIC]
+    return kept, [p for p in plans if p.published == CLOCK_TOPIC]

@@ -24,7 +24,7 @@ from softarm_driver.bag import read_messages
 from softarm_driver.cli.baginfo import read_info
 from softarm_driver.cli.keyboard import Keyboard
 from softarm_driver.cli.msgtypes import message_class
-from softarm_driver.cli.plan import CLOCK_TOPIC, make_plan
+from softarm_driver.cli.plan import CLOCK_TOPIC, TopicPlan, make_plan, without_clock
 from softarm_driver.cli.ros import Session, to_rclpy
 from softarm_driver.cli.schedule import PlaybackClock, Ticker, check_rate, start_time_ns
 
@@ -82,9 +82,10 @@ class Player:
         node = self._session.node
         rate = check_rate(options.rate)
         info = read_info(options.bag)
-        plans = make_plan(
-            info, options.topics, options.remaps, own_clock=options.clock_hz is not None
-        )
+        plans = make_plan(info, options.topics, options.remaps)
+        replaced: list[TopicPlan] = []
+        if options.clock_hz is not None:
+            plans, replaced = without_clock(plans)
         classes = {p.recorded: message_class(p.type, topic=p.recorded) for p in plans}
         start_ns = start_time_ns(info.start_ns, info.end_ns, options.start_offset_s)
         self._publishers = {
@@ -99,6 +100,8 @@ class Player:
             f"from {options.start_offset_s:g} s at rate {rate:g}"
             + (f", /clock at {options.clock_hz:g} Hz" if options.clock_hz is not None else "")
         )
+        for plan in replaced:
+            self._say(f"  {plan.recorded} is not played: --clock publishes {CLOCK_TOPIC}")
         for plan in plans:
             arrow = f" -> {plan.published}" if plan.published != plan.recorded else ""
             self._say(f"  {plan.recorded}{arrow} [{plan.type}] {plan.qos.describe()}")
