@@ -33,7 +33,7 @@ from softarm_ik.dataset import from_simulation
 from softarm_ik.evaluate import evaluate, summarize
 from softarm_ik.losses import LOSS_SETS
 from softarm_ik.runtime import DualModel
-from softarm_ik.train import TrainConfig, to_arrays_meta, train
+from softarm_ik.train import TrainConfig, arm_dict, to_arrays_meta, train
 from softarm_ik.trajectories import TRAJECTORY_NAMES, Workspace
 from softarm_ik.windows import frames_from_datasets
 
@@ -58,7 +58,7 @@ def run_ablation(
 ) -> dict[str, Any]:
     """Train and track every method; return the per-seed summaries and the setup."""
     arm_config = arm_config or ArmConfig.default()
-    arm = {**arm_config.to_dict(), "fingerprint": arm_config.fingerprint()}
+    arm = arm_dict(arm_config)
     options = dict(train_options or {})
     base = TrainConfig(**options)
     collection = CollectionConfig(

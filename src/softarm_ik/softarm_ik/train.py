@@ -346,13 +346,19 @@ def plot_history(history: Sequence[Mapping[str, float]], path: str | Path, title
     return path
 
 
-def load_inputs(paths: Sequence[str | Path]) -> tuple[list[Dataset], list[str]]:
-    """Datasets from ``.npz`` files and bag directories (each bag directory is one input)."""
+def load_inputs(
+    paths: Sequence[str | Path], arm_config: ArmConfig
+) -> tuple[list[Dataset], list[str]]:
+    """Datasets from ``.npz`` files and bag directories (each bag directory is one input).
+
+    A bag without a recorded arm configuration is taken to be from ``arm_config``'s arm;
+    one that records another arm is an error.
+    """
     datasets, names = [], []
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
-            datasets.append(dataset_io.from_bags([path]))
+            datasets.append(dataset_io.from_bags([path], arm_config=arm_config))
         elif path.is_file():
             datasets.append(Dataset.load(path))
         else:
@@ -361,10 +367,14 @@ def load_inputs(paths: Sequence[str | Path]) -> tuple[list[Dataset], list[str]]:
     return datasets, names
 
 
+def arm_dict(arm_config: ArmConfig) -> dict[str, Any]:
+    """An arm configuration as the dict models record: its parameters and fingerprint."""
+    return {**arm_config.to_dict(), "fingerprint": arm_config.fingerprint()}
+
+
 def arm_for(path: str | None) -> dict[str, Any]:
-    """The requested arm as a dict with its fingerprint (None: the packaged default)."""
-    arm = ArmConfig.load(path)
-    return {**arm.to_dict(), "fingerprint": arm.fingerprint()}
+    """The arm of a configuration file as ``arm_dict`` (None: the packaged default)."""
+    return arm_dict(ArmConfig.load(path))
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -397,12 +407,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     try:
         config = config_from_arguments(args)
-        datasets, names = load_inputs(args.inputs)
+        arm_config = ArmConfig.load(args.arm_config)
+        datasets, names = load_inputs(args.inputs, arm_config)
         trained = train(
             datasets,
             names,
             config,
-            arm_for(args.arm_config),
+            arm_dict(arm_config),
             log=(lambda _: None) if args.quiet else print,
         )
         path = save(trained, args.output)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -116,3 +117,63 @@ def test_command_line_writes_one_model_file_and_a_plot(campaign, tmp_path: Path,
     assert "wrote" in capsys.readouterr().out
     assert main([str(tmp_path / "none.npz"), "-o", str(out)]) == 2
     assert "no such dataset" in capsys.readouterr().err
+
+
+def _write_bag(path: Path, data: Dataset, arm_config: dict) -> None:
+    """A recorder-like bag of a campaign: command at t, valve state and tip pose at t + 3 s."""
+    from softarm_driver.bag import BagWriter, TopicInfo, qos_profile, typestore
+
+    store = typestore()
+    t = store.types
+    writer = BagWriter(path, custom_data={"softarm_arm_config": json.dumps(arm_config)})
+    kinds = {
+        "pressure_command": "softarm_msgs/msg/PressureCommand",
+        "valve_state": "softarm_msgs/msg/ValveState",
+        "tip_pose": "geometry_msgs/msg/PoseStamped",
+    }
+    for topic, msgtype in kinds.items():
+        writer.add_topic(TopicInfo(f"/softarm/{topic}", msgtype, [qos_profile()]))
+
+    def put(topic: str, ns: int, **fields) -> None:
+        stamp = t["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+        header = t["std_msgs/msg/Header"](stamp=stamp, frame_id="softarm_base")
+        msg = t[kinds[topic]](header=header, **fields)
+        writer.write(f"/softarm/{topic}", bytes(store.serialize_cdr(msg, kinds[topic])), ns, ns)
+
+    for k in range(len(data)):
+        start, end = (10 + 3 * k) * 10**9, (13 + 3 * k) * 10**9
+        put("pressure_command", start, pressure_kpa=data.commanded_kpa[k])
+        put(
+            "valve_state",
+            end,
+            commanded_kpa=data.commanded_kpa[k],
+            measured_kpa=data.measured_kpa[k],
+            enabled=True,
+            status=0,
+            detail="",
+        )
+        if data.valid[k]:
+            x, y, z = data.tip_position_m[k]
+            qx, qy, qz, qw = data.tip_orientation_xyzw[k]
+            pose = t["geometry_msgs/msg/Pose"](
+                position=t["geometry_msgs/msg/Point"](x=x, y=y, z=z),
+                orientation=t["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+            )
+            put("tip_pose", end, pose=pose)
+    writer.close()
+
+
+def test_command_line_trains_from_a_bag_and_refuses_another_arm(
+    campaign, arm, tmp_path: Path, capsys
+) -> None:
+    bag = tmp_path / "campaign_bag"
+    _write_bag(bag, campaign, arm)
+    out = tmp_path / "from_bag.npz"
+    assert main([str(bag), "-o", str(out), "--epochs", "1", "--quiet"]) == 0
+    model = runtime.load(out)
+    assert model.meta["provenance"]["datasets"][0]["source"] == "bags"
+    assert model.meta["provenance"]["valid_frames"] == int(campaign.valid.sum())
+    other = tmp_path / "other_bag"
+    _write_bag(other, campaign.select(np.arange(100)), {**arm, "fingerprint": "0ther0arm000"})
+    assert main([str(other), "-o", str(tmp_path / "x.npz"), "--epochs", "1"]) == 2
+    assert "different arms" in capsys.readouterr().err
