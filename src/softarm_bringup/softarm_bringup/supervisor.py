@@ -10,6 +10,7 @@ only, which then stops the children one by one.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -24,6 +25,17 @@ from typing import IO, Any
 import yaml
 
 from softarm_common.errors import ConfigError, SoftarmError
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: get SIGTERM when the supervisor dies, even by SIGKILL.
+
+    Then a crashed or killed bringup still leaves no node running: the valve bridge
+    vents on that SIGTERM as on any other.
+    """
+    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 class NodeFailedError(SoftarmError):
@@ -136,6 +148,7 @@ class _Child:
             stdin=subprocess.DEVNULL,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
             start_new_session=True,
+            preexec_fn=_die_with_parent if sys.platform == "linux" else None,  # noqa: PLW1509
         )
         self._log: IO[bytes] = self.log_path.open("wb")
         self._echo = echo

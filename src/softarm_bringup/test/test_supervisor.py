@@ -32,6 +32,7 @@ NODE = textwrap.dedent(
     def on_int(*_):
         note("stopped"); sys.exit(0)
     signal.signal(signal.SIGINT, on_int)
+    signal.signal(signal.SIGTERM, on_int)
     note("started")
     print(f"{{name}} running", flush=True)
     if behaviour == "finish":
@@ -168,3 +169,30 @@ def test_every_shipped_configuration_names_installed_nodes(config: Path) -> None
     # Stop order is the reverse of start order: the recorder must start first.
     assert specs[0].executable == "recorder"
     assert sum(s.ends_run for s in specs) == 1
+
+
+def test_nodes_stop_when_the_supervisor_is_killed(prefix: Path) -> None:
+    import signal as sig
+    import subprocess
+    import time
+
+    journal = prefix / "journal"
+    script = prefix / "supervise.py"
+    script.write_text(
+        textwrap.dedent(f"""\
+        from softarm_bringup.supervisor import NodeSpec, Supervisor
+        spec = NodeSpec("fakepkg", "node", name="bridge", ready="bridge running",
+                        arguments=["bridge", {str(journal)!r}, "run"])
+        Supervisor([spec], {str(prefix / "logs")!r}, echo=None).run()
+        """)
+    )
+    supervisor = subprocess.Popen([sys.executable, str(script)], env=os.environ.copy())
+    deadline = time.monotonic() + 20
+    while not (journal.exists() and "bridge started" in journal.read_text()):
+        assert time.monotonic() < deadline, "the node never started"
+        time.sleep(0.05)
+    supervisor.send_signal(sig.SIGKILL)
+    supervisor.wait(5)
+    while "bridge stopped" not in journal.read_text():
+        assert time.monotonic() < deadline + 10, "the node outlived its supervisor"
+        time.sleep(0.05)

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -167,8 +168,11 @@ class Recorder(Node):
         self._failed = False
         self.exit_code = 0
         self._discover()
-        self.create_timer(self._discovery_s, self._discover)
-        self.create_timer(diag_s, self._publish_diagnostics)
+        # Housekeeping runs on the wall clock: under use_sim_time a lock-step clock holds
+        # still until the first command, which may wait for this recorder to subscribe.
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self._discovery_s, self._discover, clock=wall)
+        self.create_timer(diag_s, self._publish_diagnostics, clock=wall)
         self.get_logger().info(
             f"recording into {self.path}: "
             + (", ".join(sorted(self._topics)) if self._topics else "every topic of known type")
