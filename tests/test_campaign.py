@@ -1,0 +1,73 @@
+"""A small lock-step campaign through the real nodes: collector, fake_hardware, recorder.
+
+200 frames (600 s of arm time) in simulated time, recorded into a bag and turned
+into a dataset of exactly 200 frames whose commands are the schedule's.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from rosbags.rosbag2 import Reader
+
+from softarm_driver.bag import BagMetadata
+from softarm_driver.collection import CollectionConfig, Schedule
+from softarm_driver.sim import ArmConfig
+from softarm_ik.dataset import from_bags
+
+FRAMES = 200
+NS = "/softarm"
+
+
+def test_a_lockstep_campaign_records_into_a_dataset_of_every_frame(launch, tmp_path) -> None:
+    hardware = launch.node(
+        "softarm_driver", "fake_hardware", namespace=NS, params={"pose_reliable": True}
+    )
+    recorder = launch.node(
+        "softarm_driver",
+        "recorder",
+        namespace=NS,
+        params={
+            "use_sim_time": True,
+            "output_dir": str(tmp_path),
+            "name": "campaign",
+            "topics": ["pressure_command", "valve_state", "tip_pose"],
+            "discovery_period_s": 0.2,
+        },
+    )
+    recorder.wait_for_log(f"recording {NS}/valve_state", timeout=30)
+    recorder.wait_for_log(f"recording {NS}/tip_pose", timeout=30)
+    collector = launch.node(
+        "softarm_driver",
+        "collector",
+        namespace=NS,
+        params={"use_sim_time": True, "n_frames": FRAMES, "seed": 5, "min_subscribers": 2},
+    )
+    assert collector.wait(120) == 0
+    log = collector.log()
+    assert f"{FRAMES}/{FRAMES} done" in log and "campaign done" in log
+    assert recorder.stop() == 0
+    assert hardware.stop() == 0
+
+    bag = tmp_path / "campaign"
+    with Reader(bag) as reader:
+        counts = {c.topic: 0 for c in reader.connections}
+        for connection, _t, _raw in reader.messages():
+            counts[connection.topic] += 1
+    assert counts[f"{NS}/pressure_command"] == FRAMES
+    info = BagMetadata.read(bag)
+    assert json.loads(info.custom_data["softarm_lost_messages"]) == {t: 0 for t in counts}
+
+    data = from_bags([bag])
+    assert len(data) == FRAMES and data.n_episodes == 1
+    # The commands are the schedule's, frame by frame, one period apart in sim time.
+    expected = Schedule(CollectionConfig(), seed=5).frames(0, FRAMES)
+    assert np.array_equal(data.commanded_kpa, expected)
+    assert np.allclose(data.time_s, 1.0 + 3.0 * np.arange(FRAMES))
+    assert data.valid.mean() > 0.9
+    assert np.isfinite(data.measured_kpa).all()
+    # The valves followed: the measured pressure at the end of a frame is near its command.
+    assert np.median(np.abs(data.measured_kpa - data.commanded_kpa)) < 10.0
+    assert data.fingerprint == ArmConfig.default().fingerprint()
+    assert np.ptp(data.tip_position_m[data.valid], axis=0).max() > 0.05
