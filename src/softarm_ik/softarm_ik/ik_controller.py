@@ -23,6 +23,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from softarm_common.errors import ConfigError
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
 from softarm_common.ros.diagnostics import ERROR, OK, WARN
+from softarm_common.ros.gate import SubscriberGate
 from softarm_driver.sim import ArmConfig
 from softarm_ik import runtime
 from softarm_ik.control import InverseController
@@ -140,6 +141,11 @@ class IkController(Node):
         self.create_subscription(ClockMsg, "/clock", lambda _msg: self.tick(), 10)
         self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
+        # The valves, and with wait_for_recorder a recorder of commands and states.
+        wanted = [(self.command_pub, 2 if self.wait_for_recorder else 1)]
+        if self.wait_for_recorder:
+            wanted.append((self.state_pub, 1))
+        self.listeners = SubscriberGate(wanted)
         self.step_index = 0
         self.first_ns: int | None = None
         self.target_m: np.ndarray | None = None
@@ -179,7 +185,7 @@ class IkController(Node):
             return
         now_ns = self.get_clock().now().nanoseconds
         if self.first_ns is None:
-            if now_ns == 0 or not self.listeners_ready():
+            if now_ns == 0 or not self.listeners.check():
                 return  # no clock yet, or nobody to command (or to record) yet
             if not self.plan and self.target_m is None:
                 return
@@ -196,19 +202,11 @@ class IkController(Node):
         label, target = self.plan[self.step_index] if self.plan else (FOLLOW, self.target_m)
         self.command(label, target, now_ns)
 
-    def listeners_ready(self) -> bool:
-        """The valves (and, when asked, a recorder) subscribe to what this node publishes."""
-        if not self.wait_for_recorder:
-            return self.command_pub.get_subscription_count() >= 1
-        return (
-            self.command_pub.get_subscription_count() >= 2
-            and self.state_pub.get_subscription_count() >= 1
-        )
-
     def measured(self, now_ns: int) -> np.ndarray | None:
         """The latest tip position, or None when there is none or it is stale."""
         fresh = self.pose_m is not None and now_ns - self.pose_ns <= self.stale_s * 1e9
-        if self.controller.closed_loop and fresh == self.stale_warned:
+        # Before the first period has passed there is nothing to measure yet.
+        if self.controller.closed_loop and self.step_index > 0 and fresh == self.stale_warned:
             if fresh:
                 self.get_logger().info("tip_pose is back: closed loop again")
             else:
