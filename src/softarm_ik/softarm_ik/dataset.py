@@ -37,6 +37,7 @@ from softarm_driver.bag import (
     METADATA_FILE,
     BagError,
     BagMetadata,
+    bag_topics,
     read_messages,
 )
 from softarm_driver.collection import simulate_campaign
@@ -315,14 +316,10 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
     """One bag's frames (a dataset of one episode)."""
     wanted = {topic: role for role, topic in topics.items()}
     rows: dict[str, list[tuple[int, tuple[float, ...]]]] = {role: [] for role in topics}
-    seen: dict[str, str] = {}
     doubles = {"command": (0, 6), "state": (6, 12), "pose": (0, 7)}
     try:
-        for message in read_messages(bag, strict=True):
-            seen.setdefault(message.topic, message.msgtype)
-            role = wanted.get(message.topic)
-            if role is None:
-                continue
+        for message in read_messages(bag, wanted, strict=True):
+            role = wanted[message.topic]
             if message.msgtype != TOPIC_TYPES[role]:
                 raise DatasetError(
                     f"{bag}: topic {message.topic} is {message.msgtype or 'untyped'}, "
@@ -334,6 +331,7 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
         raise DatasetError(f"{bag}: {error}") from error
     for role in ("command", "pose"):
         if not rows[role]:
+            seen = bag_topics(bag)
             raise DatasetError(
                 f"{bag}: no {TOPIC_TYPES[role]} messages on {topics[role]}; the bag has "
                 + (", ".join(f"{t} ({m})" for t, m in sorted(seen.items())) or "no messages")
@@ -349,8 +347,7 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
     end_ns = command_ns + period_ns
     end_ns[:-1] = np.minimum(end_ns[:-1], command_ns[1:])
     measured = _last_in_frames(rows["state"], command_ns, end_ns, N_CHANNELS)
-    poses = [r for r in rows["pose"] if _valid_pose(r[1])]
-    pose = _last_in_frames(poses, command_ns, end_ns, 7)
+    pose = _last_in_frames(rows["pose"], command_ns, end_ns, 7, valid=_valid_poses)
     valid = np.isfinite(pose[:, 0])
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
     arm = json.loads(metadata.custom_data.get(ARM_CONFIG_KEY, "{}"))
@@ -395,10 +392,10 @@ def _header_and_doubles(
     return sec * 1_000_000_000 + nanosec, values[start:]
 
 
-def _valid_pose(values: tuple[float, ...]) -> bool:
-    """A usable mocap pose: finite, with a non-zero quaternion."""
-    array = np.asarray(values)
-    return bool(np.isfinite(array).all() and np.linalg.norm(array[3:]) > 1e-6)
+def _valid_poses(values: np.ndarray) -> np.ndarray:
+    """Which rows are usable mocap poses: finite, with a non-zero quaternion."""
+    finite = np.isfinite(values).all(axis=1)
+    return finite & (np.linalg.norm(np.nan_to_num(values[:, 3:]), axis=1) > 1e-6)
 
 
 def _last_in_frames(
@@ -406,13 +403,20 @@ def _last_in_frames(
     start_ns: np.ndarray,
     end_ns: np.ndarray,
     width: int,
+    valid: Any = None,
 ) -> np.ndarray:
-    """For each frame ``(start, end]``, the values of the last row stamped in it (else NaN)."""
+    """For each frame ``(start, end]``, the values of the last row stamped in it (else NaN).
+
+    ``valid`` (rows -> mask) leaves out the rows it rejects.
+    """
     out = np.full((len(start_ns), width), np.nan)
     if not rows:
         return out
-    stamps = np.array([r[0] for r in rows], dtype=np.int64)
+    stamps = np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows))
     values = np.array([r[1] for r in rows], dtype=float)
+    if valid is not None:
+        keep = valid(values)
+        stamps, values = stamps[keep], values[keep]
     order = np.argsort(stamps, kind="stable")
     stamps, values = stamps[order], values[order]
     last = np.searchsorted(stamps, end_ns, side="right") - 1

@@ -20,6 +20,7 @@ from softarm_driver.bag.reader import (
     TruncatedBagError,
     TruncatedBagWarning,
     bag_files,
+    bag_topics,
     read_messages,
 )
 from softarm_driver.bag.recover import RecoveryReport, recover
@@ -49,6 +50,7 @@ __all__ = [
     "TruncatedBagWarning",
     "UnknownTypeError",
     "bag_files",
+    "bag_topics",
     "dump_qos",
     "message_definition",
     "qos_profile",

@@ -75,6 +75,9 @@ class McapScan:
     complete: bool = False
     problem: str = ""
     chunks: int = 0
+    #: Only messages of these topics are yielded (None: all); others are not even copied.
+    topics: frozenset[str] | None = None
+    _skip: set[int] = field(default_factory=set)
 
     def messages(self) -> Iterator[tuple[int, int, int, int, bytes]]:
         """Yield ``(channel_id, sequence, log_time, publish_time, data)`` in file order."""
@@ -112,7 +115,8 @@ class McapScan:
                     self.chunks += 1
                     yield from self._chunk_records(inner)
                 elif opcode == OP_MESSAGE:
-                    yield _message(record)
+                    if _U16.unpack_from(record, 0)[0] not in self._skip:
+                        yield _message(record)
                 elif opcode == OP_FOOTER:
                     self.complete = bytes(data[pos : pos + 8]) == MAGIC
                     if not self.complete:
@@ -147,13 +151,14 @@ class McapScan:
 
     def _chunk_records(self, data: memoryview) -> Iterator[tuple[int, int, int, int, bytes]]:
         """Yield the messages of a chunk's records, reading its other records."""
-        pos, end = 0, len(data)
+        pos, end, skip = 0, len(data), self._skip
         while pos < end:
             opcode, length = _RECORD.unpack_from(data, pos)
             body = data[pos + 9 : pos + 9 + length]
             pos += 9 + length
             if opcode == OP_MESSAGE:
-                yield _message(body)
+                if not (skip and _U16.unpack_from(body, 0)[0] in skip):
+                    yield _message(body)
             else:
                 self._record(opcode, body)
 
@@ -173,6 +178,8 @@ class McapScan:
             encoding, at = _string(body, at)
             meta, _ = _string_map(body, at)
             self.channels[cid] = ChannelRecord(cid, sid, topic, encoding, meta)
+            if self.topics is not None and topic not in self.topics:
+                self._skip.add(cid)
         elif opcode == OP_METADATA:
             name, at = _string(body, 0)
             self.metadata[name] = _string_map(body, at)[0]

@@ -66,15 +66,13 @@ def read_messages(
     ``topics`` limits them to those topic names. A truncated file warns (or raises
     with ``strict``), naming it; a file that is no MCAP at all always raises.
     """
-    wanted = set(topics) if topics is not None else None
+    wanted = frozenset(topics) if topics is not None else None
     for path in bag_files(bag):
-        scan = McapScan(path)
+        scan = McapScan(path, topics=wanted)
         for channel_id, _seq, log_time, publish_time, data in scan.messages():
             channel = scan.channels.get(channel_id)
             if channel is None:
                 raise BagError(f"{path}: a message on channel {channel_id}, which has no record")
-            if wanted is not None and channel.topic not in wanted:
-                continue
             schema = scan.schemas.get(channel.schema_id)
             yield RawMessage(
                 channel.topic, schema.name if schema else "", log_time, publish_time, data
@@ -92,3 +90,16 @@ def check_scan(scan: McapScan, strict: bool) -> None:
     if strict:
         raise TruncatedBagError(text + "; run bag_recover on the bag")
     warnings.warn(text, TruncatedBagWarning, stacklevel=3)
+
+
+def bag_topics(bag: str | Path) -> dict[str, str]:
+    """Return ``{topic: msgtype}`` of every channel in the bag's files."""
+    found: dict[str, str] = {}
+    for path in bag_files(bag):
+        scan = McapScan(path, topics=frozenset())
+        for _ in scan.messages():
+            pass
+        for channel in scan.channels.values():
+            schema = scan.schemas.get(channel.schema_id)
+            found.setdefault(channel.topic, schema.name if schema else "")
+    return found
