@@ -1,14 +1,18 @@
-"""A small lock-step campaign through the real nodes: collector, fake_hardware, recorder.
+"""A lock-step campaign through the real nodes: collector, fake_hardware, recorder.
 
 200 frames (600 s of arm time) in simulated time, recorded into a bag and turned
-into a dataset of exactly 200 frames whose commands are the schedule's.
+into a dataset of exactly 200 frames whose commands are the schedule's. The full
+13,000-frame campaign is the same test, slow, run with SOFTARM_FULL_CAMPAIGN=1.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import time
 
 import numpy as np
+import pytest
 from rosbags.rosbag2 import Reader
 
 from softarm_driver.bag import BagMetadata
@@ -16,11 +20,25 @@ from softarm_driver.collection import CollectionConfig, Schedule
 from softarm_driver.sim import ArmConfig
 from softarm_ik.dataset import from_bags
 
-FRAMES = 200
 NS = "/softarm"
 
 
 def test_a_lockstep_campaign_records_into_a_dataset_of_every_frame(launch, tmp_path) -> None:
+    run_campaign(launch, tmp_path, 200)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+@pytest.mark.skipif(
+    not os.environ.get("SOFTARM_FULL_CAMPAIGN"), reason="set SOFTARM_FULL_CAMPAIGN=1 (minutes)"
+)
+def test_the_full_13000_frame_campaign(launch, tmp_path) -> None:
+    started = time.monotonic()
+    run_campaign(launch, tmp_path, 13_000)
+    print(f"13,000-frame campaign and dataset: {time.monotonic() - started:.1f} s wall")
+
+
+def run_campaign(launch, tmp_path, frames: int) -> None:
     hardware = launch.node(
         "softarm_driver", "fake_hardware", namespace=NS, params={"pose_reliable": True}
     )
@@ -42,11 +60,11 @@ def test_a_lockstep_campaign_records_into_a_dataset_of_every_frame(launch, tmp_p
         "softarm_driver",
         "collector",
         namespace=NS,
-        params={"use_sim_time": True, "n_frames": FRAMES, "seed": 5, "min_subscribers": 2},
+        params={"use_sim_time": True, "n_frames": frames, "seed": 5, "min_subscribers": 2},
     )
-    assert collector.wait(120) == 0
+    assert collector.wait(30 + frames * 0.5) == 0
     log = collector.log()
-    assert f"{FRAMES}/{FRAMES} done" in log and "campaign done" in log
+    assert f"{frames}/{frames} done" in log and "campaign done" in log
     assert recorder.stop() == 0
     assert hardware.stop() == 0
 
@@ -55,16 +73,16 @@ def test_a_lockstep_campaign_records_into_a_dataset_of_every_frame(launch, tmp_p
         counts = {c.topic: 0 for c in reader.connections}
         for connection, _t, _raw in reader.messages():
             counts[connection.topic] += 1
-    assert counts[f"{NS}/pressure_command"] == FRAMES
+    assert counts[f"{NS}/pressure_command"] == frames
     info = BagMetadata.read(bag)
     assert json.loads(info.custom_data["softarm_lost_messages"]) == {t: 0 for t in counts}
 
     data = from_bags([bag])
-    assert len(data) == FRAMES and data.n_episodes == 1
+    assert len(data) == frames and data.n_episodes == 1
     # The commands are the schedule's, frame by frame, one period apart in sim time.
-    expected = Schedule(CollectionConfig(), seed=5).frames(0, FRAMES)
+    expected = Schedule(CollectionConfig(), seed=5).frames(0, frames)
     assert np.array_equal(data.commanded_kpa, expected)
-    assert np.allclose(data.time_s, 1.0 + 3.0 * np.arange(FRAMES))
+    assert np.allclose(data.time_s, 1.0 + 3.0 * np.arange(frames))
     assert data.valid.mean() > 0.9
     assert np.isfinite(data.measured_kpa).all()
     # The valves followed: the measured pressure at the end of a frame is near its command.
