@@ -57,7 +57,8 @@ def stamps(bag) -> list[int]:
     from softarm_msgs.msg import PressureCommand
 
     return [
-        deserialize_message(m.data, PressureCommand).header.stamp.sec for m in read_messages(bag)
+        deserialize_message(m.data, PressureCommand).header.stamp.sec
+        for m in read_messages(bag, [TOPIC])
     ]
 
 
@@ -182,3 +183,43 @@ def test_an_unwritable_output_is_a_clear_error(launch, tmp_path) -> None:
     )
     assert recorder.wait(20) == 2
     assert f"cannot write bag file {blocker}/b" in recorder.log()
+
+
+def test_every_topic_of_known_type_new_ones_found_and_splits_drop_nothing(
+    launch, probe, tmp_path
+) -> None:
+    from std_msgs.msg import String
+
+    recorder = launch.node(
+        "softarm_driver",
+        "recorder",
+        params={
+            "output_dir": str(tmp_path),
+            "name": "all",
+            "exclude": ["/rosout", "/parameter_events", "/diagnostics"],
+            "discovery_period_s": 0.2,
+            "split_duration_s": 0.5,
+            "compression": "zstd",
+        },
+    )
+    recorder.wait_for_log("every topic of known type")
+    commands = connect(probe, recorder)
+    for i in range(300):
+        commands.publish(command(i))
+        time.sleep(0.005)
+    # A topic that appears while recording is found and recorded too.
+    chatter = probe.publisher(String, "/chatter", QoSProfile(depth=100))
+    recorder.wait_for_log("recording /chatter")
+    probe.wait_for_subscribers(chatter)
+    for i in range(50):
+        chatter.publish(String(data=f"hello {i}"))
+        time.sleep(0.005)
+    time.sleep(0.5)
+    assert recorder.stop() == 0
+    info = BagMetadata.read(tmp_path / "all")
+    assert len(info.files) >= 3  # split every 0.5 s of log time
+    assert set(info.topics) == {TOPIC, "/chatter"}
+    assert stamps(tmp_path / "all") == list(range(300))  # nothing dropped at the splits
+    with Reader(tmp_path / "all") as reader:
+        texts = [bytes(raw) for c, _t, raw in reader.messages() if c.topic == "/chatter"]
+    assert len(texts) == 50 and b"hello 49" in texts[-1]

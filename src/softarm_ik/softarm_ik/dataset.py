@@ -230,12 +230,7 @@ def from_simulation(
     config = ArmConfig.default() if config is None else config
     arrays = simulate_campaign(config, n_frames, seed, **kwargs)
     return Dataset(
-        time_s=arrays.time_s,
-        commanded_kpa=arrays.commanded_kpa,
-        measured_kpa=arrays.measured_kpa,
-        tip_position_m=arrays.tip_position_m,
-        tip_orientation_xyzw=arrays.tip_orientation_xyzw,
-        valid=arrays.valid,
+        **{name: getattr(arrays, name) for name in _ARRAYS if name != "episode"},
         episode=np.zeros(n_frames, dtype=np.int64),
         provenance={
             "source": "simulation",
