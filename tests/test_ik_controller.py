@@ -9,13 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 
 from harness import Probe
 from softarm_common.ros import COMMAND_QOS, STATE_QOS, to_stamp
 from softarm_ik import train
 from softarm_ik.dataset import from_simulation
-from softarm_msgs.msg import ControllerState, PressureCommand
+from softarm_msgs.msg import ControllerState, PressureCommand, ValveState
 
 SEC = 1_000_000_000
 
@@ -46,6 +47,9 @@ def test_a_model_of_another_arm_is_refused(launch, model_file: Path, tmp_path: P
 def test_runs_a_trajectory_in_lock_step_and_exits(launch, probe: Probe, model_file: Path) -> None:
     states = probe.subscribe(ControllerState, "/softarm/controller_state", STATE_QOS)
     commands = probe.subscribe(PressureCommand, "/softarm/pressure_command", COMMAND_QOS)
+    # Like a recorder, the probe listens to the whole run; the controller waits for it.
+    probe.subscribe(PoseStamped, "/softarm/tip_pose", STATE_QOS)
+    probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
     launch.node(
         "softarm_driver",
         "fake_hardware",
@@ -63,7 +67,7 @@ def test_runs_a_trajectory_in_lock_step_and_exits(launch, probe: Probe, model_fi
             "lead_in_steps": 1,
             "max_pressure_kpa": 180.0,
             "pose_reliable": True,
-            "wait_for_recorder": True,  # the probe is the recorder
+            "wait_for_recorder": True,
         },
         namespace="/softarm",
     )

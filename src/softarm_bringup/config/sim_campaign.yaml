@@ -12,6 +12,7 @@ nodes:
       output_dir: bags
       name: campaign
       exclude: ["/clock"]
+      discovery_period_s: 0.2   # find new topics fast: lock-step runs are short
   - package: softarm_driver
     executable: fake_hardware
     ready: "fake hardware ("

@@ -13,6 +13,7 @@ nodes:
       output_dir: bags
       name: tracking_devices
       exclude: ["/clock"]
+      discovery_period_s: 0.2   # find new topics fast: lock-step runs are short
   - package: softarm_driver
     executable: fake_hardware
     ready: "fake hardware ("

@@ -105,7 +105,7 @@ class IkController(Node):
             self,
             "wait_for_recorder",
             False,
-            "start only once a recorder subscribes to pressure_command and controller_state",
+            "start only once a recorder subscribes to every topic of the run",
         )
 
         if not model_path:
@@ -141,11 +141,16 @@ class IkController(Node):
         self.create_subscription(ClockMsg, "/clock", lambda _msg: self.tick(), 10)
         self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-        # The valves, and with wait_for_recorder a recorder of commands and states.
-        wanted = [(self.command_pub, 2 if self.wait_for_recorder else 1)]
+        # The valves hear the commands; a recorder, when asked, every topic of the run.
+        wanted = {"pressure_command": 1}
         if self.wait_for_recorder:
-            wanted.append((self.state_pub, 1))
-        self.listeners = SubscriberGate(wanted)
+            wanted = {
+                "pressure_command": 2,
+                "controller_state": 1,
+                "tip_pose": 2,
+                "valve_state": 1,
+            }
+        self.listeners = SubscriberGate(self, wanted)
         self.step_index = 0
         self.first_ns: int | None = None
         self.target_m: np.ndarray | None = None

@@ -1,40 +1,48 @@
-"""Holding a command stream until its listeners can really hear it.
+"""Holding a command stream until everyone who must hear it can.
 
-A publisher counts a subscription as matched as soon as its own side of DDS
-discovery is done, which can be a moment before the subscriber's side has matched the
-publisher; a volatile subscriber drops what arrives in between. A lock-step campaign
-publishes its first commands within milliseconds, so a recorder that had "matched"
-could still miss them. The gate opens only once every publisher has its subscriptions
-and then a short settle time of wall-clock time has passed.
+A lock-step run is over in seconds, so its first command must wait until the valves
+and, when recording, the recorder subscribe to every topic the run is judged by,
+including the fake hardware's ``tip_pose`` and ``valve_state``, which this node does
+not publish. The gate reads the subscriber counts of those topics from the ROS graph.
+A match shows in the graph a moment before the subscriber's side has matched the
+publisher, and a volatile subscriber drops what arrives in between, so the gate then
+waits a short settle time of wall-clock time before it opens.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping
 
-from rclpy.publisher import Publisher
+from rclpy.node import Node
 
 #: Wall-clock time for the subscribers' side of discovery to finish (loopback: ms).
 SETTLE_S = 0.5
 
 
 class SubscriberGate:
-    """Opens once each publisher has at least its number of subscriptions, plus settling."""
+    """Opens once each topic has at least its number of subscribers, plus settling.
 
-    def __init__(
-        self, wanted: Sequence[tuple[Publisher, int]], settle_s: float = SETTLE_S
-    ) -> None:
-        self._wanted = list(wanted)
+    ``wanted`` maps topic names (resolved in ``node``'s namespace) to counts.
+    """
+
+    def __init__(self, node: Node, wanted: Mapping[str, int], settle_s: float = SETTLE_S) -> None:
+        self._node = node
+        self._wanted = dict(wanted)
         self._settle_s = settle_s
         self._since: float | None = None
-        self.open = not any(count > 0 for _, count in self._wanted)
+        self.open = not any(count > 0 for count in self._wanted.values())
+
+    def missing(self) -> dict[str, int]:
+        """Topics still short of subscribers, with how many they have."""
+        counts = {topic: self._node.count_subscribers(topic) for topic in self._wanted}
+        return {t: n for t, n in counts.items() if n < self._wanted[t]}
 
     def check(self) -> bool:
         """Return True once the gate is open (it stays open)."""
         if self.open:
             return True
-        if not all(p.get_subscription_count() >= n for p, n in self._wanted):
+        if self.missing():
             self._since = None
             return False
         now = time.monotonic()
