@@ -1,0 +1,47 @@
+"""The collector node in free-running (system) time: the schedule's frames, paced, resumable."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from harness import Probe
+from softarm_common.ros import COMMAND_QOS, from_stamp
+from softarm_driver.collection import CollectionConfig, Schedule
+
+
+def run_collector(launch, probe: Probe, topic: str, **params) -> list:
+    from softarm_msgs.msg import PressureCommand
+
+    received = probe.subscribe(PressureCommand, f"/softarm/{topic}", COMMAND_QOS)
+    collector = launch.node(
+        "softarm_driver",
+        "collector",
+        namespace="/softarm",
+        remap={"pressure_command": topic},
+        params={"period_s": 0.1, "seed": 3, "mode": "independent", **params},
+    )
+    assert collector.wait(30) == 0
+    assert "campaign done" in collector.log()
+    return received.messages
+
+
+def test_free_running_frames_follow_the_schedule_one_period_apart(launch, probe) -> None:
+    messages = run_collector(launch, probe, "cmd_a", n_frames=12)
+    expected = Schedule(CollectionConfig(mode="independent", period_s=0.1), 3).frames(0, 12)
+    assert np.array_equal([m.pressure_kpa for m in messages], expected)
+    stamps = np.array([from_stamp(m.header.stamp) for m in messages]) / 1e9
+    gaps = np.diff(stamps)
+    assert np.all(gaps > 0.05) and abs(np.median(gaps) - 0.1) < 0.02
+    assert messages[0].header.frame_id == "softarm_base"
+
+
+def test_resuming_publishes_the_remaining_frames_unchanged(launch, probe) -> None:
+    messages = run_collector(launch, probe, "cmd_b", n_frames=12, start_frame=7)
+    expected = Schedule(CollectionConfig(mode="independent", period_s=0.1), 3).frames(7, 12)
+    assert np.array_equal([m.pressure_kpa for m in messages], expected)
+
+
+def test_bad_parameters_stop_the_collector_with_a_clear_error(launch) -> None:
+    collector = launch.node("softarm_driver", "collector", params={"mode": "spiral"})
+    assert collector.wait(20) == 2
+    assert "spiral" in collector.log()
