@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 import threading
 import time
 
@@ -11,7 +12,7 @@ import pytest
 from rclpy.qos import QoSProfile
 from rosbags.rosbag2 import Reader
 
-from harness import Probe, wait_until
+from harness import Probe, executable, wait_until
 from softarm_driver.bag import BagMetadata, read_messages, recover
 
 TOPIC = "/softarm/pressure_command"
@@ -108,8 +109,15 @@ def test_kill_9_then_recover_keeps_every_flushed_chunk(launch, probe, tmp_path) 
     recorder.send(signal.SIGKILL)
     recorder.wait(10)
     size = mcap.stat().st_size
-    report = recover(tmp_path / "killed")
-    assert report.messages == 400 and "killed_0.mcap" in report.rewritten
+    done = subprocess.run(
+        [str(executable("softarm_driver", "bag_recover")), str(tmp_path / "killed")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    assert "400 messages" in done.stdout and "rewrote killed_0.mcap" in done.stdout
+    assert recover(tmp_path / "killed").rewritten == {}  # complete now
     assert mcap.stat().st_size > size  # summary and indexes added
     with Reader(tmp_path / "killed") as reader:
         assert reader.message_count == 400

@@ -63,9 +63,9 @@ def offered_qos(profile: QoSProfile) -> dict[str, Any]:
 
 def message_class(msgtype: str) -> type | None:
     """Return the Python class of ``pkg/msg/Type``, or None when it is not installed."""
-    package, _, name = msgtype.split("/")
+    package, kind, name = msgtype.split("/")
     try:
-        return getattr(importlib.import_module(f"{package}.{_}"), name)
+        return getattr(importlib.import_module(f"{package}.{kind}"), name)
     except (ImportError, AttributeError):
         return None
 
