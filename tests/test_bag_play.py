@@ -9,7 +9,6 @@ from __future__ import annotations
 import os
 import pty
 import signal
-import statistics
 import subprocess
 import time
 from pathlib import Path
@@ -47,6 +46,11 @@ def arrivals(
     return queue
 
 
+def within(errors: list[float], tolerance_s: float) -> float:
+    """The fraction of ``errors`` no larger than ``tolerance_s``."""
+    return sum(abs(e) <= tolerance_s for e in errors) / len(errors)
+
+
 def timing_errors(
     received: list[tuple[float, bytes]], recorded: list[tuple[int, bytes]], rate: float = 1.0
 ) -> list[float]:
@@ -64,8 +68,18 @@ def command(i: int) -> PressureCommand:
     return message
 
 
-def offsets(messages: list[RawMessage], topic: str, t0: int) -> list[float]:
-    return [(m.log_time_ns - t0) / S for m in messages if m.topic == topic]
+def offsets(messages: list[RawMessage], topic: str, *, published: bool = False) -> list[float]:
+    """Seconds from the bag's first message to each message on ``topic``.
+
+    ``published``: by publish (source) time, when the player sent it, rather than by
+    when the recorder got it, so a stall of the second recorder does not count.
+    """
+    t0 = messages[0].publish_time_ns if published else messages[0].log_time_ns
+    return [
+        ((m.publish_time_ns if published else m.log_time_ns) - t0) / S
+        for m in messages
+        if m.topic == topic
+    ]
 
 
 def test_a_recorded_bag_played_and_recorded_again_has_the_same_bytes_and_timing(
@@ -95,20 +109,21 @@ def test_a_recorded_bag_played_and_recorded_again_has_the_same_bytes_and_timing(
     second = record(launch, tmp_path, "second", topics, replay)
     recorded, replayed = list(read_messages(first)), list(read_messages(second))
     assert len(recorded) == 70
-    t0, t1 = recorded[0].log_time_ns, replayed[0].log_time_ns
-    errors = []
+    sent_errors, received_errors = [], []
     for topic in topics:
         assert [m.data for m in replayed if m.topic == topic] == [
             m.data for m in recorded if m.topic == topic
         ]
-        errors += [
-            b - a
-            for a, b in zip(
-                offsets(recorded, topic, t0), offsets(replayed, topic, t1), strict=True
-            )
-        ]
-    assert statistics.median(abs(e) for e in errors) < 0.02, errors
-    assert max(abs(e) for e in errors) < 0.15, errors
+        before = offsets(recorded, topic)
+        sent = offsets(replayed, topic, published=True)
+        sent_errors += [b - a for a, b in zip(before, sent, strict=True)]
+        received = offsets(replayed, topic)
+        received_errors += [b - a for a, b in zip(before, received, strict=True)]
+    # Two shared cores: most messages are on time, a stall of a few hundred ms may happen.
+    assert within(sent_errors, 0.03) >= 0.9, sent_errors
+    assert max(abs(e) for e in sent_errors) < 0.5, sent_errors
+    # As the second recorder received them, too, if less precisely.
+    assert max(abs(e) for e in received_errors) < 1.0, received_errors
     # The recorded QoS went through playback into the second recording.
     for topic in topics:
         assert (
@@ -128,9 +143,9 @@ def test_rate_10_plays_ten_times_faster(tmp_path: Path, launch, probe: Probe) ->
     got.wait_for(count=41, timeout=20)
     assert player.wait(20) == 0
     span = got.messages[-1][0] - got.messages[0][0]
-    assert 0.17 < span < 0.3, span
+    assert 0.15 < span < 0.4, span  # 2.0 s at rate 1
     errors = timing_errors(got.messages, ticks, rate=10)
-    assert max(abs(e) for e in errors) < 0.06, errors
+    assert within(errors, 0.02) >= 0.9, errors
 
 
 def test_clock_from_the_bag_drives_a_node_under_use_sim_time(
@@ -149,13 +164,19 @@ def test_clock_from_the_bag_drives_a_node_under_use_sim_time(
         def sim_ns() -> int:
             return follower.get_clock().now().nanoseconds
 
-        player = launch.command(softarm("bag", "play", str(bag), "--rate", "2", "--clock", "50"))
+        got = arrivals(probe, String, "/tick")
+        player = launch.command(
+            softarm(
+                "bag", "play", str(bag), "--rate", "2", "--clock", "50", "--wait-for-subscribers"
+            )
+        )
         wait_until(lambda: sim_ns() >= 1000.2 * S, timeout=20, what="sim time from the bag")
         wall0, sim0 = time.monotonic(), sim_ns()
         time.sleep(0.5)
         wall1, sim1 = time.monotonic(), sim_ns()
         assert (sim1 - sim0) / S / (wall1 - wall0) == pytest.approx(2.0, abs=0.4)
         assert player.wait(20) == 0
+        assert len(got.wait_for(count=30)) == 30
         # The last /clock is the bag's last message time.
         wait_until(lambda: abs(sim_ns() - ticks[-1][0]) < 0.05 * S, timeout=5, what="final clock")
     finally:

@@ -57,14 +57,14 @@ def _parser() -> argparse.ArgumentParser:
     play.add_argument(
         "--wait-for-subscribers",
         action="store_true",
-        help="start only once every played topic has a subscriber",
+        help="start only once every played topic (and /clock) has a subscriber",
     )
 
     topic = commands.add_parser("topic", help="look at live topics")
     topic_commands = topic.add_subparsers(dest="command", required=True)
     listing = topic_commands.add_parser("list", help="topics and their types")
     listing.add_argument(
-        "--spin-time", type=float, default=5.0, metavar="S", help="longest discovery wait"
+        "--spin-time", type=float, default=6.0, metavar="S", help="longest discovery wait"
     )
     for name, text in (("echo", "print messages"), ("hz", "measure the rate")):
         sub = topic_commands.add_parser(name, help=text)

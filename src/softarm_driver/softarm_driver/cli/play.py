@@ -167,12 +167,18 @@ class Player:
             self._clock_pub.publish(Clock(clock=to_stamp(bag_ns)))
 
     def _wait_for_subscribers(self) -> bool:
-        """Wait until every topic has a subscriber; False if stopped first."""
-        waiting = [p for p in self._publishers.values() if p.get_subscription_count() == 0]
+        """Wait until every topic (and ``/clock``, with ``--clock``) has a subscriber.
+
+        False if stopped first.
+        """
+        publishers = [*self._publishers.values()]
+        if self._clock_pub is not None:
+            publishers.append(self._clock_pub)
+        waiting = [p.topic_name for p in publishers if p.get_subscription_count() == 0]
         if waiting:
-            self._say(f"Waiting for subscribers on {', '.join(p.topic_name for p in waiting)}")
+            self._say(f"Waiting for subscribers on {', '.join(waiting)}")
         while not self._session.stop.is_set():
-            if all(p.get_subscription_count() > 0 for p in self._publishers.values()):
+            if all(p.get_subscription_count() > 0 for p in publishers):
                 return True
             self._session.stop.wait(0.02)
         return False

@@ -22,8 +22,10 @@ from softarm_driver.recorder import offered_qos
 
 #: The graph is taken as discovered once it has not changed for this long...
 _SETTLE_S = 1.0
-#: ... and at least this long after start (the first announcements take a moment).
-_MIN_DISCOVERY_S = 1.5
+#: ... and at least this long after start: a participant that missed another's first
+#: announcements finds it at its next periodic one (Fast DDS announces every 3 s; seen
+#: here up to 2.4 s late), plus a margin for a loaded machine.
+_MIN_DISCOVERY_S = 3.5
 #: With the type given, how long to look for publishers (to match their QoS).
 _TYPED_WAIT_S = 0.5
 
