@@ -31,9 +31,9 @@ $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
 
 build: $(BUILD_STAMP)
 
-# Until the end-to-end demo lands, the smallest real thing: our message across two processes.
+# The simulated end-to-end demo: campaign, dataset, training, tracking, report (out/demo/).
 demo: setup
-	$(ENV) python -m pytest -q tests/test_workspace.py
+	$(ENV) export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-61} && softarm_demo $(DEMO_ARGS)
 
 test: setup
 	$(ENV) ruff check . && ruff format --check .

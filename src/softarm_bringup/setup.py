@@ -24,6 +24,7 @@ setup(
         "console_scripts": [
             "bringup = softarm_bringup.bringup:main",
             "softarm_track = softarm_bringup.track:main",
+            "softarm_demo = softarm_bringup.demo:main",
         ],
     },
 )

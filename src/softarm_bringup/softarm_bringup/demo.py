@@ -1,0 +1,188 @@
+"""``make demo``: the paper's pipeline end to end on the simulated arm, through ROS.
+
+1. a data collection campaign (collector, fake hardware in lock-step, recorder) into
+   a rosbag2 MCAP bag, in simulated time;
+2. the bag into a training dataset;
+3. the forward and inverse LSTMs trained with the paper's f+c loss;
+4. the four trajectories tracked through the real node set, open loop (the paper's
+   mode) and closed loop, each scored from its bag;
+5. a results table beside the paper's numbers and a markdown report with the PNGs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+
+from softarm_bringup.supervisor import Supervisor, load_config
+from softarm_bringup.track import TrackingJob, config_path, results_table, run_job
+from softarm_common.errors import SoftarmError
+from softarm_ik import train
+from softarm_ik.dataset import from_bags
+from softarm_ik.trajectories import TRAJECTORY_NAMES
+
+#: The paper's trajectory tracking result (section III.A) and Table I's f+c column, mm.
+PAPER = {"tracking": (31.43, 13.85, 65.86), "table_f+c": (30.47, 14.42, 62.25)}
+
+
+class Stages:
+    """Prints each stage with its elapsed time, and keeps the times for the report."""
+
+    def __init__(self) -> None:
+        self.started = time.monotonic()
+        self.times: dict[str, float] = {}
+        self._name = ""
+        self._t0 = 0.0
+
+    def begin(self, name: str) -> None:
+        """Start timing stage ``name``."""
+        self._name, self._t0 = name, time.monotonic()
+        print(f"\n== {name}", flush=True)
+
+    def end(self, note: str = "") -> None:
+        """Close the current stage."""
+        self.times[self._name] = time.monotonic() - self._t0
+        print(f"   {note + '; ' if note else ''}{self.times[self._name]:.1f} s", flush=True)
+
+
+def show_progress(line: str) -> None:
+    """Echo what a person wants to see while the nodes run: progress and trouble."""
+    if "[collector]" in line or "WARN" in line or "ERROR" in line:
+        print("   " + line, flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the demo."""
+    parser = argparse.ArgumentParser(prog="softarm_demo", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=13000, help="campaign frames (as the paper)")
+    parser.add_argument("--epochs", type=int, default=30, help="training epochs (upper bound)")
+    parser.add_argument("--steps", type=int, default=40, help="commands per trajectory")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the arm, campaign, training")
+    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
+    args = parser.parse_args(list(argv) if argv is not None else sys.argv[1:])
+    torch.set_num_threads(1)
+    out = args.out / time.strftime("%Y%m%d-%H%M%S")
+    out.mkdir(parents=True)
+    stages = Stages()
+    try:
+        stages.begin(f"1/5 data collection: {args.frames} frames, one every 3 s of sim time")
+        overrides = {
+            "recorder": {"output_dir": str(out), "name": "campaign"},
+            "fake_hardware": {"seed": args.seed},
+            "collector": {"n_frames": args.frames, "seed": args.seed},
+        }
+        specs = load_config(config_path("sim_campaign.yaml"), overrides)
+        Supervisor(specs, out / "logs" / "campaign", echo=show_progress).run()
+        stages.end(f"bag {out / 'campaign'}")
+
+        stages.begin("2/5 bag to dataset")
+        dataset = from_bags([out / "campaign"])
+        dataset.save(out / "dataset.npz")
+        print(dataset.summary(), flush=True)
+        stages.end(f"{len(dataset)} frames")
+
+        stages.begin("3/5 training F and G with L = L_forward + lambda L_consistency (f+c)")
+        config = train.TrainConfig(losses="f+c", epochs=args.epochs, seed=args.seed)
+        trained = train.train(
+            [dataset], ["campaign"], config, dataset.arm_config, log=lambda m: print("   " + m)
+        )
+        model = train.save(trained, out / "model.npz")
+        train.plot_history(trained.history, out / "training.png", "f+c training")
+        stages.end(f"model {model}")
+
+        stages.begin("4/5 tracking the four trajectories through ROS, open and closed loop")
+        summaries = []
+        for trajectory in TRAJECTORY_NAMES:
+            for closed in (False, True):
+                job = TrackingJob(
+                    model, trajectory, closed, out, n_steps=args.steps, seed=args.seed + 1
+                )
+                summary = run_job(job, echo=show_progress).summary()
+                summaries.append(summary)
+                print(
+                    f"   {job.name}: mean {summary['mean_mm']:.1f} mm, "
+                    f"max {summary['max_mm']:.1f} mm",
+                    flush=True,
+                )
+        stages.end()
+
+        stages.begin("5/5 results")
+        report = write_report(out, args, summaries, trained.metrics, stages)
+        print(results_table(summaries + overall(summaries)))
+        print(
+            f"\npaper (open loop, four trajectories): mean {PAPER['tracking'][0]} mm, "
+            f"std {PAPER['tracking'][1]} mm, max {PAPER['tracking'][2]} mm"
+        )
+        stages.end(f"report {report}")
+    except SoftarmError as error:
+        print(f"demo: {error}", file=sys.stderr)
+        return 1
+    print(f"\ndemo finished in {time.monotonic() - stages.started:.0f} s; everything is in {out}")
+    return 0
+
+
+def overall(summaries: Sequence[dict]) -> list[dict]:
+    """One row per mode over all trajectories (mean of the per-trajectory figures)."""
+    rows = []
+    for mode in ("open", "closed"):
+        mine = [s for s in summaries if s["mode"] == mode]
+        rows.append(
+            {
+                "trajectory": "**all four**",
+                "mode": mode,
+                "steps": sum(s["steps"] for s in mine),
+                **{k: sum(s[k] for s in mine) / len(mine) for k in ("mean_mm", "std_mm")},
+                "max_mm": max(s["max_mm"] for s in mine),
+            }
+        )
+    return rows
+
+
+def write_report(
+    out: Path, args: argparse.Namespace, summaries: list[dict], metrics: dict, stages: Stages
+) -> Path:
+    """The markdown report: what ran, the table beside the paper, the figures."""
+    mean, std, peak = PAPER["tracking"]
+    lines = [
+        "# softarm demo report",
+        "",
+        f"Simulated arm, seed {args.seed}; campaign of {args.frames} frames (the paper: "
+        f"13,000) recorded through ROS in lock-step simulated time; F and G trained with "
+        f"f+c; {args.steps} commands per trajectory, one every 3 s.",
+        "",
+        "## Tracking error",
+        "",
+        results_table(summaries + overall(summaries)),
+        "",
+        f"The paper, open loop over the same four trajectories: mean {mean} mm, std {std} mm,"
+        f" max {peak} mm (Table I, f+c: {' / '.join(map(str, PAPER['table_f+c']))}).",
+        "",
+        "## Training",
+        "",
+        "![training curves](training.png)",
+        "",
+        "```",
+        json.dumps(metrics, indent=2, default=str),
+        "```",
+        "",
+        "## Trajectories",
+        "",
+    ]
+    for s in summaries:
+        name = f"track_{s['trajectory']}_{s['mode']}"
+        lines += [f"### {s['trajectory']}, {s['mode']} loop", "", f"![{name}]({name}.png)", ""]
+    lines += ["## Stage times", ""] + [f"- {k}: {v:.1f} s" for k, v in stages.times.items()]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    (out / "results.json").write_text(json.dumps(summaries, indent=2))
+    return path
+
+
+if __name__ == "__main__":
+    sys.exit(main())
