@@ -55,7 +55,7 @@ def test_counts_rates_types_and_losses_of_a_recorded_bag(recorded: Path) -> None
     assert result.returncode == 0, result.stderr
     text = result.stdout
     assert "Messages:          70" in text
-    assert "Storage id:        mcap" in text
+    assert "Storage id:        mcap (rosbag2 metadata version 9)" in text
     assert (
         "Topic: /softarm/pressure_command | Type: softarm_msgs/msg/PressureCommand | Count: 20"
         in text

@@ -296,3 +296,5 @@ def test_truncated_bag_and_unknown_type_are_clear_errors(tmp_path: Path, capsys)
     assert "nonexistent_msgs/msg/Thing (topic /thing)" in err and "not installed" in err
     assert main(["bag", "play", str(bag), "--rate", "0"]) == 2
     assert "--rate 0" in capsys.readouterr().err
+    assert main(["bag", "play", str(bag), "--clock", "-5"]) == 2
+    assert "--clock -5" in capsys.readouterr().err

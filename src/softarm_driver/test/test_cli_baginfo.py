@@ -45,7 +45,7 @@ def test_counts_rates_times_and_losses_of_a_known_bag(bag: Path) -> None:
     assert "Count: 20 | Rate: 10.000 Hz" in text
     assert "reliable, transient_local, keep_last(1)" in text
     assert "Lost messages:     3 (/fast: 3)" in text
-    assert "Storage id:        mcap" in text
+    assert "Storage id:        mcap (rosbag2 metadata version 9)" in text
     assert "Compression:       none" in text
 
 

@@ -417,7 +417,8 @@ def format_info(info: BagInfo) -> str:
     lines = _rows("Files:", [f.path.name for f in info.files])
     lines += [
         f"{'Bag size:':<19}{_size(info.size)}",
-        f"{'Storage id:':<19}{info.storage}",
+        f"{'Storage id:':<19}{info.storage}"
+        + (f" (rosbag2 metadata version {info.version})" if info.version is not None else ""),
         f"{'ROS Distro:':<19}{info.ros_distro or 'unknown'}",
         f"{'Duration:':<19}{duration // _NS_PER_S}.{duration % _NS_PER_S:09d}s",
         f"{'Start:':<19}{_stamp(info.start_ns)}",

@@ -26,7 +26,13 @@ from softarm_driver.cli.keyboard import Keyboard
 from softarm_driver.cli.msgtypes import message_class
 from softarm_driver.cli.plan import CLOCK_TOPIC, TopicPlan, make_plan, without_clock
 from softarm_driver.cli.ros import Session, to_rclpy
-from softarm_driver.cli.schedule import PlaybackClock, Ticker, check_rate, start_time_ns
+from softarm_driver.cli.schedule import (
+    PlaybackClock,
+    Ticker,
+    check_clock_hz,
+    check_rate,
+    start_time_ns,
+)
 
 #: Longest sleep between looks at the stop flag and the keyboard.
 _POLL_S = 0.1
@@ -70,6 +76,7 @@ class Player:
         self._options = options
         self._out = out
         self.published = 0
+        self._publishers: dict[str, Any] = {}
         self._clock_pub: Any = None
         self._ticker: Ticker | None = None
 
@@ -81,6 +88,8 @@ class Player:
         options = self._options
         node = self._session.node
         rate = check_rate(options.rate)
+        if options.clock_hz is not None:
+            check_clock_hz(options.clock_hz)
         info = read_info(options.bag)
         plans = make_plan(info, options.topics, options.remaps)
         replaced: list[TopicPlan] = []

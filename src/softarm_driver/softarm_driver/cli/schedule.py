@@ -26,6 +26,13 @@ def check_rate(rate: float) -> float:
     return float(rate)
 
 
+def check_clock_hz(hz: float) -> float:
+    """Return ``hz`` if it is a usable ``/clock`` frequency (finite and above zero)."""
+    if not math.isfinite(hz) or hz <= 0:
+        raise ScheduleError(f"--clock {hz}: the /clock frequency must be above 0 Hz")
+    return float(hz)
+
+
 def start_time_ns(bag_start_ns: int, bag_end_ns: int, offset_s: float) -> int:
     """The bag time playback starts at: ``offset_s`` seconds after the bag's first message."""
     if not math.isfinite(offset_s) or offset_s < 0:
@@ -98,9 +105,7 @@ class Ticker:
     """
 
     def __init__(self, hz: float, start_s: float) -> None:
-        if not math.isfinite(hz) or hz <= 0:
-            raise ScheduleError(f"--clock {hz}: the /clock frequency must be above 0 Hz")
-        self.period_s = 1.0 / hz
+        self.period_s = 1.0 / check_clock_hz(hz)
         self._start = start_s
         self.next_s = start_s
 
