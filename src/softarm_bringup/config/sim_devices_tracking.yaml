@@ -34,6 +34,8 @@ nodes:
       port: 15020
       start_enabled: true       # simulation only: on the real arm a person enables
       rate_hz: 50.0
+      io_timeout_s: 0.5         # the fake board shares the CPU with the simulation;
+                                # a real board answers in milliseconds (default 0.1)
   - package: softarm_mocap
     executable: mocap_node
     ready: "VRPN 127.0.0.1"

@@ -23,6 +23,7 @@ from pymodbus.simulator import DataType, SimData, SimDevice
 
 from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import ConfigError, SoftarmError
+from softarm_driver.valves.client import quiet_pymodbus
 from softarm_driver.valves.registers import RegisterMap
 
 #: Function codes by the table they touch.
@@ -128,6 +129,7 @@ class ValveBoard:
         """Start serving on a background thread; return once the port is bound."""
         if self._thread is not None:
             raise BoardError("ValveBoard already started")
+        quiet_pymodbus()  # a client hanging up is routine here, not a frame dump
         ready = threading.Event()
         errors: list[BaseException] = []
         self._thread = threading.Thread(
