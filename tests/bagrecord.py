@@ -21,7 +21,9 @@ from harness import Launcher, Probe
 Stream = Sequence[tuple[float, Any]]
 
 
-def start_recorder(launch: Launcher, directory: Path, name: str, topics: Sequence[str]) -> Any:
+def start_recorder(
+    launch: Launcher, directory: Path, name: str, topics: Sequence[str], **params: Any
+) -> Any:
     """The recorder writing ``directory/name`` from ``topics``, once it is up."""
     recorder = launch.node(
         "softarm_driver",
@@ -31,6 +33,7 @@ def start_recorder(launch: Launcher, directory: Path, name: str, topics: Sequenc
             "name": name,
             "topics": list(topics),
             "discovery_period_s": 0.2,
+            **params,
         },
     )
     recorder.wait_for_log("recording into")

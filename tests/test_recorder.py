@@ -12,6 +12,7 @@ import pytest
 from rclpy.qos import QoSProfile
 from rosbags.rosbag2 import Reader
 
+import bagrecord
 from harness import Probe, executable, wait_until
 from softarm_driver.bag import BagMetadata, read_messages, recover
 
@@ -19,19 +20,7 @@ TOPIC = "/softarm/pressure_command"
 
 
 def start_recorder(launch, tmp_path, name: str, **params):
-    recorder = launch.node(
-        "softarm_driver",
-        "recorder",
-        params={
-            "output_dir": str(tmp_path),
-            "name": name,
-            "topics": [TOPIC],
-            "discovery_period_s": 0.2,
-            **params,
-        },
-    )
-    recorder.wait_for_log("recording into")
-    return recorder
+    return bagrecord.start_recorder(launch, tmp_path, name, [TOPIC], **params)
 
 
 def connect(probe: Probe, recorder, depth: int = 1000):

@@ -12,7 +12,6 @@ dataset made from the bag knows which arm it describes.
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 from pathlib import Path
@@ -35,6 +34,7 @@ from softarm_driver.bag import (
     message_definition,
     qos_profile,
 )
+from softarm_driver.cli.msgtypes import MessageTypeError, message_class
 from softarm_driver.recording import RecordingSession
 from softarm_driver.sim import ArmConfig
 
@@ -59,15 +59,6 @@ def offered_qos(profile: QoSProfile) -> dict[str, Any]:
         liveliness_lease_ns=ns(profile.liveliness_lease_duration),
         avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions,
     )
-
-
-def message_class(msgtype: str) -> type | None:
-    """Return the Python class of ``pkg/msg/Type``, or None when it is not installed."""
-    package, kind, name = msgtype.split("/")
-    try:
-        return getattr(importlib.import_module(f"{package}.{kind}"), name)
-    except (ImportError, AttributeError):
-        return None
 
 
 class Recorder(Node):
@@ -201,9 +192,10 @@ class Recorder(Node):
             self._skip(topic, f"it has several types {types}")
             return
         msgtype = types[0]
-        cls = message_class(msgtype)
-        if cls is None:
-            self._skip(topic, f"type {msgtype} is not installed")
+        try:
+            cls = message_class(msgtype, topic=topic)
+        except MessageTypeError as error:
+            self._skip(topic, str(error))
             return
         try:
             message_definition(msgtype)
