@@ -7,10 +7,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from bagrecord import publish_streams, record
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
+from bagrecord import publish_streams, record
 from harness import Launcher, Probe, executable, fresh_log_dir
 from softarm_msgs.msg import PressureCommand
 

@@ -14,14 +14,14 @@ import time
 from pathlib import Path
 
 import pytest
-from bagmaker import mcap_file, periodic, qos, string_cdr, write_bag
-from bagrecord import publish_streams, record
 from mcap.writer import Writer as McapWriter
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
+from bagmaker import mcap_file, periodic, qos, string_cdr, write_bag
+from bagrecord import publish_streams, record
 from harness import MessageQueue, Probe, executable, wait_until
 from softarm_driver.bag import BagMetadata, RawMessage, read_messages
 from softarm_driver.cli import main

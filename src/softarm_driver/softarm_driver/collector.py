@@ -3,8 +3,9 @@
 One frame every ``period_s`` of the node clock: frame ``k`` of the seeded schedule
 (``softarm_driver.collection``) is published when the clock reaches
 ``first_time + (k - start_frame) * period_s``. The first one goes out as soon as
-``min_subscribers`` subscriptions are matched (and, under ``use_sim_time``, a
-``/clock`` has arrived), so in lock-step with ``fake_hardware`` every command
+``min_subscribers`` subscriptions are matched and discovery has settled
+(``softarm_common.ros.gate``; and, under ``use_sim_time``, once a ``/clock`` has
+arrived), so in lock-step with ``fake_hardware`` every command
 starts the next simulated period (contract 2). After the last frame's period the
 node finishes and exits 0. Resume an interrupted campaign with ``start_frame``.
 """
@@ -17,6 +18,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from softarm_common.ros import COMMAND_QOS, declare, run_node
+from softarm_common.ros.gate import SubscriberGate
 from softarm_driver.collection import MODES, CollectionConfig, Schedule
 from softarm_msgs.msg import PressureCommand
 
@@ -79,6 +81,7 @@ class Collector(Node):
         self.period_ns = round(period * 1e9)
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.publisher = self.create_publisher(PressureCommand, "pressure_command", COMMAND_QOS)
+        self.listeners = SubscriberGate(self, {"pressure_command": self.min_subscribers})
         self.next_frame = self.start_frame
         self.first_ns: int | None = None
         self._wall_start = 0.0
@@ -97,7 +100,7 @@ class Collector(Node):
         if self.first_ns is None:
             if self.sim_time and now == 0:
                 return
-            if self.publisher.get_subscription_count() < self.min_subscribers:
+            if not self.listeners.check():
                 return
             self.first_ns = now
             self._wall_start = time.monotonic()
