@@ -4,9 +4,9 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-from bagmaker import mcap_file, periodic, qos, write_bag
 from mcap.writer import Writer as McapWriter
 
+from bagmaker import mcap_file, periodic, qos, write_bag
 from softarm_driver.bag import BagError
 from softarm_driver.cli import main
 from softarm_driver.cli.baginfo import format_info, read_info
