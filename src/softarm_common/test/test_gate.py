@@ -14,6 +14,9 @@ class FakeNode:
     def __init__(self) -> None:
         self.counts: dict[str, int] = {}
 
+    def resolve_topic_name(self, topic: str) -> str:
+        return {"commands": "pressure_command"}.get(topic, topic)  # one remapping
+
     def count_subscribers(self, topic: str) -> int:
         return self.counts.get(topic, 0)
 
@@ -40,6 +43,13 @@ def test_gate_waits_for_all_counts_then_settles(monkeypatch: pytest.MonkeyPatch)
     assert door.check()
     node.counts.clear()
     assert door.check()  # once open, it stays open
+
+
+def test_names_are_resolved_with_the_remappings(monkeypatch: pytest.MonkeyPatch) -> None:
+    node = FakeNode()
+    node.counts["pressure_command"] = 1
+    door = SubscriberGate(node, {"commands": 1}, settle_s=0.0)
+    assert door.missing() == {} and door.check()
 
 
 def test_a_gate_that_waits_for_nobody_is_open() -> None:

@@ -23,7 +23,8 @@ SETTLE_S = 0.5
 class SubscriberGate:
     """Opens once each topic has at least its number of subscribers, plus settling.
 
-    ``wanted`` maps topic names (resolved in ``node``'s namespace) to counts.
+    ``wanted`` maps topic names to counts; names are resolved as the node's own
+    publishers resolve them (namespace and remapping rules).
     """
 
     def __init__(self, node: Node, wanted: Mapping[str, int], settle_s: float = SETTLE_S) -> None:
@@ -35,7 +36,10 @@ class SubscriberGate:
 
     def missing(self) -> dict[str, int]:
         """Topics still short of subscribers, with how many they have."""
-        counts = {topic: self._node.count_subscribers(topic) for topic in self._wanted}
+        counts = {
+            topic: self._node.count_subscribers(self._node.resolve_topic_name(topic))
+            for topic in self._wanted
+        }
         return {t: n for t, n in counts.items() if n < self._wanted[t]}
 
     def check(self) -> bool:

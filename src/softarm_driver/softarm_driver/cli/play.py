@@ -20,6 +20,7 @@ from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 
 from softarm_common.ros import to_stamp
+from softarm_common.ros.gate import SubscriberGate
 from softarm_driver.bag import read_messages
 from softarm_driver.cli.baginfo import read_info
 from softarm_driver.cli.keyboard import Keyboard
@@ -178,16 +179,18 @@ class Player:
     def _wait_for_subscribers(self) -> bool:
         """Wait until every topic (and ``/clock``, with ``--clock``) has a subscriber.
 
-        False if stopped first.
+        Through ``SubscriberGate``: the count, then discovery settling, so the first
+        messages are not sent before the subscriber's side has matched. False if
+        stopped first.
         """
         publishers = [*self._publishers.values()]
         if self._clock_pub is not None:
             publishers.append(self._clock_pub)
-        waiting = [p.topic_name for p in publishers if p.get_subscription_count() == 0]
-        if waiting:
-            self._say(f"Waiting for subscribers on {', '.join(waiting)}")
+        gate = SubscriberGate(self._session.node, {p.topic_name: 1 for p in publishers})
+        if gate.missing():
+            self._say(f"Waiting for subscribers on {', '.join(gate.missing())}")
         while not self._session.stop.is_set():
-            if all(p.get_subscription_count() > 0 for p in publishers):
+            if gate.check():
                 return True
             self._session.stop.wait(0.02)
         return False
