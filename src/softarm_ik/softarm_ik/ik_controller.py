@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 import numpy as np
 from geometry_msgs.msg import Point, PointStamped, PoseStamped
@@ -21,7 +22,15 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from softarm_common.errors import ConfigError
-from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
+from softarm_common.ros import (
+    COMMAND_QOS,
+    POSE_QOS,
+    STATE_QOS,
+    Diagnostics,
+    declare,
+    from_stamp,
+    run_node,
+)
 from softarm_common.ros.diagnostics import ERROR, OK, WARN
 from softarm_common.ros.gate import SubscriberGate
 from softarm_driver.sim import ArmConfig
@@ -34,6 +43,8 @@ from softarm_msgs.msg import ControllerState, PressureCommand
 LEAD_IN = "lead_in"
 #: Trajectory label when following the ``target`` topic.
 FOLLOW = "target"
+#: Closed loop: longest wall-clock wait for the pose that ends a period.
+POSE_WAIT_S = 0.2
 
 LATCHED_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -156,6 +167,8 @@ class IkController(Node):
         self.target_m: np.ndarray | None = None
         self.pose_m: np.ndarray | None = None
         self.pose_ns = 0
+        self.pose_stamp_ns = 0
+        self.awaiting_pose_since: float | None = None
         self.stale_warned = False
         self.done = False
         self.finished = False
@@ -174,10 +187,13 @@ class IkController(Node):
         )
 
     def on_pose(self, msg: PoseStamped) -> None:
-        """Keep the latest measured tip position."""
+        """Keep the latest measured tip position (a command may be waiting for it)."""
         p = msg.pose.position
         self.pose_m = np.array([p.x, p.y, p.z])
         self.pose_ns = self.get_clock().now().nanoseconds
+        self.pose_stamp_ns = from_stamp(msg.header.stamp)
+        if self.awaiting_pose_since is not None:
+            self.tick()
 
     def on_target(self, msg: PointStamped) -> None:
         """Follow a target from the topic (ignored while a trajectory runs)."""
@@ -204,8 +220,31 @@ class IkController(Node):
             self.done = True
             self.finished = self.exit_when_done
             return
+        if self.awaiting_end_of_period(due_ns):
+            return
         label, target = self.plan[self.step_index] if self.plan else (FOLLOW, self.target_m)
         self.command(label, target, now_ns)
+
+    def awaiting_end_of_period(self, due_ns: int) -> bool:
+        """In closed loop, hold a due command briefly for the pose stamped at its time.
+
+        The pose that ends a period and the clock tick that makes the next command due
+        travel on different topics; waiting for the former (at most
+        ``POSE_WAIT_S`` of wall time, the clock holds still in lock-step anyway) makes
+        the step use the tip where the period ended, every run alike.
+        """
+        if not self.controller.closed_loop or self.step_index == 0 or self.pose_m is None:
+            return False
+        if self.pose_stamp_ns >= due_ns:
+            self.awaiting_pose_since = None
+            return False
+        now = time.monotonic()
+        if self.awaiting_pose_since is None:
+            self.awaiting_pose_since = now
+        if now - self.awaiting_pose_since < POSE_WAIT_S:
+            return True
+        self.awaiting_pose_since = None
+        return False
 
     def measured(self, now_ns: int) -> np.ndarray | None:
         """The latest tip position, or None when there is none or it is stale."""
