@@ -12,6 +12,7 @@ dataset made from the bag knows which arm it describes.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -20,7 +21,7 @@ from typing import Any
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
 
 from softarm_common.errors import ConfigError, SoftarmError
@@ -35,6 +36,8 @@ from softarm_driver.bag import (
     qos_profile,
 )
 from softarm_driver.cli.msgtypes import MessageTypeError, message_class
+from softarm_driver.cli.qos import parse_offered_qos, subscription_qos
+from softarm_driver.cli.ros import to_rclpy
 from softarm_driver.recording import RecordingSession
 from softarm_driver.sim import ArmConfig
 
@@ -203,18 +206,9 @@ class Recorder(Node):
             self._skip(topic, str(error))
             return
         offered = [offered_qos(p.qos_profile) for p in publishers]
-        reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
-        transient = all(
-            p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers
-        )
-        qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=self._depth,
-            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL
-            if transient
-            else DurabilityPolicy.VOLATILE,
-        )
+        # What `softarm topic echo` subscribes with, but with the recorder's deep queue.
+        matching = subscription_qos(parse_offered_qos(offered, topic))
+        qos = to_rclpy(dataclasses.replace(matching, depth=self._depth))
         self.session.add_topic(TopicInfo(topic, msgtype, offered))
         self._publisher_counts[topic] = len(publishers)
         self._recorded[topic] = self.create_subscription(

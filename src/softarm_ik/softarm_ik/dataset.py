@@ -400,20 +400,30 @@ def _last_in_frames(
     width: int,
     valid: Any = None,
 ) -> np.ndarray:
-    """For each frame ``(start, end]``, the values of the last row stamped in it (else NaN).
-
-    ``valid`` (rows -> mask) leaves out the rows it rejects.
-    """
-    out = np.full((len(start_ns), width), np.nan)
+    """``last_in_frames`` over decoded (stamp, values) rows; ``valid`` drops rows it rejects."""
     if not rows:
-        return out
+        return np.full((len(start_ns), width), np.nan)
     stamps = np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows))
     values = np.array([r[1] for r in rows], dtype=float)
     if valid is not None:
         keep = valid(values)
         stamps, values = stamps[keep], values[keep]
-    order = np.argsort(stamps, kind="stable")
-    stamps, values = stamps[order], values[order]
+    return last_in_frames(stamps, values.reshape(-1, width), start_ns, end_ns)
+
+
+def last_in_frames(
+    stamps_ns: np.ndarray, values: np.ndarray, start_ns: np.ndarray, end_ns: np.ndarray
+) -> np.ndarray:
+    """For each frame ``(start, end]``, the row of ``values`` stamped last in it (else NaN).
+
+    The alignment rule of datasets, and of tracking scores: what was measured at the end
+    of the period a command had. ``values`` is (rows, width); stamps need no order.
+    """
+    out = np.full((len(start_ns), values.shape[1]), np.nan)
+    if len(stamps_ns) == 0:
+        return out
+    order = np.argsort(stamps_ns, kind="stable")
+    stamps, values = np.asarray(stamps_ns)[order], values[order]
     last = np.searchsorted(stamps, end_ns, side="right") - 1
     hit = (last >= 0) & (stamps[np.maximum(last, 0)] > start_ns)
     out[hit] = values[last[hit]]

@@ -28,10 +28,12 @@ from softarm_driver.sim import ArmConfig, SimulatedArm
 from softarm_ik import runtime
 from softarm_ik.control import InverseController
 from softarm_ik.tracking import TrackingRun, plot_tracking
-from softarm_ik.trajectories import TRAJECTORY_NAMES, Workspace, trajectory_targets
-
-#: Commands at the path's start before scoring (the ik_controller's default too).
-LEAD_IN_STEPS = 2
+from softarm_ik.trajectories import (
+    LEAD_IN_STEPS,
+    TRAJECTORY_NAMES,
+    Workspace,
+    trajectory_targets,
+)
 
 
 def track(

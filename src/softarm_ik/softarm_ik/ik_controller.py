@@ -36,11 +36,9 @@ from softarm_common.ros.gate import SubscriberGate
 from softarm_driver.sim import ArmConfig
 from softarm_ik import runtime
 from softarm_ik.control import InverseController
-from softarm_ik.trajectories import Workspace, trajectory_targets
+from softarm_ik.trajectories import LEAD_IN, LEAD_IN_STEPS, Workspace, trajectory_targets
 from softarm_msgs.msg import ControllerState, PressureCommand
 
-#: Trajectory label of the steps that bring the arm from rest to a path's start.
-LEAD_IN = "lead_in"
 #: Trajectory label when following the ``target`` topic.
 FOLLOW = "target"
 #: Closed loop: longest wall-clock wait for the pose that ends a period.
@@ -76,7 +74,12 @@ class IkController(Node):
             self, "fill", 0.6, "share of the workspace extent a path uses", lo=0.05, hi=1.0
         )
         self.lead_in_steps = declare(
-            self, "lead_in_steps", 2, "commands at the path's start before it is run", lo=0, hi=100
+            self,
+            "lead_in_steps",
+            LEAD_IN_STEPS,
+            "commands at the path's start before it is run",
+            lo=0,
+            hi=100,
         )
         self.period_s = declare(
             self, "period_s", 3.0, "seconds between commands", lo=0.05, hi=60.0

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from softarm_driver.bag import BagError, read_messages, typestore
-from softarm_ik.trajectories import Workspace
+from softarm_ik.dataset import last_in_frames
+from softarm_ik.trajectories import LEAD_IN, Workspace
 
 STATE_TYPE = "softarm_msgs/msg/ControllerState"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
-LEAD_IN = "lead_in"
 
 
 @dataclass(frozen=True)
@@ -62,20 +62,6 @@ class TrackingRun:
         }
 
 
-def end_of_period_poses(
-    step_ns: np.ndarray, pose_ns: np.ndarray, poses: np.ndarray, period_ns: int
-) -> np.ndarray:
-    """For each step time, the last pose stamped in (t, t + period]; NaN rows where none.
-
-    ``pose_ns`` must be sorted; ``poses`` is (P, D).
-    """
-    last = np.searchsorted(pose_ns, step_ns + period_ns, side="right") - 1
-    chosen = np.full((len(step_ns), poses.shape[1]), np.nan)
-    ok = (last >= 0) & (pose_ns[np.clip(last, 0, None)] > step_ns) if len(pose_ns) else last < -1
-    chosen[ok] = poses[last[ok]]
-    return chosen
-
-
 def read_tracking(bag: str | Path, period_s: float = 3.0) -> list[TrackingRun]:
     """Read every trajectory run in ``bag`` (a directory or ``.mcap``), one per name and mode."""
     store = typestore(STATE_TYPE, POSE_TYPE)
@@ -98,8 +84,11 @@ def read_tracking(bag: str | Path, period_s: float = 3.0) -> list[TrackingRun]:
             key=lambda s: s.step,
         )
         step_ns = np.array([_ns(s.header.stamp) for s in steps])
-        measured = end_of_period_poses(
-            step_ns, pose_array[:, 0].astype(np.int64), pose_array[:, 1:], round(period_s * 1e9)
+        measured = last_in_frames(
+            pose_array[:, 0].astype(np.int64),
+            pose_array[:, 1:],
+            step_ns,
+            step_ns + round(period_s * 1e9),
         )
         runs.append(
             TrackingRun(

@@ -23,6 +23,11 @@ from softarm_common.errors import ConfigError
 #: The paper's four trajectories (Figure 4), in its order.
 TRAJECTORY_NAMES: tuple[str, ...] = ("circle", "u_shape", "figure8", "star")
 
+#: Label of the steps that bring the arm from rest to a path's start (not scored).
+LEAD_IN = "lead_in"
+#: How many such steps a run makes before the path, by default.
+LEAD_IN_STEPS = 2
+
 #: Fewer tip positions than this cannot define a workspace.
 MIN_WORKSPACE_POINTS = 20
 

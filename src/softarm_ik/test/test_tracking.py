@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from softarm_driver.bag import BagError, BagWriter, TopicInfo, typestore
+from softarm_ik.dataset import last_in_frames
 from softarm_ik.tracking import (
     POSE_TYPE,
     STATE_TYPE,
-    end_of_period_poses,
     plot_tracking,
     read_tracking,
 )
@@ -87,9 +87,9 @@ def test_a_period_without_a_pose_is_missing_not_scored(tmp_path: Path) -> None:
     assert run.missing == 0 and np.allclose(run.errors_mm, [10, 300, 30])
     step_ns = np.array([0, 10, 20]) * SEC
     poses = np.array([[1.0], [2.0]])
-    chosen = end_of_period_poses(step_ns, np.array([5, 30]) * SEC, poses, 3 * SEC)
+    chosen = last_in_frames(np.array([5, 30]) * SEC, poses, step_ns, step_ns + 3 * SEC)
     assert np.isnan(chosen).all()
-    chosen = end_of_period_poses(step_ns, np.array([3, 13]) * SEC, poses, 3 * SEC)
+    chosen = last_in_frames(np.array([3, 13]) * SEC, poses, step_ns, step_ns + 3 * SEC)
     assert chosen[:2, 0].tolist() == [1.0, 2.0] and np.isnan(chosen[2, 0])
 
 
