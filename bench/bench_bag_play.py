@@ -26,9 +26,9 @@ os.environ.setdefault("ROS_DOMAIN_ID", "97")
 from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from softarm_driver.bag import typestore
-from softarm_driver.cli.play import Player, PlayOptions
-from softarm_driver.cli.ros import Session
+from softarm_bag import typestore
+from softarm_bag.play.player import Player, PlayOptions
+from softarm_common.ros.command import Session
 from softarm_msgs.msg import PressureCommand
 
 TOPIC = "/softarm/pressure_command"

@@ -2,7 +2,7 @@
 
 Writes a campaign-shaped bag (one pressure_command per 3-s frame, valve_state and
 tip_pose at 2 Hz as fake_hardware publishes them, some /clock), then times
-``softarm_ik.dataset.from_bags`` on it against rosbags' ``Reader`` only iterating
+``softarm_ik.data.dataset.from_bags`` on it against rosbags' ``Reader`` only iterating
 the raw messages (the least any converter must do), and against rosbags reading
 plus deserializing the three topics.
 """
@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import Reader
 
-from softarm_driver.bag import BagWriter, TopicInfo, qos_profile, typestore
-from softarm_ik.dataset import from_bags
+from softarm_bag import BagWriter, TopicInfo, qos_profile, typestore
+from softarm_ik.data.dataset import from_bags
 
 FRAMES = int(sys.argv[1]) if len(sys.argv) > 1 else 13_000
 PER_FRAME = 6  # 2 Hz for 3 s

@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from softarm_ik import runtime
-from softarm_ik.dataset import from_simulation
-from softarm_ik.train import TrainConfig, arm_for, load_networks, save, train
+from softarm_ik.control import runtime
+from softarm_ik.data.dataset import from_simulation
+from softarm_ik.learn.train import TrainConfig, arm_for, load_networks, save, train
 
 RSS_RUNTIME = """
 import numpy as np, psutil
-from softarm_ik import runtime
+from softarm_ik.control import runtime
 model = runtime.load({path!r})
 session = runtime.Session(model)
 session.prime(np.full(6, 80.0))
@@ -39,7 +39,7 @@ print(psutil.Process().memory_info().rss)
 
 RSS_TORCH = """
 import numpy as np, psutil, torch
-from softarm_ik.train import load_networks
+from softarm_ik.learn.train import load_networks
 forward, inverse, meta = load_networks({path!r})
 with torch.no_grad():
     inverse(torch.zeros(1, 3), torch.zeros(1, 3, 3), torch.zeros(1, 3, 6))

@@ -106,7 +106,7 @@ def main(argv: list[str]) -> int:
     probe = Probe("bench_lockstep")
     try:
         launcher.node(
-            "softarm_driver",
+            "softarm_sim",
             "fake_hardware",
             params={"lockstep": True, "pose_reliable": True},
             namespace="/softarm",

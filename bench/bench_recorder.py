@@ -23,7 +23,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from softarm_driver.bag import read_messages
+from softarm_bag import read_messages
 from softarm_msgs.msg import PressureCommand
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,7 +75,7 @@ def main() -> None:
     topics = [topic(r) for r in RATES]
     recorder = subprocess.Popen(
         [
-            str(ROOT / "install/softarm_driver/lib/softarm_driver/recorder"),
+            str(ROOT / "install/softarm_bag/lib/softarm_bag/recorder"),
             "--ros-args",
             "-p",
             f"output_dir:={out}",

@@ -18,7 +18,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from softarm_driver.sim import ArmConfig, SimulatedArm
+from softarm_common.arm import ArmConfig
+from softarm_sim import SimulatedArm
 
 FRAME_S = 3.0
 CAMPAIGN_FRAMES = 13_000

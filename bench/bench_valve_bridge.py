@@ -25,8 +25,8 @@ import numpy as np
 from pymodbus.client import ModbusTcpClient
 
 from softarm_common.ros import COMMAND_QOS, STATE_QOS
-from softarm_driver.valves.board import ValveBoard
 from softarm_msgs.msg import PressureCommand, ValveState
+from softarm_sim.valve_board import ValveBoard
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))

@@ -21,7 +21,7 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from softarm_driver.bag import typestore
+from softarm_bag import typestore
 
 TYPESTORE = typestore()
 STRING = "std_msgs/msg/String"

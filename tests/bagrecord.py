@@ -26,7 +26,7 @@ def start_recorder(
 ) -> Any:
     """The recorder writing ``directory/name`` from ``topics``, once it is up."""
     recorder = launch.node(
-        "softarm_driver",
+        "softarm_bag",
         "recorder",
         params={
             "output_dir": str(directory),

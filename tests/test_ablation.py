@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 import torch
 
-from softarm_driver.sim import ArmConfig, SimulatedArm
-from softarm_ik import ablation, evaluate
-from softarm_ik.baselines import ConstantCurvatureModel, MemorylessModel, MlpModel
-from softarm_ik.dataset import from_simulation
-from softarm_ik.train import TrainConfig, arm_for, save, train
-from softarm_ik.trajectories import Workspace, trajectory_targets
-from softarm_ik.windows import frames_from_datasets
+from softarm_common.arm import ArmConfig
+from softarm_ik.control.trajectories import Workspace, trajectory_targets
+from softarm_ik.data.dataset import from_simulation
+from softarm_ik.data.windows import frames_from_datasets
+from softarm_ik.evaluation import ablation, evaluate
+from softarm_ik.learn.baselines import ConstantCurvatureModel, MemorylessModel, MlpModel
+from softarm_ik.learn.train import TrainConfig, arm_for, save, train
+from softarm_sim import SimulatedArm
 
 torch.set_num_threads(1)
 

@@ -16,7 +16,7 @@ from softarm_msgs.msg import PressureCommand
 
 
 def info(path: Path) -> subprocess.CompletedProcess:
-    command = [str(executable("softarm_driver", "softarm")), "bag", "info", str(path)]
+    command = [str(executable("softarm_tools", "softarm")), "bag", "info", str(path)]
     return subprocess.run(command, capture_output=True, text=True, timeout=30, check=False)
 
 

@@ -23,16 +23,16 @@ from std_msgs.msg import String
 from bagmaker import mcap_file, periodic, qos, string_cdr, write_bag
 from bagrecord import publish_streams, record
 from harness import MessageQueue, Probe, executable, wait_until
-from softarm_driver.bag import BagMetadata, RawMessage, read_messages
-from softarm_driver.cli import main
+from softarm_bag import BagMetadata, RawMessage, read_messages
 from softarm_msgs.msg import PressureCommand
+from softarm_tools.cli import main
 
 S = 1_000_000_000
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def softarm(*args: str) -> list[str]:
-    return [str(executable("softarm_driver", "softarm")), *args]
+    return [str(executable("softarm_tools", "softarm")), *args]
 
 
 def arrivals(

@@ -12,11 +12,11 @@ import torch
 import yaml
 
 from harness import ROOT, wait_until
+from softarm_bag import BagMetadata, read_messages, typestore
 from softarm_bringup.track import TrackingJob, run_job
-from softarm_driver.bag import BagMetadata, read_messages, typestore
-from softarm_driver.valves.board import ValveBoard
-from softarm_ik import train
-from softarm_ik.dataset import from_simulation
+from softarm_ik.data.dataset import from_simulation
+from softarm_ik.learn import train
+from softarm_sim.valve_board import ValveBoard
 
 BRINGUP = ROOT / "install/softarm_bringup/lib/softarm_bringup/bringup"
 
@@ -69,7 +69,7 @@ def test_ctrl_c_of_the_bringup_vents_the_valves_and_completes_the_bag(
                     "namespace": "/softarm",
                     "nodes": [
                         {
-                            "package": "softarm_driver",
+                            "package": "softarm_bag",
                             "executable": "recorder",
                             "ready": "recording into",
                             "parameters": {

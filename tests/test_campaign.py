@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 
-from softarm_driver.bag import BagMetadata
-from softarm_driver.collection import CollectionConfig, Schedule
-from softarm_driver.sim import ArmConfig
-from softarm_ik.dataset import from_bags
+from softarm_bag import BagMetadata
+from softarm_common.arm import ArmConfig
+from softarm_ik.data.campaign import CollectionConfig, Schedule
+from softarm_ik.data.dataset import from_bags
 
 NS = "/softarm"
 
@@ -40,10 +40,10 @@ def test_the_full_13000_frame_campaign(launch, tmp_path) -> None:
 
 def run_campaign(launch, tmp_path, frames: int) -> None:
     hardware = launch.node(
-        "softarm_driver", "fake_hardware", namespace=NS, params={"pose_reliable": True}
+        "softarm_sim", "fake_hardware", namespace=NS, params={"pose_reliable": True}
     )
     recorder = launch.node(
-        "softarm_driver",
+        "softarm_bag",
         "recorder",
         namespace=NS,
         params={
@@ -57,7 +57,7 @@ def run_campaign(launch, tmp_path, frames: int) -> None:
     recorder.wait_for_log(f"recording {NS}/valve_state", timeout=30)
     recorder.wait_for_log(f"recording {NS}/tip_pose", timeout=30)
     collector = launch.node(
-        "softarm_driver",
+        "softarm_ik",
         "collector",
         namespace=NS,
         params={"use_sim_time": True, "n_frames": frames, "seed": 5, "min_subscribers": 2},

@@ -6,7 +6,7 @@ import numpy as np
 
 from harness import Probe
 from softarm_common.ros import COMMAND_QOS, from_stamp
-from softarm_driver.collection import CollectionConfig, Schedule
+from softarm_ik.data.campaign import CollectionConfig, Schedule
 
 
 def run_collector(launch, probe: Probe, topic: str, **params) -> list:
@@ -14,7 +14,7 @@ def run_collector(launch, probe: Probe, topic: str, **params) -> list:
 
     received = probe.subscribe(PressureCommand, f"/softarm/{topic}", COMMAND_QOS)
     collector = launch.node(
-        "softarm_driver",
+        "softarm_ik",
         "collector",
         namespace="/softarm",
         remap={"pressure_command": topic},
@@ -42,6 +42,6 @@ def test_resuming_publishes_the_remaining_frames_unchanged(launch, probe) -> Non
 
 
 def test_bad_parameters_stop_the_collector_with_a_clear_error(launch) -> None:
-    collector = launch.node("softarm_driver", "collector", params={"mode": "spiral"})
+    collector = launch.node("softarm_ik", "collector", params={"mode": "spiral"})
     assert collector.wait(20) == 2
     assert "spiral" in collector.log()

@@ -14,11 +14,12 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
 from harness import Probe, wait_until
+from softarm_common.arm import ArmConfig
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, from_stamp, to_stamp
-from softarm_driver.sim import ArmConfig, SimulatedArm
-from softarm_driver.sim.hardware import HardwareSim, PoseSample, ValveSample
 from softarm_driver.valves.safety import SafetyConfig, SafetyMachine
 from softarm_msgs.msg import PressureCommand, ValveState
+from softarm_sim import SimulatedArm
+from softarm_sim.hardware import HardwareSim, PoseSample, ValveSample
 
 S = 1_000_000_000
 SEED = 11
@@ -51,7 +52,7 @@ def offline() -> HardwareSim:
 
 
 def test_lockstep_is_one_period_per_command_and_deterministic(launch, probe: Probe) -> None:
-    node = launch.node("softarm_driver", "fake_hardware", params=LOCKSTEP, namespace="/softarm")
+    node = launch.node("softarm_sim", "fake_hardware", params=LOCKSTEP, namespace="/softarm")
     clock = probe.subscribe(Clock, "/clock", 10)
     states = probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
     poses = probe.subscribe(PoseStamped, "/softarm/tip_pose", STATE_QOS)
@@ -137,7 +138,7 @@ def test_free_run_advances_the_clock_and_the_watchdog_vents_in_sim_time(
         "state_rate_hz": 5.0,
         "start_time_s": 100.0,
     }
-    launch.node("softarm_driver", "fake_hardware", params=params, namespace="/free")
+    launch.node("softarm_sim", "fake_hardware", params=params, namespace="/free")
     clock = probe.subscribe(Clock, "/clock", 10)
     states = probe.subscribe(ValveState, "/free/valve_state", STATE_QOS)
     publisher = probe.publisher(PressureCommand, "/free/pressure_command", COMMAND_QOS)
@@ -159,11 +160,11 @@ def test_free_run_advances_the_clock_and_the_watchdog_vents_in_sim_time(
 def test_devices_serve_a_modbus_board_and_vrpn(launch, probe: Probe) -> None:
     from pymodbus.client import ModbusTcpClient
 
-    from softarm_mocap.tracking import DEFAULT_TIP_BODY
+    from softarm_mocap.bodies import DEFAULT_TIP_BODY
     from softarm_mocap.vrpn import VrpnClient
 
     params = {"interface": "devices", "real_time_factor": 5.0, "pose_rate_hz": 20.0}
-    node = launch.node("softarm_driver", "fake_hardware", params=params, namespace="/dev")
+    node = launch.node("softarm_sim", "fake_hardware", params=params, namespace="/dev")
     log = node.wait_for_log("VRPN on")
     modbus_port, vrpn_port = (
         int(p) for p in re.search(r"127\.0\.0\.1:(\d+), VRPN on 127\.0\.0\.1:(\d+)", log).groups()
@@ -214,7 +215,7 @@ def test_devices_serve_a_modbus_board_and_vrpn(launch, probe: Probe) -> None:
     ],
 )
 def test_bad_parameters_fail_at_start(launch, params: dict, message: str) -> None:
-    node = launch.node("softarm_driver", "fake_hardware", params=params, namespace="/bad")
+    node = launch.node("softarm_sim", "fake_hardware", params=params, namespace="/bad")
     assert node.wait(20) == 2
     assert message in node.log()
 
@@ -223,7 +224,7 @@ def test_valve_bridge_and_mocap_node_run_unchanged_against_the_devices(
     launch, probe: Probe
 ) -> None:
     params = {"interface": "devices", "real_time_factor": 2.0, "pose_rate_hz": 100.0}
-    fake = launch.node("softarm_driver", "fake_hardware", params=params, namespace="/rig")
+    fake = launch.node("softarm_sim", "fake_hardware", params=params, namespace="/rig")
     log = fake.wait_for_log("VRPN on")
     modbus_port, vrpn_port = (
         int(p) for p in re.search(r"127\.0\.0\.1:(\d+), VRPN on 127\.0\.0\.1:(\d+)", log).groups()

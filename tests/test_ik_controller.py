@@ -14,8 +14,8 @@ from rosgraph_msgs.msg import Clock
 
 from harness import Probe
 from softarm_common.ros import COMMAND_QOS, STATE_QOS, to_stamp
-from softarm_ik import train
-from softarm_ik.dataset import from_simulation
+from softarm_ik.data.dataset import from_simulation
+from softarm_ik.learn import train
 from softarm_msgs.msg import ControllerState, PressureCommand, ValveState
 
 SEC = 1_000_000_000
@@ -51,7 +51,7 @@ def test_runs_a_trajectory_in_lock_step_and_exits(launch, probe: Probe, model_fi
     probe.subscribe(PoseStamped, "/softarm/tip_pose", STATE_QOS)
     probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
     launch.node(
-        "softarm_driver",
+        "softarm_sim",
         "fake_hardware",
         params={"interface": "topics", "lockstep": True, "pose_reliable": True},
         namespace="/softarm",

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from softarm_common.errors import ConfigError
+from softarm_mocap.bodies import BodyTracker
 from softarm_mocap.frames import (
     Pose,
     WorldFrame,
@@ -22,7 +23,6 @@ from softarm_mocap.frames import (
     tip_in_base,
 )
 from softarm_mocap.stamping import ServerClockOffset
-from softarm_mocap.tracking import BodyTracker
 
 quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
     lambda q: np.linalg.norm(q) > 0.1

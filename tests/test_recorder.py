@@ -14,7 +14,7 @@ from rosbags.rosbag2 import Reader
 
 import bagrecord
 from harness import Probe, executable, wait_until
-from softarm_driver.bag import BagMetadata, read_messages, recover
+from softarm_bag import BagMetadata, read_messages, recover
 
 TOPIC = "/softarm/pressure_command"
 
@@ -99,7 +99,7 @@ def test_kill_9_then_recover_keeps_every_flushed_chunk(launch, probe, tmp_path) 
     recorder.wait(10)
     size = mcap.stat().st_size
     done = subprocess.run(
-        [str(executable("softarm_driver", "bag_recover")), str(tmp_path / "killed")],
+        [str(executable("softarm_bag", "bag_recover")), str(tmp_path / "killed")],
         capture_output=True,
         text=True,
         timeout=60,
@@ -176,7 +176,7 @@ def test_an_unwritable_output_is_a_clear_error(launch, tmp_path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("x")
     recorder = launch.node(
-        "softarm_driver", "recorder", params={"output_dir": str(blocker), "name": "b"}
+        "softarm_bag", "recorder", params={"output_dir": str(blocker), "name": "b"}
     )
     assert recorder.wait(20) == 2
     assert f"cannot write bag file {blocker}/b" in recorder.log()
@@ -188,7 +188,7 @@ def test_every_topic_of_known_type_new_ones_found_and_splits_drop_nothing(
     from std_msgs.msg import String
 
     recorder = launch.node(
-        "softarm_driver",
+        "softarm_bag",
         "recorder",
         params={
             "output_dir": str(tmp_path),

@@ -13,7 +13,7 @@ NODES = Path(__file__).parent / "nodes"
 
 
 def softarm(*args: str) -> list[str]:
-    return [str(executable("softarm_driver", "softarm")), *args]
+    return [str(executable("softarm_tools", "softarm")), *args]
 
 
 def test_list_echo_and_hz_of_live_topics(launch) -> None:

@@ -20,8 +20,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from harness import Probe, wait_until
 from softarm_common.ros import COMMAND_QOS, STATE_QOS, to_stamp
-from softarm_driver.valves.board import ValveBoard
 from softarm_msgs.msg import PressureCommand, ValveState
+from softarm_sim.valve_board import ValveBoard
 
 NS = "/softarm"
 BRIDGE = {
@@ -224,7 +224,7 @@ def test_a_board_killed_and_restarted_gives_device_error_then_recovery(
     launch, probe: Probe, io
 ) -> None:
     port = free_port()
-    fake = launch.node("softarm_driver", "fake_valve_board", params={"port": port})
+    fake = launch.node("softarm_sim", "fake_valve_board", params={"port": port})
     fake.wait_for_log("serving Modbus TCP")
     bridge = start_bridge(launch, port, io, start_enabled=True)
     probe.wait_for_subscribers(io["command"])
@@ -245,7 +245,7 @@ def test_a_board_killed_and_restarted_gives_device_error_then_recovery(
     assert not refused.success and "not connected" in refused.message
     io["command"].publish(command([100.0] * 6))
 
-    launch.node("softarm_driver", "fake_valve_board", params={"port": port}).wait_for_log(
+    launch.node("softarm_sim", "fake_valve_board", params={"port": port}).wait_for_log(
         "serving Modbus TCP"
     )
     diagnostics_value(io, "connected", lambda v: v == "True", timeout=15)

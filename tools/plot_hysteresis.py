@@ -15,7 +15,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from softarm_driver.sim import ArmConfig, staircase_response
+from softarm_common.arm import ArmConfig
+from softarm_sim import staircase_response
 
 INTERVALS_S = (0.3, 1.0, 3.0, 10.0)
 QUASI_STATIC_S = 120.0

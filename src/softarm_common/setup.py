@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "softarm_common"
@@ -9,11 +11,12 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="softarm developers",
     maintainer_email="softarm@example.com",
-    description="Shared channel order, pressure limits and node plumbing for softarm.",
+    description="softarm channels, limits, arm description, kinematics, node plumbing.",
     license="Apache-2.0",
 )

@@ -3,24 +3,9 @@
 <package format="3">
   <name>softarm_driver</name>
   <version>0.1.0</version>
-  <description>Proportional-valve bridge over Modbus, the simulated arm and fake hardware, data collection, and a crash-safe rosbag2 MCAP recorder.</description>
+  <description>softarm's proportional-valve bridge over Modbus (TCP or RTU) and its safety rules.</description>
   <maintainer email="softarm@example.com">softarm developers</maintainer>
   <license>Apache-2.0</license>
-
-  <exec_depend>softarm_common</exec_depend>
-  <exec_depend>softarm_msgs</exec_depend>
-  <exec_depend>softarm_mocap</exec_depend>
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-pymodbus</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
-  <exec_depend>python3-rosbags</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -7,7 +7,7 @@
 # Ctrl-C stops the collector, then the bridge vents, then the recorder closes the bag.
 namespace: /softarm
 nodes:
-  - package: softarm_driver
+  - package: softarm_bag
     executable: recorder
     ready: "recording into"
     parameters:
@@ -36,7 +36,7 @@ nodes:
       position_scale: 0.001      # XINGYING VRPN in mm: check once with a ruler
       up_axis: z_up
       reliable: true             # a campaign wants every pose in the bag
-  - package: softarm_driver
+  - package: softarm_ik
     executable: collector
     ends_run: true
     parameters:

@@ -7,7 +7,7 @@
 # Ctrl-C stops the controller, then the bridge vents, then the recorder closes the bag.
 namespace: /softarm
 nodes:
-  - package: softarm_driver
+  - package: softarm_bag
     executable: recorder
     ready: "recording into"
     parameters:

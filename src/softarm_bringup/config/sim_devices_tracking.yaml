@@ -5,7 +5,7 @@
 # devices do not wait), so a 3-s period takes 0.3 s of wall time here.
 namespace: /softarm
 nodes:
-  - package: softarm_driver
+  - package: softarm_bag
     executable: recorder
     ready: "recording into"
     parameters:
@@ -14,7 +14,7 @@ nodes:
       name: tracking_devices
       exclude: ["/clock"]
       discovery_period_s: 0.2   # find new topics fast: lock-step runs are short
-  - package: softarm_driver
+  - package: softarm_sim
     executable: fake_hardware
     ready: "fake hardware ("
     parameters:

@@ -4,7 +4,7 @@
 # Start order = this order; stop order = the reverse (the recorder stops last).
 namespace: /softarm
 nodes:
-  - package: softarm_driver
+  - package: softarm_bag
     executable: recorder
     ready: "recording into"
     parameters:
@@ -13,7 +13,7 @@ nodes:
       name: tracking
       exclude: ["/clock"]
       discovery_period_s: 0.2   # find new topics fast: lock-step runs are short
-  - package: softarm_driver
+  - package: softarm_sim
     executable: fake_hardware
     ready: "fake hardware ("
     parameters:

@@ -23,9 +23,9 @@ import torch
 from softarm_bringup.supervisor import Supervisor, load_config
 from softarm_bringup.track import TrackingJob, config_path, results_table, run_job
 from softarm_common.errors import SoftarmError
-from softarm_ik import train
-from softarm_ik.dataset import from_bags
-from softarm_ik.trajectories import TRAJECTORY_NAMES
+from softarm_ik.control.trajectories import TRAJECTORY_NAMES
+from softarm_ik.data.dataset import from_bags
+from softarm_ik.learn import train
 
 #: The paper's trajectory tracking result (section III.A) and Table I's f+c column, mm.
 PAPER = {"tracking": (31.43, 13.85, 65.86), "table_f+c": (30.47, 14.42, 62.25)}

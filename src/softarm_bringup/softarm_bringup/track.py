@@ -3,7 +3,7 @@
 Each run starts the node set of a bringup configuration (by default
 ``sim_tracking.yaml``: recorder, fake hardware in lock-step, ik_controller) with the
 model, the trajectory and the mode set, waits for the controller to finish the path,
-stops the set, and scores the bag (``softarm_ik.tracking``). The same command runs
+stops the set, and scores the bag (``softarm_ik.evaluation.scoring``). The same command runs
 the device path (``sim_devices_tracking.yaml``: valve bridge over Modbus and mocap
 node over VRPN against the fake hardware's devices) and, with a configuration of
 real addresses, the real arm.
@@ -23,9 +23,9 @@ from ament_index_python.packages import get_package_share_directory
 
 from softarm_bringup.supervisor import Supervisor, load_config, print_to_stderr
 from softarm_common.errors import SoftarmError
-from softarm_ik import runtime
-from softarm_ik.tracking import TrackingRun, plot_tracking, read_tracking
-from softarm_ik.trajectories import TRAJECTORY_NAMES, Workspace, trajectory_targets
+from softarm_ik.control import runtime
+from softarm_ik.control.trajectories import TRAJECTORY_NAMES, Workspace, trajectory_targets
+from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking, read_tracking
 
 MODES = {"open": False, "closed": True}
 

@@ -131,9 +131,9 @@ def test_config_files_merge_shared_parameters_and_overrides(tmp_path: Path) -> N
         namespace: /arm2
         parameters: {use_sim_time: true}
         nodes:
-          - {package: softarm_driver, executable: fake_hardware,
+          - {package: softarm_sim, executable: fake_hardware,
              parameters: {seed: 3}}
-          - {package: softarm_driver, executable: collector, ends_run: true,
+          - {package: softarm_ik, executable: collector, ends_run: true,
              parameters: {n_frames: 100}}
         """)
     )

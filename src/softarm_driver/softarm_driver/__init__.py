@@ -1,1 +1,1 @@
-"""Valves, the simulated arm, data collection and recording for the softarm wearable arm."""
+"""The real valve driver of the softarm wearable arm: registers, safety, link, bridge node."""

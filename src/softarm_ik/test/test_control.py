@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from softarm_common.errors import ConfigError
-from softarm_ik.control import InverseController
-from softarm_ik.trajectories import Workspace
+from softarm_ik.control.controller import InverseController
+from softarm_ik.control.trajectories import Workspace
 
 RNG = np.random.default_rng(4)
 A = RNG.normal(0, 4e-4, (3, 6))  # metres per kPa

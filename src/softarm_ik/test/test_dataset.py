@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from softarm_ik.dataset import Dataset, DatasetError
+from softarm_ik.data.dataset import Dataset, DatasetError
 
 
 def make(n: int, episode: int = 0, fingerprint: str = "abc") -> Dataset:
@@ -62,8 +62,8 @@ def test_summary_reports_frames_valid_and_tip_range_in_mm() -> None:
 
 
 def test_from_simulation_makes_one_episode_with_the_arm_fingerprint() -> None:
-    from softarm_driver.sim import ArmConfig
-    from softarm_ik.dataset import from_simulation
+    from softarm_common.arm import ArmConfig
+    from softarm_ik.data.dataset import from_simulation
 
     data = from_simulation(None, 40, seed=2)
     assert len(data) == 40 and data.n_episodes == 1
@@ -81,7 +81,7 @@ NS = "/softarm"
 
 
 def _store():
-    from softarm_driver.bag import typestore
+    from softarm_bag import typestore
 
     return typestore()
 
@@ -97,7 +97,7 @@ def _header(store, ns: int):
 
 def synthetic_bag(path, frames: int = 6, arm: dict | None = None, pose_type: str | None = None):
     """Commands every 3 s; valve states and poses at 1 s steps; frame 2 has no pose."""
-    from softarm_driver.bag import BagWriter, TopicInfo, qos_profile
+    from softarm_bag import BagWriter, TopicInfo, qos_profile
 
     store = _store()
     t = store.types
@@ -174,7 +174,7 @@ def synthetic_bag(path, frames: int = 6, arm: dict | None = None, pose_type: str
 
 
 def test_from_bags_gives_exactly_the_known_values(tmp_path) -> None:
-    from softarm_ik.dataset import ALIGNMENT_RULE, from_bags
+    from softarm_ik.data.dataset import ALIGNMENT_RULE, from_bags
 
     expected = synthetic_bag(tmp_path / "bag")
     data = from_bags([tmp_path / "bag"])
@@ -193,7 +193,7 @@ def test_from_bags_gives_exactly_the_known_values(tmp_path) -> None:
 
 
 def test_two_bags_are_two_episodes_and_save_load_keeps_them(tmp_path) -> None:
-    from softarm_ik.dataset import from_bags, main
+    from softarm_ik.data.dataset import from_bags, main
 
     synthetic_bag(tmp_path / "a", frames=4)
     synthetic_bag(tmp_path / "b", frames=5)
@@ -206,7 +206,7 @@ def test_two_bags_are_two_episodes_and_save_load_keeps_them(tmp_path) -> None:
 
 
 def test_bad_bags_are_errors_naming_the_file_and_the_problem(tmp_path, capsys) -> None:
-    from softarm_ik.dataset import from_bags, main
+    from softarm_ik.data.dataset import from_bags, main
 
     synthetic_bag(tmp_path / "ok")
     # Truncated: cut the file short.
@@ -237,7 +237,7 @@ def test_bad_bags_are_errors_naming_the_file_and_the_problem(tmp_path, capsys) -
 
 
 def test_softarm_dataset_prints_a_summary(tmp_path, capsys) -> None:
-    from softarm_ik.dataset import main
+    from softarm_ik.data.dataset import main
 
     synthetic_bag(tmp_path / "bag")
     assert main([str(tmp_path / "bag"), "-o", str(tmp_path / "out.npz")]) == 0

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from softarm_ik.losses import consistency_loss, loss_terms
-from softarm_ik.models import ForwardModel, InverseModel
+from softarm_ik.learn.losses import consistency_loss, loss_terms
+from softarm_ik.learn.models import ForwardModel, InverseModel
 
 torch.set_num_threads(1)
 B, W = 5, 3

@@ -11,9 +11,9 @@ import pytest
 import torch
 
 from softarm_common.errors import ConfigError
-from softarm_ik import runtime
-from softarm_ik.dataset import from_simulation
-from softarm_ik.train import TrainConfig, arm_for, load_networks, save, train
+from softarm_ik.control import runtime
+from softarm_ik.data.dataset import from_simulation
+from softarm_ik.learn.train import TrainConfig, arm_for, load_networks, save, train
 
 torch.set_num_threads(1)
 
@@ -72,7 +72,7 @@ def test_runtime_matches_torch(model_path: Path, dtype: torch.dtype, tolerance_z
 def test_runtime_does_not_import_torch(model_path: Path) -> None:
     code = (
         "import sys, numpy as np\n"
-        "from softarm_ik import runtime\n"
+        "from softarm_ik.control import runtime\n"
         f"m = runtime.load({str(model_path)!r})\n"
         "s = runtime.Session(m); s.prime(np.full(6, 80.0))\n"
         "u = s.command(np.asarray(m.workspace['center_m']))\n"

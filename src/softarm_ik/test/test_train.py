@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from softarm_ik import runtime
-from softarm_ik.dataset import Dataset, DatasetError, from_simulation
-from softarm_ik.models import state_arrays
-from softarm_ik.train import TrainConfig, arm_for, main, train
-from softarm_ik.windows import frames_from_datasets, window_targets
+from softarm_ik.control import runtime
+from softarm_ik.data.dataset import Dataset, DatasetError, from_simulation
+from softarm_ik.data.windows import frames_from_datasets, window_targets
+from softarm_ik.learn.models import state_arrays
+from softarm_ik.learn.train import TrainConfig, arm_for, main, train
 
 torch.set_num_threads(1)
 QUIET = {"log": lambda _: None}
@@ -121,7 +121,7 @@ def test_command_line_writes_one_model_file_and_a_plot(campaign, tmp_path: Path,
 
 def _write_bag(path: Path, data: Dataset, arm_config: dict) -> None:
     """A recorder-like bag of a campaign: command at t, valve state and tip pose at t + 3 s."""
-    from softarm_driver.bag import BagWriter, TopicInfo, qos_profile, typestore
+    from softarm_bag import BagWriter, TopicInfo, qos_profile, typestore
 
     store = typestore()
     t = store.types

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from softarm_common.errors import ConfigError
-from softarm_ik.trajectories import (
+from softarm_ik.control.trajectories import (
     TRAJECTORY_NAMES,
     Workspace,
     load_planar_path,

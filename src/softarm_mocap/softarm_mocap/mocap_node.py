@@ -21,9 +21,9 @@ from rclpy.node import Node
 from softarm_common.errors import ConfigError
 from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, run_node, to_stamp
 from softarm_common.ros.diagnostics import ERROR, OK, WARN
+from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY, BodyTracker, topic_token
 from softarm_mocap.frames import Pose, WorldFrame, invalid_reason
 from softarm_mocap.stamping import ServerClockOffset
-from softarm_mocap.tracking import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY, BodyTracker, topic_token
 from softarm_mocap.vrpn import DEFAULT_PORT, ConnectionState, TrackerReport, VrpnClient
 
 BASE_FRAME = "softarm_base"

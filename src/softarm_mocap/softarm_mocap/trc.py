@@ -37,8 +37,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
 from softarm_common.errors import ConfigError
+from softarm_mocap.bodies import topic_token
 from softarm_mocap.frames import Y_UP_TO_Z_UP, Pose, fit_rigid, tip_in_base
-from softarm_mocap.tracking import topic_token
 
 #: Metres per unit of the TRC ``Units`` field.
 UNIT_SCALE = {"mm": 0.001, "cm": 0.01, "m": 1.0}

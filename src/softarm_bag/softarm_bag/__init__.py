@@ -1,0 +1,61 @@
+"""rosbag2 (Jazzy, version 9) MCAP bags: a crash-safe writer, a tolerant reader, recovery.
+
+No rclpy here: the recorder node feeds ``BagWriter``; the dataset builder and the
+bag CLI read with ``read_messages``; ``recover`` completes a bag a crash truncated.
+"""
+
+from softarm_bag.mcapscan import BagError, ChannelRecord, McapScan, SchemaRecord
+from softarm_bag.metadata import (
+    METADATA_FILE,
+    BagMetadata,
+    BagWriteError,
+    FileInfo,
+    TopicInfo,
+    dump_qos,
+    qos_profile,
+)
+from softarm_bag.msgdefs import UnknownTypeError, message_definition, type_hash, typestore
+from softarm_bag.reader import (
+    RawMessage,
+    TruncatedBagError,
+    TruncatedBagWarning,
+    bag_files,
+    bag_topics,
+    read_messages,
+)
+from softarm_bag.recover import RecoveryReport, recover
+from softarm_bag.writer import BagWriter
+
+#: custom_data key of the per-topic loss counts (JSON object: topic -> count).
+LOST_MESSAGES_KEY = "softarm_lost_messages"
+#: custom_data key of the arm configuration (JSON: ArmConfig.to_dict() plus fingerprint).
+ARM_CONFIG_KEY = "softarm_arm_config"
+
+__all__ = [
+    "ARM_CONFIG_KEY",
+    "LOST_MESSAGES_KEY",
+    "METADATA_FILE",
+    "BagError",
+    "BagMetadata",
+    "BagWriteError",
+    "BagWriter",
+    "ChannelRecord",
+    "FileInfo",
+    "McapScan",
+    "RawMessage",
+    "RecoveryReport",
+    "SchemaRecord",
+    "TopicInfo",
+    "TruncatedBagError",
+    "TruncatedBagWarning",
+    "UnknownTypeError",
+    "bag_files",
+    "bag_topics",
+    "dump_qos",
+    "message_definition",
+    "qos_profile",
+    "read_messages",
+    "recover",
+    "type_hash",
+    "typestore",
+]

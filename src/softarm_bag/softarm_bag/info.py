@@ -1,0 +1,456 @@
+"""What is in a rosbag2 MCAP bag, read without ROS: ``softarm bag info`` (``softarm_tools``).
+
+A bag is a directory (``metadata.yaml`` plus its ``.mcap`` files) or one lone
+``.mcap`` file. Counts, topics and QoS come from ``metadata.yaml``, or from the
+MCAP summary for a lone file; each topic's first and last message time (for its
+rate) comes from the MCAP message indexes, so no message data is read. Every
+file is checked on the way: a truncated or foreign file is reported by name
+with what is wrong with it. No rclpy in this module.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import yaml
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
+from mcap.summary import Summary
+
+from softarm_bag import LOST_MESSAGES_KEY, METADATA_FILE, BagError, BagMetadata
+from softarm_bag.mcapscan import MAGIC as MCAP_MAGIC
+from softarm_common.qos import QosError, QosSpec, parse_offered_qos
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_NS_PER_S = 1_000_000_000
+
+
+@dataclass
+class TopicSummary:
+    """One recorded topic."""
+
+    name: str
+    type: str
+    serialization: str
+    count: int
+    offered_qos: list[QosSpec]
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+    def rate_hz(self, bag_duration_ns: int) -> float | None:
+        """Messages per second between this topic's first and last message.
+
+        Falls back to count over the bag's duration when the per-topic span is
+        not known (a file without message indexes); None for a single message.
+        """
+        if self.first_ns is not None and self.last_ns is not None and self.count >= 2:
+            span = self.last_ns - self.first_ns
+            return (self.count - 1) * _NS_PER_S / span if span > 0 else None
+        if bag_duration_ns > 0 and self.count >= 2:
+            return self.count * _NS_PER_S / bag_duration_ns
+        return None
+
+
+@dataclass
+class FileSummary:
+    """One storage file of the bag."""
+
+    path: Path
+    size: int
+    message_count: int
+
+
+@dataclass
+class BagInfo:
+    """Everything ``bag info`` prints."""
+
+    path: Path
+    storage: str
+    version: int | None
+    ros_distro: str | None
+    start_ns: int
+    end_ns: int
+    message_count: int
+    compression: str
+    files: list[FileSummary]
+    topics: list[TopicSummary]
+    custom_data: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def duration_ns(self) -> int:
+        """Time from the first message to the last."""
+        return max(0, self.end_ns - self.start_ns)
+
+    @property
+    def size(self) -> int:
+        """Bytes on disk of all files."""
+        return sum(f.size for f in self.files)
+
+    @property
+    def lost(self) -> dict[str, int] | None:
+        """Our recorder's per-topic loss counts, or None if the bag does not record them."""
+        text = self.custom_data.get(LOST_MESSAGES_KEY)
+        if text is None:
+            return None
+        try:
+            counts = json.loads(text)
+            return {str(k): int(v) for k, v in counts.items()}
+        except (ValueError, TypeError, AttributeError):
+            raise BagError(
+                f"{self.path}: custom_data {LOST_MESSAGES_KEY} is {text!r}, "
+                "expected a JSON object mapping topic to count"
+            ) from None
+
+    def topic(self, name: str) -> TopicSummary:
+        """The topic called ``name``."""
+        for topic in self.topics:
+            if topic.name == name:
+                return topic
+        raise BagError(f"{self.path}: no topic {name}; it has {', '.join(self.topic_names())}")
+
+    def topic_names(self) -> list[str]:
+        """Names of the recorded topics."""
+        return [t.name for t in self.topics]
+
+
+# ---------------------------------------------------------------------------------
+# Reading
+
+
+@dataclass
+class _McapFile:
+    path: Path
+    profile: str
+    summary: Summary
+    spans: dict[str, tuple[int, int]]
+    metadata: dict[str, dict[str, str]]
+
+
+def _check_magic(path: Path, stream: BinaryIO) -> None:
+    size = path.stat().st_size
+    head = stream.read(len(_SQLITE_MAGIC))
+    if not head:
+        raise BagError(f"{path}: the file is empty (0 bytes), not an MCAP bag file")
+    if head.startswith(_SQLITE_MAGIC):
+        raise BagError(
+            f"{path}: a SQLite3 (.db3) rosbag2 file; only MCAP storage is read here "
+            "(convert it with 'ros2 bag convert' on a ROS install)"
+        )
+    if not head.startswith(MCAP_MAGIC):
+        raise BagError(
+            f"{path}: not an MCAP file (it starts with {head[:8]!r}, not the MCAP magic)"
+        )
+    stream.seek(max(0, size - len(MCAP_MAGIC)))
+    if size < 2 * len(MCAP_MAGIC) or stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+        raise BagError(
+            f"{path}: truncated: its {size} bytes end without the MCAP footer, so the writer "
+            "did not finish it (crash, power loss or kill -9); its completed chunks can be "
+            "recovered, but it cannot be read as it is"
+        )
+    stream.seek(0)
+
+
+def _read_message_index(stream: BinaryIO, offset: int) -> list[int]:
+    """Log times listed by the MessageIndex record at ``offset``."""
+    stream.seek(offset)
+    opcode_length = stream.read(9)
+    _opcode, length = struct.unpack("<BQ", opcode_length)
+    body = stream.read(length)
+    (records_length,) = struct.unpack_from("<I", body, 2)
+    count = records_length // 16
+    pairs = struct.unpack_from(f"<{2 * count}Q", body, 6)
+    return list(pairs[0::2])
+
+
+def _spans(
+    stream: BinaryIO, reader: SeekingReader, summary: Summary
+) -> dict[str, tuple[int, int]]:
+    """First and last log time of each topic, from message indexes (or a scan without them)."""
+    topic_of = {cid: channel.topic for cid, channel in summary.channels.items()}
+    spans: dict[str, tuple[int, int]] = {}
+
+    def note(topic: str, times: Iterable[int]) -> None:
+        times = list(times)
+        if not times:
+            return
+        low, high = min(times), max(times)
+        if topic in spans:
+            low, high = min(low, spans[topic][0]), max(high, spans[topic][1])
+        spans[topic] = (low, high)
+
+    indexed = bool(summary.chunk_indexes) and all(
+        chunk.message_index_offsets for chunk in summary.chunk_indexes
+    )
+    if indexed:
+        for chunk in summary.chunk_indexes:
+            for cid, offset in chunk.message_index_offsets.items():
+                note(topic_of[cid], _read_message_index(stream, offset))
+    else:
+        stream.seek(0)
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
+            note(channel.topic, [message.log_time])
+    return spans
+
+
+def _open_mcap(path: Path) -> _McapFile:
+    if not path.is_file():
+        raise BagError(f"{path}: no such file (listed by the bag but missing)")
+    with path.open("rb") as stream:
+        _check_magic(path, stream)
+        try:
+            reader = SeekingReader(stream, validate_crcs=False)
+            header = reader.get_header()
+            if header.profile != "ros2":
+                raise BagError(
+                    f"{path}: an MCAP file with profile {header.profile!r}, not a ROS 2 bag "
+                    "(rosbag2 writes profile 'ros2')"
+                )
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                raise BagError(
+                    f"{path}: has no summary section (statistics and indexes), which "
+                    "rosbag2 writes and its reader needs"
+                )
+            spans = _spans(stream, reader, summary)
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        except (McapError, struct.error, KeyError, EOFError) as error:
+            raise BagError(f"{path}: damaged MCAP file: {type(error).__name__}: {error}") from None
+    return _McapFile(path, header.profile, summary, spans, metadata)
+
+
+def _compression(files: Iterable[_McapFile]) -> str:
+    kinds = sorted({c.compression for f in files for c in f.summary.chunk_indexes} - {""})
+    return ", ".join(f"{kind} (chunk)" for kind in kinds) if kinds else "none"
+
+
+def _yaml(path: Path, text: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise BagError(f"{path}: not valid YAML: {error}") from None
+
+
+def _storage(meta_path: Path) -> tuple[str, int | None, str, str]:
+    """Storage id, version, compression format and mode: what ``BagMetadata`` leaves out."""
+    document = _yaml(meta_path, meta_path.read_text(errors="replace"))
+    meta = document.get("rosbag2_bagfile_information") if isinstance(document, Mapping) else None
+    if not isinstance(meta, Mapping):
+        raise BagError(f"{meta_path}: no 'rosbag2_bagfile_information'; not rosbag2 metadata")
+    version = meta.get("version")
+    return (
+        str(meta.get("storage_identifier", "")),
+        int(version) if version is not None else None,
+        str(meta.get("compression_format") or ""),
+        str(meta.get("compression_mode") or "").lower(),
+    )
+
+
+def _from_directory(bag: Path) -> BagInfo:
+    meta_path = bag / METADATA_FILE
+    if not meta_path.is_file():
+        found = sorted(p.name for p in bag.glob("*.mcap"))
+        hint = (
+            f"; it holds {', '.join(found)}: read one with 'softarm bag info {bag / found[0]}' "
+            "or recover the bag (bag_recover)"
+            if found
+            else "; it holds no .mcap file either"
+        )
+        raise BagError(f"{bag}: no {METADATA_FILE}, so not a finished rosbag2 bag{hint}")
+    storage, version, fmt, mode = _storage(meta_path)
+    if storage != "mcap":
+        raise BagError(f"{meta_path}: storage {storage!r}; only 'mcap' bags are read here")
+    meta = BagMetadata.read(bag)
+    paths = [bag / f.path for f in meta.files]
+    mcaps = [_open_mcap(p) for p in paths] if mode != "file" else []
+    spans: dict[str, tuple[int, int]] = {}
+    for mcap in mcaps:
+        for topic, (low, high) in mcap.spans.items():
+            old = spans.get(topic, (low, high))
+            spans[topic] = (min(low, old[0]), max(high, old[1]))
+    files = [
+        FileSummary(bag / f.path, (bag / f.path).stat().st_size, f.message_count)
+        for f in meta.files
+    ]
+    topics = []
+    for name, topic in meta.topics.items():
+        try:
+            qos = parse_offered_qos(topic.offered_qos, f"{meta_path}: topic {name}")
+        except QosError as error:
+            raise BagError(str(error)) from None
+        first, last = spans.get(name, (None, None))
+        topics.append(
+            TopicSummary(
+                name=name,
+                type=topic.msgtype,
+                serialization=topic.serialization_format,
+                count=meta.counts.get(name, 0),
+                offered_qos=qos,
+                first_ns=first,
+                last_ns=last,
+            )
+        )
+    return BagInfo(
+        path=bag,
+        storage=storage,
+        version=version,
+        ros_distro=meta.ros_distro,
+        start_ns=meta.start_ns,
+        end_ns=meta.end_ns,
+        message_count=meta.message_count,
+        compression=f"{fmt} ({mode})" if mode and fmt else _compression(mcaps),
+        files=files,
+        topics=topics,
+        custom_data=dict(meta.custom_data),
+    )
+
+
+def _from_file(path: Path) -> BagInfo:
+    mcap = _open_mcap(path)
+    summary = mcap.summary
+    stats = summary.statistics
+    assert stats is not None  # _open_mcap refuses a file without statistics
+    embedded: dict[str, Any] = {}
+    text = mcap.metadata.get("rosbag2", {}).get("serialized_metadata")
+    if text:
+        document = _yaml(path, text)
+        embedded = document.get("rosbag2_bagfile_information", document) if document else {}
+    topics: dict[str, TopicSummary] = {}
+    for cid, channel in sorted(summary.channels.items()):
+        schema = summary.schemas.get(channel.schema_id)
+        where = f"{path}: channel {channel.topic}"
+        try:
+            qos = parse_offered_qos(channel.metadata.get("offered_qos_profiles"), where)
+        except QosError as error:
+            raise BagError(str(error)) from None
+        count = stats.channel_message_counts.get(cid, 0)
+        if channel.topic in topics:
+            topics[channel.topic].count += count
+            topics[channel.topic].offered_qos.extend(qos)
+            continue
+        first, last = mcap.spans.get(channel.topic, (None, None))
+        topics[channel.topic] = TopicSummary(
+            name=channel.topic,
+            type=schema.name if schema else "(no schema)",
+            serialization=channel.message_encoding,
+            count=count,
+            offered_qos=qos,
+            first_ns=first,
+            last_ns=last,
+        )
+    return BagInfo(
+        path=path,
+        storage="mcap",
+        version=embedded.get("version"),
+        ros_distro=embedded.get("ros_distro"),
+        start_ns=stats.message_start_time,
+        end_ns=stats.message_end_time,
+        message_count=stats.message_count,
+        compression=_compression([mcap]),
+        files=[FileSummary(path, path.stat().st_size, stats.message_count)],
+        topics=list(topics.values()),
+        custom_data={str(k): str(v) for k, v in (embedded.get("custom_data") or {}).items()},
+    )
+
+
+def read_info(bag: str | Path) -> BagInfo:
+    """Read what ``bag`` (a rosbag2 directory or a lone ``.mcap`` file) holds.
+
+    Raises ``BagError`` naming the file and the problem: missing, empty,
+    truncated, not MCAP, not a ROS 2 bag, no summary, or unreadable metadata.
+    """
+    path = Path(bag)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag (neither a directory nor a file)")
+    if path.is_dir():
+        return _from_directory(path)
+    if path.name == METADATA_FILE:
+        return _from_directory(path.parent)
+    return _from_file(path)
+
+
+# ---------------------------------------------------------------------------------
+# Formatting
+
+
+def _size(nbytes: int) -> str:
+    value = float(nbytes)
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if value < 1024 or unit == "GiB":
+            return f"{value:.0f} {unit}" if unit == "B" else f"{value:.1f} {unit}"
+        value /= 1024
+    return f"{nbytes} B"
+
+
+#: Longest custom_data value printed whole.
+_CUSTOM_WIDTH = 60
+
+
+def _shorten(text: str) -> str:
+    if len(text) <= _CUSTOM_WIDTH:
+        return text
+    return f"{text[:_CUSTOM_WIDTH]}... ({len(text)} characters)"
+
+
+def _stamp(ns: int) -> str:
+    seconds, rest = divmod(ns, _NS_PER_S)
+    local = time.strftime("%b %d %Y %H:%M:%S", time.localtime(seconds))
+    return f"{local}.{rest:09d} ({seconds}.{rest:09d})"
+
+
+def _rows(label: str, rows: list[str]) -> list[str]:
+    pad = " " * 19
+    if not rows:
+        return [f"{label:<19}"]
+    return [f"{label:<19}{rows[0]}", *(pad + row for row in rows[1:])]
+
+
+def format_info(info: BagInfo) -> str:
+    """The text ``softarm bag info`` prints (``ros2 bag info``'s layout, plus rate and losses)."""
+    lost = info.lost
+    duration = info.duration_ns
+    lines = _rows("Files:", [f.path.name for f in info.files])
+    lines += [
+        f"{'Bag size:':<19}{_size(info.size)}",
+        f"{'Storage id:':<19}{info.storage}"
+        + (f" (rosbag2 metadata version {info.version})" if info.version is not None else ""),
+        f"{'ROS Distro:':<19}{info.ros_distro or 'unknown'}",
+        f"{'Duration:':<19}{duration // _NS_PER_S}.{duration % _NS_PER_S:09d}s",
+        f"{'Start:':<19}{_stamp(info.start_ns)}",
+        f"{'End:':<19}{_stamp(info.end_ns)}",
+        f"{'Messages:':<19}{info.message_count}",
+        f"{'Compression:':<19}{info.compression}",
+    ]
+    rows = []
+    for topic in info.topics:
+        rate = topic.rate_hz(duration)
+        qos = "; ".join(sorted({q.describe() for q in topic.offered_qos})) or "not recorded"
+        row = (
+            f"Topic: {topic.name} | Type: {topic.type} | Count: {topic.count} | "
+            f"Rate: {f'{rate:.3f} Hz' if rate is not None else 'n/a'} | "
+            f"Serialization Format: {topic.serialization} | QoS: {qos}"
+        )
+        if lost is not None:
+            row += f" | Lost: {lost.get(topic.name, 0)}"
+        rows.append(row)
+    lines += _rows("Topic information:", rows)
+    if lost is None:
+        lines.append(f"{'Lost messages:':<19}not recorded (not a softarm recorder bag)")
+    else:
+        detail = ", ".join(f"{t}: {n}" for t, n in sorted(lost.items()) if n)
+        lines.append(
+            f"{'Lost messages:':<19}{sum(lost.values())}" + (f" ({detail})" if detail else "")
+        )
+    others = [
+        f"{k}: {_shorten(v)}"
+        for k, v in sorted(info.custom_data.items())
+        if k != LOST_MESSAGES_KEY
+    ]
+    if others:
+        lines += _rows("Custom data:", others)
+    return "\n".join(lines) + "\n"

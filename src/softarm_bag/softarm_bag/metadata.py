@@ -1,0 +1,232 @@
+"""rosbag2's ``metadata.yaml`` (version 9) and the QoS profiles it records.
+
+``BagMetadata`` is what ``metadata.yaml`` says about a bag: files, topics with
+counts, times and ``custom_data``. It is built by the writer as it goes (and
+rewritten at every split), and rebuilt from the ``.mcap`` files by ``recover``.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from softarm_bag.mcapscan import BagError
+
+VERSION = 9
+METADATA_FILE = "metadata.yaml"
+
+#: rmw's infinite duration as rosbag2 Jazzy writes it (INT64_MAX nanoseconds).
+INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
+
+
+class BagWriteError(BagError, OSError):
+    """Writing a bag failed (full disk, unwritable path); the message names the file."""
+
+
+def qos_profile(
+    *,
+    history: str = "keep_last",
+    depth: int = 10,
+    reliability: str = "reliable",
+    durability: str = "volatile",
+    liveliness: str = "automatic",
+    deadline_ns: int | None = None,
+    lifespan_ns: int | None = None,
+    liveliness_lease_ns: int | None = None,
+    avoid_ros_namespace_conventions: bool = False,
+) -> dict[str, Any]:
+    """Return one offered QoS profile in metadata v9 form (policy names as strings)."""
+
+    def duration(ns: int | None) -> dict[str, int]:
+        if ns is None:
+            return dict(INFINITE_DURATION)
+        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+    return {
+        "history": history,
+        "depth": int(depth),
+        "reliability": reliability,
+        "durability": durability,
+        "deadline": duration(deadline_ns),
+        "lifespan": duration(lifespan_ns),
+        "liveliness": liveliness,
+        "liveliness_lease_duration": duration(liveliness_lease_ns),
+        "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),
+    }
+
+
+def dump_qos(profiles: list[dict[str, Any]]) -> str:
+    """Return profiles as the YAML string an MCAP channel's ``offered_qos_profiles`` holds."""
+    return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).strip()
+
+
+@dataclass
+class TopicInfo:
+    """A recorded topic: name, type, its publishers' offered QoS and the type hash."""
+
+    name: str
+    msgtype: str
+    offered_qos: list[dict[str, Any]] = field(default_factory=list)
+    type_hash: str = ""
+    serialization_format: str = "cdr"
+
+
+@dataclass
+class FileInfo:
+    """One ``.mcap`` file of a bag: its messages' count and time span (log time)."""
+
+    path: str
+    start_ns: int = 0
+    end_ns: int = 0
+    message_count: int = 0
+
+    def add(self, log_time_ns: int) -> None:
+        """Count one message logged at ``log_time_ns``."""
+        if self.message_count == 0 or log_time_ns < self.start_ns:
+            self.start_ns = log_time_ns
+        self.end_ns = max(self.end_ns, log_time_ns)
+        self.message_count += 1
+
+
+@dataclass
+class BagMetadata:
+    """What ``metadata.yaml`` holds."""
+
+    topics: dict[str, TopicInfo] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+    files: list[FileInfo] = field(default_factory=list)
+    custom_data: dict[str, str] = field(default_factory=dict)
+    ros_distro: str = "jazzy"
+
+    @property
+    def message_count(self) -> int:
+        """Messages in all files."""
+        return sum(f.message_count for f in self.files)
+
+    @property
+    def start_ns(self) -> int:
+        """Log time of the first message (0 when there is none)."""
+        starts = [f.start_ns for f in self.files if f.message_count]
+        return min(starts) if starts else 0
+
+    @property
+    def end_ns(self) -> int:
+        """Log time of the last message (0 when there is none)."""
+        ends = [f.end_ns for f in self.files if f.message_count]
+        return max(ends) if ends else 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the ``rosbag2_bagfile_information`` mapping."""
+        return {
+            "rosbag2_bagfile_information": {
+                "version": VERSION,
+                "storage_identifier": "mcap",
+                "duration": {"nanoseconds": self.end_ns - self.start_ns},
+                "starting_time": {"nanoseconds_since_epoch": self.start_ns},
+                "message_count": self.message_count,
+                "topics_with_message_count": [
+                    {
+                        "topic_metadata": {
+                            "name": t.name,
+                            "type": t.msgtype,
+                            "serialization_format": t.serialization_format,
+                            "offered_qos_profiles": t.offered_qos,
+                            "type_description_hash": t.type_hash,
+                        },
+                        "message_count": self.counts.get(t.name, 0),
+                    }
+                    for t in self.topics.values()
+                ],
+                "compression_format": "",
+                "compression_mode": "",
+                "relative_file_paths": [f.path for f in self.files],
+                "files": [
+                    {
+                        "path": f.path,
+                        "starting_time": {"nanoseconds_since_epoch": f.start_ns},
+                        "duration": {"nanoseconds": f.end_ns - f.start_ns},
+                        "message_count": f.message_count,
+                    }
+                    for f in self.files
+                ],
+                "custom_data": dict(self.custom_data),
+                "ros_distro": self.ros_distro,
+            }
+        }
+
+    def to_yaml(self) -> str:
+        """Return the text of ``metadata.yaml``."""
+        return yaml.safe_dump(self.to_dict(), default_flow_style=False, sort_keys=False)
+
+    def write(self, directory: Path) -> Path:
+        """Write ``metadata.yaml`` into ``directory`` atomically (temporary file, rename)."""
+        path = directory / METADATA_FILE
+        tmp = path.with_name(METADATA_FILE + ".tmp")
+        try:
+            with tmp.open("w") as stream:
+                stream.write(self.to_yaml())
+                stream.flush()
+                os.fsync(stream.fileno())
+            tmp.replace(path)
+        except OSError as error:
+            raise write_error(path, error) from error
+        return path
+
+    @classmethod
+    def read(cls, directory: Path) -> BagMetadata:
+        """Read ``directory/metadata.yaml`` (raises ``BagError`` naming the file)."""
+        path = directory / METADATA_FILE
+        try:
+            info = yaml.safe_load(path.read_text())["rosbag2_bagfile_information"]
+            topics = {}
+            counts = {}
+            for entry in info.get("topics_with_message_count") or []:
+                meta = entry["topic_metadata"]
+                qos = meta.get("offered_qos_profiles") or []
+                if isinstance(qos, str):
+                    qos = yaml.safe_load(qos) or []
+                topics[meta["name"]] = TopicInfo(
+                    name=meta["name"],
+                    msgtype=meta["type"],
+                    offered_qos=qos,
+                    type_hash=meta.get("type_description_hash", ""),
+                    serialization_format=meta.get("serialization_format", "cdr"),
+                )
+                counts[meta["name"]] = int(entry.get("message_count", 0))
+            files = [
+                FileInfo(
+                    path=f["path"],
+                    start_ns=int(f["starting_time"]["nanoseconds_since_epoch"]),
+                    end_ns=int(f["starting_time"]["nanoseconds_since_epoch"])
+                    + int(f["duration"]["nanoseconds"]),
+                    message_count=int(f["message_count"]),
+                )
+                for f in info.get("files") or []
+            ]
+            return cls(
+                topics=topics,
+                counts=counts,
+                files=files,
+                custom_data={str(k): str(v) for k, v in (info.get("custom_data") or {}).items()},
+                ros_distro=str(info.get("ros_distro", "")),
+            )
+        except OSError as error:
+            raise BagError(f"cannot read {path}: {error.strerror}") from error
+        except (yaml.YAMLError, KeyError, TypeError, ValueError) as error:
+            raise BagError(f"{path} is not rosbag2 metadata: {error!r}") from error
+
+
+def write_error(path: Path, error: OSError) -> BagError:
+    """Return the ``BagError`` that explains an ``OSError`` writing ``path``."""
+    if error.errno == errno.ENOSPC:
+        reason = "the disk is full"
+    elif error.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        reason = "permission denied (not writable)"
+    else:
+        reason = error.strerror or str(error)
+    return BagWriteError(f"cannot write bag file {path}: {reason}")

@@ -1,0 +1,1 @@
+"""``softarm bag play``: the plan, the timing and the ROS side of playback."""

@@ -1,0 +1,289 @@
+"""``recorder``: record topics into a crash-safe rosbag2 MCAP bag.
+
+Subscribes raw to the chosen topics (or to every topic of a known type, found
+again every ``discovery_period_s``), with each topic's publishers' QoS recorded.
+The callback only queues the bytes as they came with the receive time on the node
+clock (sim time under ``use_sim_time``) and the publisher's source time; a writer
+thread writes them (``softarm_bag.recording``). SIGINT or SIGTERM: every
+received message is written and the bag is finished. The arm configuration
+(``arm_config_file``) goes into ``custom_data`` as ``softarm_arm_config``, so a
+dataset made from the bag knows which arm it describes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
+
+from softarm_bag import (
+    ARM_CONFIG_KEY,
+    BagError,
+    BagWriter,
+    TopicInfo,
+    message_definition,
+    qos_profile,
+)
+from softarm_bag.recording import RecordingSession
+from softarm_common.arm import ArmConfig
+from softarm_common.errors import ConfigError, SoftarmError
+from softarm_common.msgtypes import MessageTypeError, message_class
+from softarm_common.qos import parse_offered_qos, subscription_qos
+from softarm_common.ros import Diagnostics, declare, run_node
+from softarm_common.ros.command import to_rclpy
+from softarm_common.ros.diagnostics import ERROR, OK, WARN
+
+_INFINITE_NS = 9223372036854775807
+
+
+def offered_qos(profile: QoSProfile) -> dict[str, Any]:
+    """Return a publisher's rclpy QoS as rosbag2 metadata v9 records it."""
+
+    def ns(duration: Any) -> int | None:
+        value = int(duration.nanoseconds)
+        return None if value in (0, _INFINITE_NS) else value
+
+    return qos_profile(
+        history=profile.history.name.lower(),
+        depth=profile.depth,
+        reliability=profile.reliability.name.lower(),
+        durability=profile.durability.name.lower(),
+        liveliness=profile.liveliness.name.lower(),
+        deadline_ns=ns(profile.deadline),
+        lifespan_ns=ns(profile.lifespan),
+        liveliness_lease_ns=ns(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions,
+    )
+
+
+class Recorder(Node):
+    """Records topics into ``output_dir/name``; ``close()`` finishes the bag."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        output_dir = declare(self, "output_dir", "bags", "directory the bag directory goes into")
+        name = declare(self, "name", "", "bag name (directory); empty: softarm_<UTC time>")
+        topics = declare(
+            self,
+            "topics",
+            Parameter.Type.STRING_ARRAY,
+            "topics to record (relative names resolve in the node's namespace); unset or "
+            "empty: every topic of a known type",
+        )
+        exclude = declare(
+            self, "exclude", Parameter.Type.STRING_ARRAY, "topics never recorded (e.g. /clock)"
+        )
+        self._discovery_s = declare(
+            self,
+            "discovery_period_s",
+            1.0,
+            "how often to look for new topics, s",
+            lo=0.05,
+            hi=60.0,
+        )
+        split_mb = declare(
+            self,
+            "split_size_mb",
+            0.0,
+            "start a new file at this size, MB (0: never)",
+            lo=0.0,
+            hi=1e6,
+        )
+        split_s = declare(
+            self,
+            "split_duration_s",
+            0.0,
+            "start a new file after this much log time, s (0: never)",
+            lo=0.0,
+            hi=1e9,
+        )
+        flush_s = declare(
+            self,
+            "chunk_flush_s",
+            1.0,
+            "close the open chunk and fsync this often, s: a crash loses at most this much",
+            lo=0.01,
+            hi=3600.0,
+        )
+        self._depth = declare(
+            self,
+            "queue_depth",
+            1000,
+            "subscription history depth (deep, so a burst is not dropped)",
+            lo=1,
+            hi=1_000_000,
+        )
+        compression = declare(
+            self, "compression", "none", "chunk compression", choices=("none", "zstd")
+        )
+        arm_file = declare(
+            self,
+            "arm_config_file",
+            "",
+            "arm configuration recorded into the bag (empty: the packaged default; "
+            "'none': record none)",
+        )
+        diag_s = declare(
+            self, "diagnostics_period_s", 1.0, "period of /diagnostics, s", lo=0.1, hi=60.0
+        )
+        self._topics = {self.resolve_topic_name(t) for t in (topics or []) if t}
+        self._exclude = {self.resolve_topic_name(t) for t in (exclude or []) if t}
+        name = name or time.strftime("softarm_%Y%m%d_%H%M%S", time.gmtime())
+        custom = {}
+        if arm_file != "none":
+            arm = ArmConfig.load(arm_file or None)
+            custom[ARM_CONFIG_KEY] = json.dumps(
+                {**arm.to_dict(), "fingerprint": arm.fingerprint()}, sort_keys=True
+            )
+        self.path = Path(output_dir) / name
+        try:
+            writer = BagWriter(
+                self.path,
+                split_size_bytes=int(split_mb * 1_000_000),
+                split_duration_ns=int(split_s * 1e9),
+                compression=compression,
+                custom_data=custom,
+            )
+        except BagError as error:
+            raise ConfigError(str(error)) from error
+        self.session = RecordingSession(writer, flush_s)
+        self._recorded: dict[str, Subscription] = {}
+        self._skipped: set[str] = set()
+        self._publisher_counts: dict[str, int] = {}
+        self._diagnostics = Diagnostics(self)
+        self._failed = False
+        self.exit_code = 0
+        self._discover()
+        # Housekeeping runs on the wall clock: under use_sim_time a lock-step clock holds
+        # still until the first command, which may wait for this recorder to subscribe.
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self._discovery_s, self._discover, clock=wall)
+        self.create_timer(diag_s, self._publish_diagnostics, clock=wall)
+        self.get_logger().info(
+            f"recording into {self.path}: "
+            + (", ".join(sorted(self._topics)) if self._topics else "every topic of known type")
+        )
+
+    @property
+    def finished(self) -> bool:
+        """True once the writer failed: the node stops and says why."""
+        return self._failed
+
+    def _discover(self) -> None:
+        for topic, subscription in self._recorded.items():
+            self._publisher_counts[topic] = subscription.get_publisher_count()
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._recorded or topic in self._skipped or topic in self._exclude:
+                continue
+            if self._topics and topic not in self._topics:
+                continue
+            self._subscribe(topic, types)
+
+    def _subscribe(self, topic: str, types: list[str]) -> None:
+        publishers = self.get_publishers_info_by_topic(topic)
+        if not publishers:
+            return  # only subscribers so far: wait for a publisher and its QoS
+        if len(types) != 1:
+            self._skip(topic, f"it has several types {types}")
+            return
+        msgtype = types[0]
+        try:
+            cls = message_class(msgtype, topic=topic)
+        except MessageTypeError as error:
+            self._skip(topic, str(error))
+            return
+        try:
+            message_definition(msgtype)
+        except BagError as error:
+            self._skip(topic, str(error))
+            return
+        offered = [offered_qos(p.qos_profile) for p in publishers]
+        # What `softarm topic echo` subscribes with, but with the recorder's deep queue.
+        matching = subscription_qos(parse_offered_qos(offered, topic))
+        qos = to_rclpy(dataclasses.replace(matching, depth=self._depth))
+        self.session.add_topic(TopicInfo(topic, msgtype, offered))
+        self._publisher_counts[topic] = len(publishers)
+        self._recorded[topic] = self.create_subscription(
+            cls, topic, self._callback(topic), qos, raw=True
+        )
+        self.get_logger().info(f"recording {topic} ({msgtype}, {len(publishers)} publishers)")
+
+    def _skip(self, topic: str, why: str) -> None:
+        self._skipped.add(topic)
+        self.get_logger().warning(f"not recording {topic}: {why}")
+
+    def _callback(self, topic: str) -> Any:
+        session, clock, publishers = self.session, self.get_clock(), self._publisher_counts
+
+        def on_message(data: bytes, info: dict[str, int]) -> None:
+            session.push(
+                topic,
+                data,
+                clock.now().nanoseconds,
+                int(info["source_timestamp"]),
+                sequence=int(info["publication_sequence_number"]),
+                publishers=publishers.get(topic, 1),
+            )
+
+        return on_message
+
+    def _publish_diagnostics(self) -> None:
+        session = self.session
+        if session.error is not None and not self._failed:
+            self._failed = True
+            self.exit_code = 1
+            self.get_logger().error(f"recording stopped: {session.error}")
+        values: dict[str, object] = {
+            "bag": self.path,
+            "files": len(session.writer.files),
+            "queued": session.queued,
+            "written": session.written,
+        }
+        for topic, stats in session.stats.items():
+            values[f"{topic} messages"] = stats.messages
+            values[f"{topic} lost"] = stats.losses.lost
+            values[f"{topic} bytes"] = stats.bytes
+        lost = sum(session.lost.values())
+        if session.error is not None:
+            level, message = ERROR, f"recording stopped: {session.error}"
+        elif lost:
+            level, message = WARN, f"recording; {lost} messages lost upstream"
+        else:
+            level, message = OK, "recording"
+        self._diagnostics.publish(level, message, values)
+
+    def _drain_subscriptions(self) -> None:
+        """Take what the middleware holds for us: received, so it belongs in the bag."""
+        for topic, subscription in self._recorded.items():
+            callback = self._callback(topic)
+            with subscription.handle:
+                while taken := subscription.handle.take_message(subscription.msg_type, True):
+                    callback(*taken)
+
+    def close(self) -> None:
+        """Write every received message and finish the bag."""
+        self._drain_subscriptions()
+        try:
+            metadata = self.session.close()
+        except SoftarmError as error:
+            self.get_logger().error(f"the bag is incomplete: {error}; run bag_recover on it")
+            self.exit_code = 1
+            return
+        lost = sum(self.session.lost.values())
+        self.get_logger().info(
+            f"bag {self.path} finished: {metadata.message_count} messages in "
+            f"{len(metadata.files)} files, {lost} lost upstream"
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the recorder until SIGINT or SIGTERM."""
+    return run_node(Recorder, args)

@@ -1,0 +1,157 @@
+"""The recorder's logic without ROS: queueing, the writer thread, loss counting.
+
+The subscription callback only calls ``RecordingSession.push`` (an append to a
+deque); a writer thread drains the deque into a ``BagWriter``, closes the open chunk
+every ``flush_s`` seconds and stops at ``close()`` only once every queued message
+is written. Losses are counted per topic from gaps in the publishers'
+publication sequence numbers (``LossCounter``).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+from softarm_bag import LOST_MESSAGES_KEY, BagError, BagMetadata, BagWriter, TopicInfo
+
+#: How long the writer thread sleeps when the queue is empty.
+_IDLE_S = 0.005
+
+
+class LossCounter:
+    """Messages lost on one topic, from gaps in publication sequence numbers.
+
+    A topic may have several publishers, each numbering its messages from 1, and a
+    message does not say which publisher sent it. Each publisher is a *stream*: a
+    message continues the stream whose last number is the largest below its own,
+    and the numbers skipped are lost. A number no stream is below starts a new
+    stream (a publisher appeared). Sequence number 0 means the middleware gives none.
+    """
+
+    def __init__(self) -> None:
+        self.lost = 0
+        self._streams: list[int] = []
+
+    def observe(self, sequence: int, publishers: int) -> int:
+        """Account for one received message; return how many it shows were lost."""
+        if sequence <= 0:
+            return 0
+        below = [i for i, last in enumerate(self._streams) if last < sequence]
+        if not below:
+            self._streams.append(sequence)
+            while len(self._streams) > max(publishers, 1):
+                self._streams.pop(0)
+            return 0
+        best = max(below, key=lambda i: self._streams[i])
+        gap = sequence - self._streams[best] - 1
+        self._streams[best] = sequence
+        self.lost += gap
+        return gap
+
+
+@dataclass
+class TopicStats:
+    """What one topic's subscription received."""
+
+    messages: int = 0
+    bytes: int = 0
+    losses: LossCounter = field(default_factory=LossCounter)
+
+
+class RecordingSession:
+    """A bag being recorded: ``push`` from callbacks, a thread writing, ``close`` to finish."""
+
+    def __init__(self, writer: BagWriter, flush_s: float = 1.0) -> None:
+        self.writer = writer
+        self.flush_s = flush_s
+        self.stats: dict[str, TopicStats] = {}
+        self.error: BagError | None = None
+        self.written = 0
+        self._queue: deque[TopicInfo | tuple[str, bytes, int, int, int]] = deque()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bag-writer", daemon=True)
+        self._closed = False
+        self._thread.start()
+
+    @property
+    def queued(self) -> int:
+        """Messages received but not yet written."""
+        return len(self._queue)
+
+    @property
+    def lost(self) -> dict[str, int]:
+        """Messages lost per topic (publication sequence gaps)."""
+        return {name: s.losses.lost for name, s in self.stats.items()}
+
+    def add_topic(self, topic: TopicInfo) -> None:
+        """Start recording ``topic`` (registered in the bag before its first message)."""
+        self.stats.setdefault(topic.name, TopicStats())
+        self._queue.append(topic)
+
+    def push(
+        self,
+        topic: str,
+        data: bytes,
+        log_time_ns: int,
+        publish_time_ns: int,
+        *,
+        sequence: int = 0,
+        publishers: int = 1,
+    ) -> None:
+        """Queue one received message (called from the subscription callback)."""
+        stats = self.stats[topic]
+        stats.messages += 1
+        stats.bytes += len(data)
+        stats.losses.observe(sequence, publishers)
+        self._queue.append((topic, data, log_time_ns, publish_time_ns, sequence))
+
+    def _run(self) -> None:
+        last_flush = time.monotonic()
+        try:
+            while True:
+                stopping = self._stop.is_set()
+                self._drain()
+                now = time.monotonic()
+                if now - last_flush >= self.flush_s:
+                    self._note_losses()
+                    self.writer.flush()
+                    last_flush = now
+                if stopping:
+                    return
+                if not self._queue:
+                    self._stop.wait(_IDLE_S)
+        except BagError as error:
+            self.error = error
+
+    def _drain(self) -> None:
+        queue, writer = self._queue, self.writer
+        while queue:
+            item = queue.popleft()
+            if isinstance(item, TopicInfo):
+                writer.add_topic(item)
+            else:
+                writer.write(item[0], item[1], item[2], item[3], item[4])
+                self.written += 1
+
+    def close(self, custom_data: dict[str, str] | None = None) -> BagMetadata:
+        """Write every queued message, then finish the bag; return its metadata.
+
+        Raises the ``BagError`` that stopped the writer thread, if one did.
+        """
+        if self._closed:
+            return self.writer.metadata
+        self._closed = True
+        self._stop.set()
+        self._thread.join()
+        if self.error is not None:
+            raise self.error
+        self.writer.custom_data.update(custom_data or {})
+        self._note_losses()
+        return self.writer.close()
+
+    def _note_losses(self) -> None:
+        """Keep the loss counts in ``custom_data``, so each split's metadata has them."""
+        self.writer.custom_data[LOST_MESSAGES_KEY] = json.dumps(self.lost, sort_keys=True)

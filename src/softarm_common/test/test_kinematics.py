@@ -1,0 +1,108 @@
+"""Constant-curvature kinematics against closed forms."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from softarm_common.kinematics import (
+    curvature_from_lengths,
+    lengths_from_curvature,
+    quat_from_rotation_vector,
+    quat_multiply,
+    quat_rotate,
+    ring_directions,
+    segment_transform,
+    tip_from_curvatures,
+    tip_from_lengths,
+)
+
+L = 0.15
+R = 0.02
+curvature = st.floats(0.01, 12.0)
+plane = st.floats(-np.pi, np.pi)
+
+
+@settings(max_examples=60, deadline=None)
+@given(curvature, plane)
+def test_an_arc_tip_matches_the_closed_form(k: float, phi: float) -> None:
+    position, orientation = segment_transform(np.array([k * np.cos(phi), k * np.sin(phi)]), L)
+    radial = (1 - np.cos(k * L)) / k
+    np.testing.assert_allclose(
+        position, [radial * np.cos(phi), radial * np.sin(phi), np.sin(k * L) / k], atol=1e-12
+    )
+    # The tip's z axis is the arc's tangent at its end.
+    tangent = quat_rotate(orientation, np.array([0.0, 0.0, 1.0]))
+    expected = [np.sin(k * L) * np.cos(phi), np.sin(k * L) * np.sin(phi), np.cos(k * L)]
+    np.testing.assert_allclose(tangent, expected, atol=1e-12)
+    assert np.isclose(np.linalg.norm(orientation), 1.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(curvature, plane)
+def test_two_equal_segments_equal_one_arc_of_twice_the_length(k: float, phi: float) -> None:
+    bend = np.array([k * np.cos(phi), k * np.sin(phi)])
+    position, orientation = tip_from_curvatures(np.stack((bend, bend)), L)
+    arc_position, arc_orientation = segment_transform(bend, 2 * L)
+    np.testing.assert_allclose(position, arc_position, atol=1e-12)
+    np.testing.assert_allclose(orientation, arc_orientation, atol=1e-12)
+
+
+def test_a_straight_arm_ends_at_twice_the_segment_length() -> None:
+    position, orientation = tip_from_lengths(np.full(6, L), L, R)
+    np.testing.assert_allclose(position, [0.0, 0.0, 2 * L], atol=1e-12)
+    np.testing.assert_allclose(orientation, [0.0, 0.0, 0.0, 1.0], atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(-0.02, 0.02), min_size=6, max_size=6),
+    st.floats(-0.03, 0.03),
+    st.floats(-0.03, 0.03),
+)
+def test_common_mode_length_does_not_bend_a_segment(
+    lengths: list[float], common_1: float, common_2: float
+) -> None:
+    base = L + np.array(lengths)
+    shifted = base + np.array([common_1] * 3 + [common_2] * 3)
+    for a, b in zip(tip_from_lengths(base, L, R), tip_from_lengths(shifted, L, R), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    equal = curvature_from_lengths(np.full(3, L + common_1), L, R, ring_directions((0, 120, 240)))
+    np.testing.assert_allclose(equal, [0.0, 0.0], atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(curvature, plane, st.floats(0.0, 90.0))
+def test_lengths_and_curvature_invert_each_other(k: float, phi: float, twist: float) -> None:
+    directions = ring_directions((0, 120, 240), twist)
+    bend = np.array([k * np.cos(phi), k * np.sin(phi)])
+    lengths = lengths_from_curvature(bend, L, R, directions)
+    np.testing.assert_allclose(curvature_from_lengths(lengths, L, R, directions), bend, atol=1e-9)
+    # The actuator facing the bend is the shortest: it lies on the inside.
+    facing = np.argmax(directions @ bend)
+    assert np.argmin(lengths) == facing
+
+
+def test_an_elongated_actuator_bends_the_segment_away_from_itself() -> None:
+    lengths = np.full(6, L)
+    lengths[0] += 0.01  # s1_a, at angle 0 (+x)
+    position, _ = tip_from_lengths(lengths, L, R)
+    assert position[0] < -0.01 and abs(position[1]) < 1e-12
+
+
+def test_quaternion_helpers_agree_with_rotation_matrices() -> None:
+    rng = np.random.default_rng(3)
+    rotvec = rng.normal(size=(5, 3))
+    q = quat_from_rotation_vector(rotvec)
+    v = rng.normal(size=(5, 3))
+    for i in range(5):
+        angle = np.linalg.norm(rotvec[i])
+        axis = rotvec[i] / angle
+        skew = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        matrix = np.eye(3) + np.sin(angle) * skew + (1 - np.cos(angle)) * skew @ skew
+        np.testing.assert_allclose(quat_rotate(q[i], v[i]), matrix @ v[i], atol=1e-12)
+    both = quat_multiply(q[0], q[1])
+    np.testing.assert_allclose(
+        quat_rotate(both, v[2]), quat_rotate(q[0], quat_rotate(q[1], v[2])), atol=1e-12
+    )

@@ -1,0 +1,140 @@
+"""``collector``: publish the paper's data collection campaign on ``pressure_command``.
+
+One frame every ``period_s`` of the node clock: frame ``k`` of the seeded schedule
+(``softarm_ik.data.campaign``) is published when the clock reaches
+``first_time + (k - start_frame) * period_s``. The first one goes out as soon as
+``min_subscribers`` subscriptions are matched and discovery has settled
+(``softarm_common.ros.gate``; and, under ``use_sim_time``, once a ``/clock`` has
+arrived), so in lock-step with ``fake_hardware`` every command
+starts the next simulated period (contract 2). After the last frame's period the
+node finishes and exits 0. Resume an interrupted campaign with ``start_frame``.
+"""
+
+from __future__ import annotations
+
+import time
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from softarm_common.ros import COMMAND_QOS, declare, run_node
+from softarm_common.ros.gate import SubscriberGate
+from softarm_ik.data.campaign import MODES, CollectionConfig, Schedule
+from softarm_msgs.msg import PressureCommand
+
+#: How often the node looks at its clock (wall time), s.
+_POLL_S = 0.002
+
+
+class Collector(Node):
+    """Publishes frames ``start_frame`` to ``n_frames - 1`` of a collection campaign."""
+
+    def __init__(self) -> None:
+        super().__init__("collector")
+        period = declare(self, "period_s", 3.0, "time between frames, s", lo=0.01, hi=3600.0)
+        self.n_frames = declare(self, "n_frames", 13000, "frames in the campaign", lo=1, hi=10**7)
+        self.start_frame = declare(
+            self, "start_frame", 0, "first frame to publish (resume)", lo=0, hi=10**7
+        )
+        seed = declare(self, "seed", 0, "seed of the schedule", lo=0, hi=2**31 - 1)
+        total = declare(
+            self,
+            "total_kpa",
+            250.0,
+            "sum of each target's three pressures, kPa",
+            lo=0.0,
+            hi=750.0,
+        )
+        mode = declare(self, "mode", "duplicate", "how segment 2 gets its target", choices=MODES)
+        noise = declare(
+            self, "noise_kpa", 3.0, "zero-mean noise per channel, kPa", lo=0.0, hi=250.0
+        )
+        interp = declare(
+            self, "interp_frames", 4, "interpolated frames between targets", lo=0, hi=10000
+        )
+        limit = declare(
+            self,
+            "max_pressure_kpa",
+            250.0,
+            "commands are clipped to [0, this], kPa",
+            lo=1.0,
+            hi=250.0,
+        )
+        self.min_subscribers = declare(
+            self,
+            "min_subscribers",
+            1,
+            "matched subscriptions needed before the first command (the valves, a recorder)",
+            lo=0,
+            hi=100,
+        )
+        self.frame_id = declare(self, "frame_id", "softarm_base", "header frame_id")
+        config = CollectionConfig(
+            total_kpa=total,
+            mode=mode,
+            noise_kpa=noise,
+            interp_frames=interp,
+            max_pressure_kpa=limit,
+            period_s=period,
+        )
+        self.schedule = Schedule(config, seed)
+        self.period_ns = round(period * 1e9)
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.publisher = self.create_publisher(PressureCommand, "pressure_command", COMMAND_QOS)
+        self.listeners = SubscriberGate(self, {"pressure_command": self.min_subscribers})
+        self.next_frame = self.start_frame
+        self.first_ns: int | None = None
+        self._wall_start = 0.0
+        self._last_log = 0.0
+        self.finished = self.start_frame >= self.n_frames
+        self.create_timer(_POLL_S, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f"campaign: frames {self.start_frame} to {self.n_frames - 1}, one every {period} s "
+            f"({'sim' if self.sim_time else 'system'} time), seed {seed}, {config}"
+        )
+
+    def _tick(self) -> None:
+        if self.finished:
+            return
+        now = self.get_clock().now().nanoseconds
+        if self.first_ns is None:
+            if self.sim_time and now == 0:
+                return
+            if not self.listeners.check():
+                return
+            self.first_ns = now
+            self._wall_start = time.monotonic()
+        done = self.next_frame - self.start_frame
+        if self.next_frame >= self.n_frames:
+            if now >= self.first_ns + done * self.period_ns:
+                self.finished = True
+                self.get_logger().info(f"campaign done: {done} frames published")
+            return
+        if now < self.first_ns + done * self.period_ns:
+            return
+        message = PressureCommand()
+        message.header.stamp = self.get_clock().now().to_msg()
+        message.header.frame_id = self.frame_id
+        message.pressure_kpa = self.schedule.frame(self.next_frame).tolist()
+        self.publisher.publish(message)
+        self.next_frame += 1
+        self._progress(done + 1)
+
+    def _progress(self, done: int) -> None:
+        total = self.n_frames - self.start_frame
+        wall = time.monotonic() - self._wall_start
+        if done not in (1, total) and wall - self._last_log < 10.0:
+            return
+        self._last_log = wall
+        left = total - done
+        arm_left = left * self.period_ns / 1e9
+        wall_left = wall / done * left if done else float("nan")
+        self.get_logger().info(
+            f"frame {self.next_frame - 1}: {done}/{total} done, left {arm_left:.0f} s of arm "
+            f"time, about {wall_left:.0f} s of wall time"
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the campaign; exit 0 once its last frame's period has passed."""
+    return run_node(Collector, args)

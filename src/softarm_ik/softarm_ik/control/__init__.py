@@ -1,0 +1,1 @@
+"""Control, numpy only: the model file, the runtime, the inverse controller, trajectories."""

@@ -1,0 +1,144 @@
+"""The inverse controller's step, without ROS: one pressure command per 3-s period.
+
+Open loop (the paper's mode): the inverse model G proposes the pressures for the
+target, given the pressure history (where each actuator sits in its hysteresis loop)
+and the position history, which in open loop is the forward model's own prediction of
+where its past commands took the tip.
+
+Closed loop (beyond the paper): the measured tip position replaces the prediction in
+the history, and the gap between what was measured and what F predicted for the last
+command, ``bias``, is tracked with a low-pass filter. It stands for what the models get
+wrong about this arm now (gain variation, the hysteresis branch, sag): the step aims G
+at ``target - bias`` and then refines G's answer with one damped Gauss-Newton step
+through F's sensitivity of position to pressure, so that ``F(u) + bias`` lands on the
+target. Without a fresh measurement the step falls back to open loop.
+
+Safety: every command is clipped to ``[0, max_pressure_kpa]``; a non-finite output of
+either model holds the last safe command and says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from softarm_common.channels import N_CHANNELS, PRESSURE_CEILING_KPA
+from softarm_common.errors import ConfigError
+from softarm_ik.control.runtime import DualModel, Session
+from softarm_ik.control.trajectories import Workspace
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """What one step decided, for the command, the state message and the log."""
+
+    pressure_kpa: np.ndarray  #: the command to publish, clipped to the limit
+    target_m: np.ndarray  #: the target after projection into the workspace
+    predicted_m: np.ndarray  #: F's prediction of the tip for this command (+ bias)
+    closed_loop: bool  #: a measurement corrected this command
+    projected: bool  #: the requested target was outside the workspace
+    error: str = ""  #: non-empty when the models failed and the last command was held
+
+
+class InverseController:
+    """Turns targets into safe pressure commands, one per period, keeping the history.
+
+    ``model`` is a ``softarm_ik.control.runtime.DualModel`` (or anything with its ``window``,
+    ``forward``, ``inverse`` and ``jacobian``).
+    """
+
+    def __init__(
+        self,
+        model: DualModel,
+        workspace: Workspace,
+        *,
+        max_pressure_kpa: float = PRESSURE_CEILING_KPA,
+        closed_loop: bool = False,
+        bias_gain: float = 0.4,
+        refine_damping: float = 0.5,
+    ) -> None:
+        if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
+            raise ConfigError(
+                f"max_pressure_kpa must be in (0, {PRESSURE_CEILING_KPA}], got {max_pressure_kpa}"
+            )
+        if not 0.0 < bias_gain <= 1.0:
+            raise ConfigError(f"bias_gain must be in (0, 1], got {bias_gain}")
+        self.model = model
+        self.workspace = workspace
+        self.max_pressure_kpa = float(max_pressure_kpa)
+        self.closed_loop = closed_loop
+        self.bias_gain = bias_gain
+        self.refine_damping = refine_damping
+        self.reset()
+
+    def reset(self, pressure_kpa: np.ndarray | None = None) -> None:
+        """Start from rest: the arm held at ``pressure_kpa`` (vented by default)."""
+        rest = np.zeros(N_CHANNELS) if pressure_kpa is None else np.asarray(pressure_kpa, float)
+        self.session = Session(self.model)
+        self.session.prime(rest)
+        self._predicted = self.session.position_history_m[-1]
+        self._bias = np.zeros(3)
+        self._pending: np.ndarray | None = None
+        self.last_command_kpa = rest.copy()
+
+    @property
+    def bias_m(self) -> np.ndarray:
+        """The current estimate of measured minus predicted tip position."""
+        return self._bias.copy()
+
+    def step(self, target_m: np.ndarray, measured_m: np.ndarray | None = None) -> ControlStep:
+        """Decide the next command for ``target_m``.
+
+        ``measured_m`` is the tip position measured at the end of the last period
+        (None when there is none or it is stale; ignored in open loop).
+        """
+        target, inside = self.workspace.project(np.asarray(target_m, dtype=float))
+        use_measurement = (
+            self.closed_loop and measured_m is not None and bool(np.isfinite(measured_m).all())
+        )
+        if self._pending is not None:
+            self.session.push(self._pending, measured_m if use_measurement else None)
+        if use_measurement:
+            measured = np.asarray(measured_m, dtype=float)
+            self._bias += self.bias_gain * (measured - self._predicted - self._bias)
+        aim = target - self._bias if use_measurement else target
+        try:
+            command = self.session.command(aim)
+            if use_measurement:
+                command = self._refine(command, aim)
+            command = np.clip(command, 0.0, self.max_pressure_kpa)
+            predicted = self.session.predict(command)
+            failed = not (np.isfinite(command).all() and np.isfinite(predicted).all())
+        except (ConfigError, FloatingPointError, np.linalg.LinAlgError):
+            failed = True
+        if failed:
+            self._pending = self.last_command_kpa.copy()
+            return ControlStep(
+                self.last_command_kpa.copy(),
+                target,
+                self._predicted + self._bias,
+                use_measurement,
+                not inside,
+                error="the model returned a non-finite value: holding the last safe command",
+            )
+        self._pending = command
+        self._predicted = predicted
+        self.last_command_kpa = command
+        shown = predicted + self._bias if use_measurement else predicted
+        return ControlStep(command.copy(), target, shown, use_measurement, not inside)
+
+    def _refine(self, command: np.ndarray, aim: np.ndarray) -> np.ndarray:
+        """One damped Gauss-Newton step on ``F(history, u) = aim`` from G's ``u``.
+
+        The damping matters: F is learned, and where it is flat an undamped step asks
+        for large pressure jumps that throw the actuators onto another hysteresis
+        branch. On the simulated arm an undamped step more than doubled the open-loop
+        error; damping 0.1 to 1 (relative to F's largest sensitivity) halved it.
+        """
+        jacobian = self.session.jacobian(command)
+        scale = max(float(np.abs(jacobian).max()), 1e-12)
+        damping = self.refine_damping * scale**2 * N_CHANNELS
+        residual = aim - self.session.predict(command)
+        delta = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping * np.eye(3), residual)
+        return np.clip(command + delta, 0.0, self.max_pressure_kpa)

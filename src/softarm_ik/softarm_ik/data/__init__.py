@@ -1,0 +1,1 @@
+"""Data: the collection protocol (campaign), datasets from bags, training windows. No rclpy."""

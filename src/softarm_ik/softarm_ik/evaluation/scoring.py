@@ -1,0 +1,150 @@
+"""Scoring a tracking run from its bag, and drawing it like the paper's Figure 4.
+
+A step is one ``controller_state`` (the target and the command, stamped when the
+command went out at t_k). Its measured tip position is the last ``tip_pose`` stamped in
+(t_k, t_k + period]: where the arm was at the end of the period the command had, the
+same rule that makes training frames from bags. The step's error is the 3-D distance
+between that position and the target; a step without a pose in its period is counted
+as missing, not scored. Lead-in steps (the arm travelling from rest to the path's
+start) are not scored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from softarm_bag import BagError, read_messages, typestore
+from softarm_ik.control.trajectories import LEAD_IN, Workspace
+from softarm_ik.data.dataset import last_in_frames
+
+STATE_TYPE = "softarm_msgs/msg/ControllerState"
+POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+
+
+@dataclass(frozen=True)
+class TrackingRun:
+    """The scored steps of one trajectory run (lead-in removed), in step order."""
+
+    trajectory: str
+    closed_loop: bool
+    time_s: np.ndarray  #: (K,) command times
+    target_m: np.ndarray  #: (K, 3)
+    measured_m: np.ndarray  #: (K, 3), NaN where no pose fell in the step's period
+    pressure_kpa: np.ndarray  #: (K, 6)
+
+    @property
+    def errors_mm(self) -> np.ndarray:
+        """3-D tip error of each measured step, millimetres."""
+        ok = np.isfinite(self.measured_m).all(axis=1)
+        return np.linalg.norm(self.measured_m[ok] - self.target_m[ok], axis=1) * 1000.0
+
+    @property
+    def missing(self) -> int:
+        """Steps whose period held no tip pose."""
+        return int((~np.isfinite(self.measured_m).all(axis=1)).sum())
+
+    def summary(self) -> dict[str, float | int | str]:
+        """Mean, standard deviation and maximum error in mm, with counts."""
+        errors = self.errors_mm
+        if len(errors) == 0:
+            raise BagError(f"{self.trajectory}: no step has a measured tip pose to score")
+        return {
+            "trajectory": self.trajectory,
+            "mode": "closed" if self.closed_loop else "open",
+            "steps": len(self.time_s),
+            "missing": self.missing,
+            "mean_mm": float(errors.mean()),
+            "std_mm": float(errors.std()),
+            "max_mm": float(errors.max()),
+        }
+
+
+def read_tracking(bag: str | Path, period_s: float = 3.0) -> list[TrackingRun]:
+    """Read every trajectory run in ``bag`` (a directory or ``.mcap``), one per name and mode."""
+    store = typestore(STATE_TYPE, POSE_TYPE)
+    states, poses = [], []
+    for message in read_messages(bag):
+        if message.msgtype == STATE_TYPE:
+            states.append(store.deserialize_cdr(message.data, STATE_TYPE))
+        elif message.msgtype == POSE_TYPE and message.topic.endswith("tip_pose"):
+            msg = store.deserialize_cdr(message.data, POSE_TYPE)
+            p = msg.pose.position
+            poses.append((_ns(msg.header.stamp), p.x, p.y, p.z))
+    if not states:
+        raise BagError(f"{bag}: no {STATE_TYPE} messages: not a tracking run")
+    pose_array = np.array(sorted(poses)) if poses else np.empty((0, 4))
+    runs = []
+    keys = sorted({(s.trajectory, s.closed_loop) for s in states if s.trajectory != LEAD_IN})
+    for name, closed in keys:
+        steps = sorted(
+            (s for s in states if (s.trajectory, s.closed_loop) == (name, closed)),
+            key=lambda s: s.step,
+        )
+        step_ns = np.array([_ns(s.header.stamp) for s in steps])
+        measured = last_in_frames(
+            pose_array[:, 0].astype(np.int64),
+            pose_array[:, 1:],
+            step_ns,
+            step_ns + round(period_s * 1e9),
+        )
+        runs.append(
+            TrackingRun(
+                trajectory=name,
+                closed_loop=bool(closed),
+                time_s=step_ns / 1e9,
+                target_m=np.array([[s.target.x, s.target.y, s.target.z] for s in steps]),
+                measured_m=measured,
+                pressure_kpa=np.array([list(s.pressure_kpa) for s in steps]),
+            )
+        )
+    return runs
+
+
+def plot_tracking(
+    run: TrackingRun, planar_path: np.ndarray, workspace: Workspace, path: str | Path
+) -> Path:
+    """Write a PNG like the paper's Figure 4: planar path, mapped path, measured path.
+
+    The mapped and measured paths are drawn in the workspace sheet's (u, v) axes, mm.
+    """
+    import matplotlib  # noqa: PLC0415 (plotting only where asked)
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt  # noqa: PLC0415
+
+    def sheet(points: np.ndarray) -> np.ndarray:
+        return (points - workspace.center_m) @ workspace.axes[:2].T * 1000.0
+
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9, 4.2))
+    closed = (
+        np.vstack([planar_path, planar_path[:1]]) if run.trajectory != "u_shape" else planar_path
+    )
+    left.plot(closed[:, 0], closed[:, 1], "r-", lw=1.5, label="planar path")
+    left.set_title(f"{run.trajectory}: planar path")
+    mapped, measured = sheet(run.target_m), sheet(run.measured_m)
+    right.plot(mapped[:, 0], mapped[:, 1], "g.-", lw=1.2, label="mapped (target)")
+    right.plot(measured[:, 0], measured[:, 1], "b.-", lw=1.2, label="measured")
+    stats = run.summary()
+    right.set_title(
+        f"{'closed' if run.closed_loop else 'open'} loop: mean {stats['mean_mm']:.1f} mm, "
+        f"max {stats['max_mm']:.1f} mm"
+    )
+    right.set_xlabel("u (mm)")
+    right.set_ylabel("v (mm)")
+    for axes in (left, right):
+        axes.set_aspect("equal", adjustable="datalim")
+        axes.grid(alpha=0.3)
+        axes.legend(loc="best", fontsize=8)
+    figure.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=110)
+    plt.close(figure)
+    return out
+
+
+def _ns(stamp: object) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)  # type: ignore[attr-defined]

@@ -1,0 +1,1 @@
+"""Learning: the dual LSTMs, the paper's losses, the training loop, baselines (torch)."""

@@ -1,0 +1,432 @@
+"""Train the dual LSTM (F and G together) and write one model file: ``softarm_train``.
+
+    softarm_train bags/campaign_1 data/extra.npz -o models/arm.npz --losses f+c
+
+Inputs are datasets (``.npz`` from ``softarm_ik.data.dataset``) or bag directories (read
+with ``softarm_ik.data.dataset.from_bags``). ``train`` reads top to bottom: check and split
+the frames, fit the normalization, build F and G, then epochs of shuffled batches of
+training windows with validation after each epoch, early stopping on the validation
+loss, and the best epoch's weights kept. The output is one ``.npz`` model file
+(``softarm_ik.control.modelfile``) and a PNG of the training curves beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import softarm_ik.data.dataset as dataset_io
+from softarm_common.arm import ArmConfig
+from softarm_common.errors import SoftarmError
+from softarm_ik.control.modelfile import (
+    Normalization,
+    normalization_from_meta,
+    normalization_to_meta,
+    read_model_file,
+    write_model_file,
+)
+from softarm_ik.control.trajectories import Workspace
+from softarm_ik.data.dataset import Dataset, DatasetError
+from softarm_ik.data.windows import Frames, frames_from_datasets, window_targets, z_statistics
+from softarm_ik.learn.losses import LOSS_SETS, loss_terms, rollout
+from softarm_ik.learn.models import (
+    ForwardModel,
+    InverseModel,
+    load_state_arrays,
+    set_statistics,
+    state_arrays,
+)
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run (recorded in the model file)."""
+
+    losses: str = "f+c"  #: loss set: f+i, f+i+c or f+c (paper Table I)
+    consistency_weight: float = 1.0  #: lambda in L = L_forward + lambda * L_consistency
+    consistency_updates_forward: bool = False  #: let L_consistency train F too
+    rollout: int = 1  #: target steps per window (> 1: multi-step consistency rollout)
+    window: int = 3  #: steps F sees: two past steps and the target step
+    hidden: int = 32
+    layers: int = 2
+    fc: int = 16
+    forward_output: str = "sigmoid"  #: F's output layer: sigmoid (bounded) or linear
+    batch_size: int = 32
+    learning_rate: float = 2e-3
+    epochs: int = 30  #: upper bound; early stopping usually ends sooner
+    patience: int = 5  #: epochs without a better validation loss before stopping
+    min_delta: float = 1e-4  #: improvement that counts, relative to the best loss
+    grad_clip: float = 1.0
+    val_fraction: float = 0.15
+    split: str = "auto"  #: auto (by episode when >= 3 episodes, else time), episode, time
+    seed: int = 0
+    min_train_windows: int = 64
+    min_val_windows: int = 16
+
+    def __post_init__(self) -> None:
+        if self.losses not in LOSS_SETS:
+            raise DatasetError(f"losses must be one of {', '.join(LOSS_SETS)}, not {self.losses}")
+        if self.rollout < 1 or self.window < 2:
+            raise DatasetError("rollout must be >= 1 and window >= 2")
+        if not 0.0 < self.val_fraction < 0.5:
+            raise DatasetError(f"val_fraction {self.val_fraction} must be in (0, 0.5)")
+
+
+@dataclass
+class Trained:
+    """The outcome of ``train``: both networks (best epoch), normalization and record."""
+
+    forward: ForwardModel
+    inverse: InverseModel
+    norm: Normalization
+    config: TrainConfig
+    arm_config: dict[str, Any]
+    metrics: dict[str, Any]
+    history: list[dict[str, float]]
+    provenance: dict[str, Any] = field(default_factory=dict)
+    workspace: dict[str, Any] = field(default_factory=dict)
+
+
+def build_networks(config: TrainConfig) -> tuple[ForwardModel, InverseModel]:
+    """F and G with the configured shapes (fresh weights from torch's current seed)."""
+    shape = {"window": config.window, "hidden": config.hidden, "layers": config.layers}
+    forward = ForwardModel(**shape, fc=config.fc, output=config.forward_output)
+    inverse = InverseModel(**shape, fc=config.fc)
+    return forward, inverse
+
+
+def _to_batch(u_z: torch.Tensor, p_z: torch.Tensor, targets: np.ndarray, config: TrainConfig):
+    index = torch.as_tensor(targets[:, None] + np.arange(-config.window, config.rollout))
+    return u_z[index], p_z[index]
+
+
+@torch.no_grad()
+def validate(
+    forward: ForwardModel,
+    inverse: InverseModel,
+    *,
+    u_z: torch.Tensor,
+    p_z: torch.Tensor,
+    targets: np.ndarray,
+    config: TrainConfig,
+    norm: Normalization,
+) -> dict[str, float]:
+    """Validation losses (z-space) and errors in physical units over ``targets``."""
+    forward.eval()
+    inverse.eval()
+    u, p = _to_batch(u_z, p_z, targets, config)
+    terms = loss_terms(config.losses, forward, inverse, u, p, history=config.window)
+    h = config.window
+    p_scale = torch.as_tensor(norm.p_std_m, dtype=p.dtype) * 1000.0
+    u_scale = torch.as_tensor(norm.u_std_kpa, dtype=u.dtype)
+    forward_mm = torch.linalg.norm((forward(u[:, : h + 1]) - p[:, h]) * p_scale, dim=-1)
+    pressures, positions = rollout(forward, inverse, u, p, h)
+    consistency_mm = torch.linalg.norm((positions[:, 0] - p[:, h]) * p_scale, dim=-1)
+    inverse_kpa = torch.sqrt(torch.mean(((pressures[:, 0] - u[:, h]) * u_scale) ** 2))
+    return {
+        "loss": float(terms.total(config.consistency_weight)),
+        "forward": float(terms.forward),
+        "inverse": float(terms.inverse) if terms.inverse is not None else float("nan"),
+        "consistency": float(terms.consistency) if terms.consistency is not None else float("nan"),
+        "forward_mean_mm": float(forward_mm.mean()),
+        "consistency_mean_mm": float(consistency_mm.mean()),
+        "inverse_rmse_kpa": float(inverse_kpa),
+    }
+
+
+def train(
+    datasets: Sequence[Dataset],
+    names: Sequence[str],
+    config: TrainConfig,
+    arm_config: Mapping[str, Any],
+    log: Callable[[str], None] = print,
+) -> Trained:
+    """Train F and G on ``datasets`` (all recorded on ``arm_config``'s arm)."""
+    started = time.monotonic()
+    torch.manual_seed(config.seed)
+    torch.use_deterministic_algorithms(True)
+    rng = np.random.default_rng(config.seed)
+
+    # Data: check, split into contiguous train/validation blocks, cut windows.
+    frames: Frames = frames_from_datasets(
+        datasets,
+        names,
+        fingerprint=arm_config["fingerprint"],
+        val_fraction=config.val_fraction,
+        split=config.split,
+    )
+    train_t = window_targets(frames, config.window, config.rollout, train=True)
+    val_t = window_targets(frames, config.window, config.rollout, train=False)
+    if len(train_t) < config.min_train_windows or len(val_t) < config.min_val_windows:
+        raise DatasetError(
+            f"too few frames: {len(frames.usable)} frames ({int(frames.usable.sum())} valid) "
+            f"give {len(train_t)} training and {len(val_t)} validation windows of "
+            f"{config.window + config.rollout} consecutive valid frames; need at least "
+            f"{config.min_train_windows} and {config.min_val_windows}"
+        )
+    fit_rows = frames.usable & frames.train
+    norm = Normalization.fit(frames.u_kpa[fit_rows], frames.p_m[fit_rows])
+    u_np, p_np = norm.u_to_z(frames.u_kpa), norm.p_to_z(frames.p_m)
+    u_z = torch.as_tensor(u_np, dtype=torch.float32)
+    p_z = torch.as_tensor(p_np, dtype=torch.float32)
+    log(
+        f"{len(frames.usable)} frames, {len(train_t)} training / {len(val_t)} validation "
+        f"windows ({frames.split}); losses {config.losses}"
+    )
+
+    # Networks, with the z-space statistics of the training windows as buffers.
+    forward, inverse = build_networks(config)
+    stats = z_statistics(
+        u_np,
+        p_np,
+        train_t,
+        history=config.window,
+        max_pressure_kpa=float(arm_config["max_pressure_kpa"]),
+        norm=norm,
+    )
+    set_statistics(forward, inverse, stats)
+    parameters = [*forward.parameters(), *inverse.parameters()]
+    optimizer = torch.optim.Adam(parameters, lr=config.learning_rate)
+
+    initial = validate(forward, inverse, u_z=u_z, p_z=p_z, targets=val_t, config=config, norm=norm)
+    history: list[dict[str, float]] = []
+    best_loss, best_epoch, best_state = float("inf"), 0, None
+    for epoch in range(1, config.epochs + 1):
+        forward.train()
+        inverse.train()
+        order = rng.permutation(train_t)
+        running = 0.0
+        for start in range(0, len(order), config.batch_size):
+            u, p = _to_batch(u_z, p_z, order[start : start + config.batch_size], config)
+            terms = loss_terms(
+                config.losses,
+                forward,
+                inverse,
+                u,
+                p,
+                history=config.window,
+                consistency_updates_forward=config.consistency_updates_forward,
+            )
+            loss = terms.total(config.consistency_weight)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(parameters, config.grad_clip)
+            optimizer.step()
+            running += float(loss.detach()) * len(u)
+        val = validate(forward, inverse, u_z=u_z, p_z=p_z, targets=val_t, config=config, norm=norm)
+        history.append({"epoch": epoch, "train_loss": running / len(order), **val})
+        improved = val["loss"] < best_loss * (1.0 - config.min_delta)
+        if improved:
+            best_loss, best_epoch = val["loss"], epoch
+            best_state = (copy.deepcopy(forward.state_dict()), copy.deepcopy(inverse.state_dict()))
+        log(
+            f"epoch {epoch:3d}  train {running / len(order):.4f}  val {val['loss']:.4f}  "
+            f"F {val['forward_mean_mm']:.1f} mm  F(G) {val['consistency_mean_mm']:.1f} mm  "
+            f"G {val['inverse_rmse_kpa']:.1f} kPa{'  *' if improved else ''}"
+        )
+        if epoch - best_epoch >= config.patience:
+            log(f"early stop: no better validation loss for {config.patience} epochs")
+            break
+
+    # Keep the best epoch.
+    if best_state is None:
+        raise DatasetError("training diverged: the validation loss was never finite")
+    forward.load_state_dict(best_state[0])
+    inverse.load_state_dict(best_state[1])
+    metrics = {
+        "best_epoch": best_epoch,
+        "epochs_run": len(history),
+        "train_seconds": time.monotonic() - started,
+        "validation": history[best_epoch - 1],
+        "initial_validation": initial,
+        "train_windows": len(train_t),
+        "val_windows": len(val_t),
+    }
+    provenance = {
+        "inputs": list(names),
+        "datasets": [dict(d.provenance) for d in datasets],
+        "frames": len(frames.usable),
+        "valid_frames": int(frames.usable.sum()),
+        "split": frames.split,
+    }
+    workspace = Workspace.from_positions(frames.p_m[fit_rows]).to_dict()
+    return Trained(
+        forward, inverse, norm, config, dict(arm_config), metrics, history, provenance, workspace
+    )
+
+
+def to_arrays_meta(trained: Trained) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The model file's content: arrays (weights, buffers) and the meta document."""
+    arrays = {
+        **state_arrays(trained.forward, "forward"),
+        **state_arrays(trained.inverse, "inverse"),
+    }
+    meta = {
+        "networks": {
+            "window": trained.config.window,
+            "hidden": trained.config.hidden,
+            "layers": trained.config.layers,
+            "fc": trained.config.fc,
+            "forward_output": trained.config.forward_output,
+        },
+        "normalization": normalization_to_meta(trained.norm),
+        "training": asdict(trained.config),
+        "arm_config": trained.arm_config,
+        "fingerprint": trained.arm_config["fingerprint"],
+        "metrics": trained.metrics,
+        "history": trained.history,
+        "provenance": trained.provenance,
+        "workspace": trained.workspace,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "torch_version": torch.__version__,
+    }
+    return arrays, meta
+
+
+def save(trained: Trained, path: str | Path) -> Path:
+    """Write the one model file (weights, normalization, config, arm, metrics, sources)."""
+    return write_model_file(path, *to_arrays_meta(trained))
+
+
+def load_networks(path: str | Path) -> tuple[ForwardModel, InverseModel, dict[str, Any]]:
+    """F and G (torch, float32) from a model file, and its meta document."""
+    arrays, meta = read_model_file(path)
+    shape = meta["networks"]
+    config = TrainConfig(
+        window=shape["window"],
+        hidden=shape["hidden"],
+        layers=shape["layers"],
+        fc=shape["fc"],
+        forward_output=shape["forward_output"],
+    )
+    forward, inverse = build_networks(config)
+    load_state_arrays(forward, arrays, "forward")
+    load_state_arrays(inverse, arrays, "inverse")
+    meta["normalization_object"] = normalization_from_meta(meta)
+    return forward.eval(), inverse.eval(), meta
+
+
+def plot_history(history: Sequence[Mapping[str, float]], path: str | Path, title: str) -> Path:
+    """PNG of the training curves: losses (log scale) and validation errors."""
+    import matplotlib  # noqa: PLC0415 (plotting only here; keeps imports light)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    epochs = [h["epoch"] for h in history]
+    figure, (losses, errors) = plt.subplots(1, 2, figsize=(11, 4))
+    losses.plot(epochs, [h["train_loss"] for h in history], label="train L")
+    for key in ("loss", "forward", "inverse", "consistency"):
+        values = [h[key] for h in history]
+        if np.isfinite(values).any():
+            losses.plot(epochs, values, label=f"val {key}")
+    losses.set_yscale("log")
+    losses.set_xlabel("epoch")
+    losses.set_ylabel("loss (z-space MSE)")
+    losses.legend()
+    errors.plot(epochs, [h["forward_mean_mm"] for h in history], label="F mean error (mm)")
+    errors.plot(epochs, [h["consistency_mean_mm"] for h in history], label="F(G) - target (mm)")
+    errors.set_xlabel("epoch")
+    errors.set_ylabel("validation error, mm")
+    errors.legend()
+    figure.suptitle(title)
+    figure.tight_layout()
+    path = Path(path)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def load_inputs(
+    paths: Sequence[str | Path], arm_config: ArmConfig
+) -> tuple[list[Dataset], list[str]]:
+    """Datasets from ``.npz`` files and bag directories (each bag directory is one input).
+
+    A bag without a recorded arm configuration is taken to be from ``arm_config``'s arm;
+    one that records another arm is an error.
+    """
+    datasets, names = [], []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            datasets.append(dataset_io.from_bags([path], arm_config=arm_config))
+        elif path.is_file():
+            datasets.append(Dataset.load(path))
+        else:
+            raise DatasetError(f"{path}: no such dataset file or bag directory")
+        names.append(str(path))
+    return datasets, names
+
+
+def arm_dict(arm_config: ArmConfig) -> dict[str, Any]:
+    """An arm configuration as the dict models record: its parameters and fingerprint."""
+    return {**arm_config.to_dict(), "fingerprint": arm_config.fingerprint()}
+
+
+def arm_for(path: str | None) -> dict[str, Any]:
+    """The arm of a configuration file as ``arm_dict`` (None: the packaged default)."""
+    return arm_dict(ArmConfig.load(path))
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """Command-line options for every TrainConfig field (shared with the ablation)."""
+    defaults = TrainConfig()
+    for name, value in asdict(defaults).items():
+        flag = "--" + name.replace("_", "-")
+        if isinstance(value, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=value)
+        else:
+            parser.add_argument(flag, type=type(value), default=value, metavar=name.upper())
+
+
+def config_from_arguments(args: argparse.Namespace, **override: Any) -> TrainConfig:
+    """A TrainConfig from parsed arguments (with ``override`` applied)."""
+    values = {name: getattr(args, name) for name in asdict(TrainConfig())}
+    return TrainConfig(**{**values, **override})
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``softarm_train``: train F and G on datasets or bags, write the model file."""
+    parser = argparse.ArgumentParser(prog="softarm_train", description=__doc__.split("\n")[0])
+    parser.add_argument("inputs", nargs="+", help="dataset .npz files or bag directories")
+    parser.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
+    parser.add_argument("--arm-config", help="arm configuration YAML (default: packaged arm)")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--quiet", action="store_true", help="no per-epoch progress")
+    add_config_arguments(parser)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    try:
+        config = config_from_arguments(args)
+        arm_config = ArmConfig.load(args.arm_config)
+        datasets, names = load_inputs(args.inputs, arm_config)
+        trained = train(
+            datasets,
+            names,
+            config,
+            arm_dict(arm_config),
+            log=(lambda _: None) if args.quiet else print,
+        )
+        path = save(trained, args.output)
+        png = plot_history(
+            trained.history, path.with_suffix(".png"), f"{path.name}: {config.losses}"
+        )
+    except SoftarmError as error:
+        print(f"softarm_train: error: {error}", file=sys.stderr)
+        return 2
+    val = trained.metrics["validation"]
+    print(
+        f"wrote {path} and {png}: best epoch {trained.metrics['best_epoch']}, validation "
+        f"F {val['forward_mean_mm']:.1f} mm, F(G) {val['consistency_mean_mm']:.1f} mm, "
+        f"{trained.metrics['train_seconds']:.0f} s"
+    )
+    return 0

@@ -1,0 +1,112 @@
+"""Scoring tracking runs from a bag with known errors, and the Figure-4 plot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from softarm_bag import BagError, BagWriter, TopicInfo, typestore
+from softarm_ik.control.trajectories import Workspace, planar_path
+from softarm_ik.data.dataset import last_in_frames
+from softarm_ik.evaluation.scoring import (
+    POSE_TYPE,
+    STATE_TYPE,
+    plot_tracking,
+    read_tracking,
+)
+
+SEC = 1_000_000_000
+
+
+def write_run(bag: Path, errors_m: list[float], lead_in: int = 1, drop: int | None = None) -> None:
+    """A circle run: targets on a circle, tips off by ``errors_m`` along x at period end."""
+    store = typestore(STATE_TYPE, POSE_TYPE)
+    state_cls = store.types[STATE_TYPE]
+    header_cls, time_cls = (
+        store.types["std_msgs/msg/Header"],
+        store.types["builtin_interfaces/msg/Time"],
+    )
+    point_cls, pose_cls = store.types["geometry_msgs/msg/Point"], store.types[POSE_TYPE]
+    pose_body, quat = (
+        store.types["geometry_msgs/msg/Pose"],
+        store.types["geometry_msgs/msg/Quaternion"],
+    )
+    writer = BagWriter(bag)
+    writer.add_topic(TopicInfo("/softarm/controller_state", STATE_TYPE))
+    writer.add_topic(TopicInfo("/softarm/tip_pose", POSE_TYPE))
+    labels = ["lead_in"] * lead_in + ["circle"] * len(errors_m)
+    errors = [0.5] * lead_in + errors_m
+    for k, (label, error) in enumerate(zip(labels, errors, strict=True)):
+        t = (10 + 3 * k) * SEC
+        target = np.array([0.05 * np.cos(k), 0.05 * np.sin(k), 0.28])
+        header = header_cls(stamp=time_cls(sec=t // SEC, nanosec=0), frame_id="softarm_base")
+        nan = point_cls(x=np.nan, y=np.nan, z=np.nan)
+        state = state_cls(
+            header=header,
+            step=k,
+            trajectory=label,
+            target=point_cls(*target),
+            predicted=nan,
+            measured=nan,
+            pressure_kpa=np.full(6, 10.0 * k),
+            closed_loop=False,
+        )
+        writer.write("/softarm/controller_state", store.serialize_cdr(state, STATE_TYPE), t, t)
+        for offset, wrong in ((1 * SEC, 0.3), (3 * SEC, error)):  # mid-period, then period end
+            if k == drop and offset == 3 * SEC:
+                continue
+            stamp = t + offset
+            tip = target + np.array([wrong, 0.0, 0.0])
+            pose = pose_cls(
+                header=header_cls(stamp=time_cls(sec=stamp // SEC, nanosec=0), frame_id="b"),
+                pose=pose_body(position=point_cls(*tip), orientation=quat(0, 0, 0, 1)),
+            )
+            writer.write("/softarm/tip_pose", store.serialize_cdr(pose, POSE_TYPE), stamp, stamp)
+    writer.close()
+
+
+def test_errors_come_from_the_pose_at_the_end_of_each_period(tmp_path: Path) -> None:
+    write_run(tmp_path / "run", [0.010, 0.020, 0.030, 0.040])
+    (run,) = read_tracking(tmp_path / "run")
+    assert run.trajectory == "circle" and not run.closed_loop
+    assert np.allclose(run.errors_mm, [10, 20, 30, 40])
+    summary = run.summary()
+    assert summary["steps"] == 4 and summary["missing"] == 0
+    assert np.isclose(summary["mean_mm"], 25) and np.isclose(summary["max_mm"], 40)
+    assert np.isclose(summary["std_mm"], np.std([10, 20, 30, 40]))
+    assert np.allclose(run.pressure_kpa[:, 0], [10, 20, 30, 40])  # lead-in removed
+
+
+def test_a_period_without_a_pose_is_missing_not_scored(tmp_path: Path) -> None:
+    write_run(tmp_path / "run", [0.010, 0.020, 0.030], drop=2)
+    (run,) = read_tracking(tmp_path / "run")
+    # Step 2 (k=2, the second circle step) has only its mid-period pose left ... which
+    # still lies in its period: the last pose in (t, t+P] is used.
+    assert run.missing == 0 and np.allclose(run.errors_mm, [10, 300, 30])
+    step_ns = np.array([0, 10, 20]) * SEC
+    poses = np.array([[1.0], [2.0]])
+    chosen = last_in_frames(np.array([5, 30]) * SEC, poses, step_ns, step_ns + 3 * SEC)
+    assert np.isnan(chosen).all()
+    chosen = last_in_frames(np.array([3, 13]) * SEC, poses, step_ns, step_ns + 3 * SEC)
+    assert chosen[:2, 0].tolist() == [1.0, 2.0] and np.isnan(chosen[2, 0])
+
+
+def test_a_bag_without_controller_state_is_a_clear_error(tmp_path: Path) -> None:
+    writer = BagWriter(tmp_path / "empty")
+    writer.add_topic(TopicInfo("/softarm/tip_pose", POSE_TYPE))
+    writer.close()
+    with pytest.raises(BagError, match="no softarm_msgs/msg/ControllerState messages"):
+        read_tracking(tmp_path / "empty")
+
+
+def test_plot_writes_a_png(tmp_path: Path) -> None:
+    write_run(tmp_path / "run", [0.01] * 8)
+    (run,) = read_tracking(tmp_path / "run")
+    rng = np.random.default_rng(0)
+    cloud = np.column_stack([rng.uniform(-0.08, 0.08, (300, 2)), rng.normal(0.28, 1e-3, 300)])
+    png = plot_tracking(
+        run, planar_path("circle", 8), Workspace.from_positions(cloud), tmp_path / "fig/circle.png"
+    )
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000

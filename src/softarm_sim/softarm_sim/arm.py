@@ -1,0 +1,199 @@
+"""The simulated two-segment soft arm: actuators, constant-curvature kinematics, sag, sensors.
+
+A batch of ``batch`` arms shares one physical arm (the per-arm variation of the
+actuator gains is drawn from ``seed``) and runs independent command streams, so the
+true state of each batch member equals an independent run of that stream. Sensor
+noise and mocap dropouts come from their own random streams (also from ``seed``):
+the same seed and the same calls give the same data.
+
+Gravity sag (quasi-static, horizontal mount): each segment gets an extra curvature
+towards gravity of ``sag_compliance_per_m2 * h / (1 + p_mean / sag_stiffening_kpa)``,
+where ``h`` is the horizontal lever from the segment's base to the arm tip (from the
+unsagged shape) and ``p_mean`` the segment's mean chamber pressure: the sag grows as
+the arm reaches out and shrinks as its actuators stiffen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from softarm_common.arm import ArmConfig
+from softarm_common.channels import N_CHANNELS
+from softarm_common.errors import CommandRejectedError, SoftarmError
+from softarm_common.kinematics import (
+    compose,
+    curvature_from_lengths,
+    quat_conjugate,
+    quat_from_rotation_vector,
+    quat_multiply,
+    quat_rotate,
+    ring_directions,
+    segment_transform,
+    tip_from_curvatures,
+)
+from softarm_sim.actuator import ActuatorBank
+
+
+class SimulationError(SoftarmError, ValueError):
+    """The simulator was asked for something it cannot do (a bad time step, batch)."""
+
+
+@dataclass(frozen=True)
+class MocapSample:
+    """One motion-capture sample of the tip in ``softarm_base``, with noise and dropouts."""
+
+    position_m: np.ndarray
+    orientation_xyzw: np.ndarray
+    valid: np.ndarray
+
+
+class SimulatedArm:
+    """A batch of simulated arms stepped in arm time (no ROS)."""
+
+    def __init__(self, config: ArmConfig, seed: int = 0, batch: int = 1) -> None:
+        if int(batch) < 1:
+            raise SimulationError(f"batch must be at least 1, got {batch}")
+        self.config = config
+        self.seed = int(seed)
+        self.batch = int(batch)
+        variation, self._sensor_seed, self._mocap_seed = np.random.SeedSequence(self.seed).spawn(3)
+        spread = np.random.default_rng(variation).standard_normal(N_CHANNELS)
+        #: This arm's actuator gains (1 = nominal), fixed by the seed.
+        self.gains = np.clip(1.0 + config.gain_variation * spread, 0.5, 1.5)
+        self._actuators = ActuatorBank(config, self.gains, self.batch)
+        gravity = np.asarray(config.gravity_direction, dtype=float)
+        self._gravity = gravity / np.linalg.norm(gravity)
+        self._base_position = np.asarray(config.base_in_world_position_m, dtype=float)
+        self._base_orientation = np.asarray(config.base_in_world_orientation_xyzw, dtype=float)
+        self._rings = np.stack(
+            (
+                ring_directions(config.actuator_angles_deg),
+                ring_directions(config.actuator_angles_deg, config.segment2_twist_deg),
+            )
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to time zero, vented and relaxed, with the noise streams restarted."""
+        self._actuators.reset()
+        self._sensor_rng = np.random.default_rng(self._sensor_seed)
+        self._mocap_rng = np.random.default_rng(self._mocap_seed)
+        self.time_s = 0.0
+        self.commanded_kpa = np.zeros((self.batch, N_CHANNELS))
+        self._read_sensors()
+        self._pose: tuple[np.ndarray, np.ndarray] | None = None
+
+    def step(self, command_kpa: np.ndarray, dt_s: float) -> None:
+        """Hold ``command_kpa`` ((batch, 6) or (6,), kPa) for ``dt_s`` seconds of arm time.
+
+        Raises ``CommandRejectedError`` for a wrong shape or a non-finite value; the
+        command is clipped to ``[0, max_pressure_kpa]`` as the valves would.
+        """
+        command = np.asarray(command_kpa, dtype=float)
+        if command.shape not in ((N_CHANNELS,), (self.batch, N_CHANNELS)):
+            raise CommandRejectedError(
+                f"command shape {command.shape}: expected ({N_CHANNELS},) or "
+                f"({self.batch}, {N_CHANNELS})"
+            )
+        if not np.isfinite(command).all():
+            raise CommandRejectedError("command holds NaN or infinity; nothing applied")
+        if not (dt_s > 0 and np.isfinite(dt_s)):
+            raise SimulationError(f"dt_s must be a positive number of seconds, got {dt_s}")
+        command = np.clip(command, 0.0, self.config.max_pressure_kpa)
+        self.commanded_kpa = np.broadcast_to(command, (self.batch, N_CHANNELS)).copy()
+        self._actuators.step(self.commanded_kpa, float(dt_s))
+        self.time_s += float(dt_s)
+        self._read_sensors()
+        self._pose = None
+
+    def _read_sensors(self) -> None:
+        noise = self._sensor_rng.standard_normal((self.batch, N_CHANNELS))
+        self.measured_kpa = self._actuators.pressure_kpa + self.config.pressure_noise_kpa * noise
+
+    @property
+    def applied_kpa(self) -> np.ndarray:
+        """Chamber pressure (batch, 6) after the valve lag, kPa (noise-free)."""
+        return self._actuators.pressure_kpa
+
+    @property
+    def elongation_m(self) -> np.ndarray:
+        """Actuator elongation (batch, 6), m (the hysteretic state)."""
+        return self._actuators.elongation_m
+
+    @property
+    def curvatures(self) -> np.ndarray:
+        """Both segments' curvature vectors (batch, 2, 2), 1/m, including gravity sag."""
+        return self._shape()[0]
+
+    def _shape(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        config = self.config
+        length = config.segment_length_m
+        # The fit ignores common-mode length, so elongations serve as well as lengths.
+        elongation = self._actuators.elongation_m.reshape(self.batch, 2, 1, 3)
+        actuated = curvature_from_lengths(
+            elongation, length, config.actuator_offset_m, self._rings
+        )[:, :, 0]
+        if config.sag_compliance_per_m2 == 0:
+            return actuated, tip_from_curvatures(actuated, length)
+        position, orientation = segment_transform(actuated, length)
+        mid_orientation = orientation[:, 0]
+        reach = quat_rotate(mid_orientation, position[:, 1])  # segment 2, in softarm_base
+        gravity = self._gravity
+        levers = np.stack((position[:, 0] + reach, reach), axis=1)
+        levers = np.linalg.norm(levers - (levers @ gravity)[..., None] * gravity, axis=-1)
+        pressure = self._actuators.pressure_kpa.reshape(self.batch, 2, 3).mean(axis=-1)
+        magnitude = (
+            config.sag_compliance_per_m2 * levers / (1.0 + pressure / config.sag_stiffening_kpa)
+        )
+        curvatures = actuated.copy()
+        curvatures[:, 0] += magnitude[:, :1] * gravity[:2]
+        local = quat_rotate(quat_conjugate(mid_orientation), gravity)  # in segment 2's base
+        curvatures[:, 1] += magnitude[:, 1:] * local[:, :2]
+        return curvatures, tip_from_curvatures(curvatures, length)
+
+    def _tip(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._pose is None:
+            self._pose = self._shape()[1]
+        return self._pose
+
+    @property
+    def tip_position_m(self) -> np.ndarray:
+        """True tip position (batch, 3) in ``softarm_base``, m."""
+        return self._tip()[0]
+
+    @property
+    def tip_orientation_xyzw(self) -> np.ndarray:
+        """True tip orientation (batch, 4) in ``softarm_base``."""
+        return self._tip()[1]
+
+    def mocap_sample(self) -> MocapSample:
+        """What the mocap sees now: the tip pose with noise; dropouts are NaN and invalid."""
+        config = self.config
+        rng = self._mocap_rng
+        position, orientation = self._tip()
+        position = position + config.mocap_noise_m * rng.standard_normal((self.batch, 3))
+        wobble = config.mocap_orientation_noise_rad * rng.standard_normal((self.batch, 3))
+        orientation = quat_multiply(orientation, quat_from_rotation_vector(wobble))
+        valid = rng.random(self.batch) >= config.mocap_dropout_probability
+        position[~valid] = np.nan
+        orientation[~valid] = np.nan
+        return MocapSample(position_m=position, orientation_xyzw=orientation, valid=valid)
+
+    def to_world(
+        self, position_m: np.ndarray, orientation_xyzw: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """A pose in ``softarm_base`` expressed in the mocap ``world`` frame."""
+        return compose(self._base_position, self._base_orientation, position_m, orientation_xyzw)
+
+    def base_pose_world(self) -> tuple[np.ndarray, np.ndarray]:
+        """The base body's pose in ``world``: position (batch, 3), orientation (batch, 4)."""
+        return (
+            np.broadcast_to(self._base_position, (self.batch, 3)).copy(),
+            np.broadcast_to(self._base_orientation, (self.batch, 4)).copy(),
+        )
+
+    def tip_pose_world(self) -> tuple[np.ndarray, np.ndarray]:
+        """The tip body's true pose in ``world``: position (batch, 3), orientation (batch, 4)."""
+        return self.to_world(*self._tip())

@@ -1,0 +1,360 @@
+"""fake_hardware: the simulated arm standing in for valves, arm and mocap, on a simulated clock.
+
+A thin node around ``softarm_sim.hardware.HardwareSim``. It owns ``/clock``.
+
+``interface:=topics`` talks ROS directly: it subscribes ``pressure_command``,
+publishes ``valve_state`` and ``tip_pose`` (only valid mocap samples: a dropout
+publishes nothing) and offers ``enable`` and ``vent`` with the valve bridge's
+rules. With ``lockstep:=true`` every ``pressure_command`` (valid or not: a
+rejected one keeps the last valid command) covers exactly ``lockstep_period_s``
+of simulated time, simulated at once; the clock then holds until the next
+command, so the same seed gives the same data however loaded the machine is.
+With ``lockstep:=false`` the clock runs at ``real_time_factor``.
+
+``interface:=devices`` serves the hardware's own protocols on 127.0.0.1 instead: a
+Modbus TCP valve board (``softarm_sim.valve_board``) that ``valve_bridge`` drives,
+and a VRPN server (``softarm_mocap.vrpn``) streaming the base and tip bodies in the
+mocap ``world`` frame for the mocap node; the clock runs at ``real_time_factor``.
+"""
+
+from __future__ import annotations
+
+import time
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import SetBool, Trigger
+
+from softarm_common.arm import ArmConfig
+from softarm_common.errors import ConfigError
+from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
+from softarm_common.ros.diagnostics import OK, WARN
+from softarm_common.ros.time import to_stamp
+from softarm_driver.valve_params import declare_register_map, declare_safety_config
+from softarm_driver.valves.safety import SafetyMachine
+from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY
+from softarm_mocap.vrpn import VrpnServer
+from softarm_msgs.msg import PressureCommand, ValveState
+from softarm_sim import SimulatedArm
+from softarm_sim.hardware import (
+    NS_PER_S,
+    ClockTick,
+    Event,
+    HardwareSim,
+    PoseSample,
+    ValveSample,
+)
+from softarm_sim.valve_board import ValveBoard
+
+#: Wall period of the free-running clock's updates, s.
+_FREE_RUN_TICK_S = 0.02
+#: While the lock-step clock holds, it is published again this often (wall s), so a
+#: command source that starts later still learns the time.
+_HOLD_REPUBLISH_S = 1.0
+_DIAGNOSTICS_PERIOD_S = 1.0
+_FRAME = "softarm_base"
+
+
+class FakeHardware(Node):
+    """Simulated valves, arm and mocap behind ROS topics or real device protocols."""
+
+    def __init__(self) -> None:
+        super().__init__("fake_hardware")
+        self._interface = declare(
+            self,
+            "interface",
+            "topics",
+            "topics: ROS topics and services; devices: Modbus board and VRPN server",
+            choices=("topics", "devices"),
+        )
+        lockstep = declare(
+            self,
+            "lockstep",
+            True,
+            "topics interface: each pressure_command covers one lockstep_period_s of sim time",
+        )
+        self._lockstep = lockstep and self._interface == "topics"
+        self._period_s = declare(
+            self,
+            "lockstep_period_s",
+            3.0,
+            "Simulated time one command covers in lock-step, s",
+            lo=0.01,
+            hi=3600.0,
+        )
+        start_time_s = declare(
+            self, "start_time_s", 1.0, "Simulated time at start, s", lo=0.0, hi=1.0e9
+        )
+        clock_step_s = declare(
+            self,
+            "clock_step_s",
+            0.5,
+            "Sim-time interval between /clock messages, s",
+            lo=0.001,
+            hi=60.0,
+        )
+        state_rate_hz = declare(
+            self, "state_rate_hz", 2.0, "valve_state rate in sim time, Hz", lo=0.01, hi=1000.0
+        )
+        pose_rate_hz = declare(
+            self, "pose_rate_hz", 2.0, "tip_pose (mocap) rate in sim time, Hz", lo=0.01, hi=1000.0
+        )
+        self._rtf = declare(
+            self,
+            "real_time_factor",
+            1.0,
+            "Free-running clock: sim seconds per wall second",
+            lo=0.01,
+            hi=1000.0,
+        )
+        seed = declare(
+            self, "seed", 0, "Seed of the arm's variation and noise", lo=0, hi=2**31 - 1
+        )
+        arm_config = declare(
+            self, "arm_config", "", "Arm configuration YAML ('' = the packaged arm.yaml)"
+        )
+        # The valve bridge's own parameters (names, defaults, ranges), and its rules.
+        safety = declare_safety_config(self)
+        registers = declare_register_map(self)
+        start_enabled = declare(
+            self, "start_enabled", True, "Valves enabled at start (a simulation needs no person)"
+        )
+        pose_reliable = declare(
+            self,
+            "pose_reliable",
+            False,
+            "tip_pose QoS reliable (campaigns: nothing lost) instead of sensor data",
+        )
+        modbus_port = declare(
+            self,
+            "modbus_port",
+            0,
+            "devices: Modbus TCP port (0 = pick a free one)",
+            lo=0,
+            hi=65535,
+        )
+        vrpn_port = declare(
+            self, "vrpn_port", 0, "devices: VRPN TCP port (0 = pick a free one)", lo=0, hi=65535
+        )
+        self._base_tracker = declare(
+            self,
+            "base_tracker",
+            DEFAULT_BASE_BODY,
+            "devices: VRPN tracker name of the base body (the mocap node's base_body)",
+        )
+        self._tip_tracker = declare(
+            self,
+            "tip_tracker",
+            DEFAULT_TIP_BODY,
+            "devices: VRPN tracker name of the tip body (the mocap node's tip_body)",
+        )
+        if self._lockstep and safety.command_timeout_s <= self._period_s:
+            raise ConfigError(
+                f"command_timeout_s {safety.command_timeout_s} must exceed lockstep_period_s "
+                f"{self._period_s}: the watchdog would vent inside every period"
+            )
+
+        config = ArmConfig.load(arm_config or None)
+        config = config.replace(
+            max_pressure_kpa=min(config.max_pressure_kpa, safety.max_pressure_kpa)
+        )
+        self._arm = SimulatedArm(config, seed=seed)
+        topics = self._interface == "topics"
+        self._sim = HardwareSim(
+            self._arm,
+            start_time_s=start_time_s,
+            clock_step_s=clock_step_s,
+            state_rate_hz=state_rate_hz,
+            pose_rate_hz=pose_rate_hz,
+            safety=SafetyMachine(safety, enabled=start_enabled) if topics else None,
+        )
+        self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
+        self._diagnostics = Diagnostics(self, hardware_id=f"simulated arm {config.fingerprint()}")
+        self._board: ValveBoard | None = None
+        self._vrpn: VrpnServer | None = None
+        if topics:
+            self._state_pub = self.create_publisher(ValveState, "valve_state", STATE_QOS)
+            self._pose_pub = self.create_publisher(
+                PoseStamped, "tip_pose", STATE_QOS if pose_reliable else POSE_QOS
+            )
+            self.create_subscription(
+                PressureCommand, "pressure_command", self._on_command, COMMAND_QOS
+            )
+            self.create_service(SetBool, "enable", self._on_enable)
+            self.create_service(Trigger, "vent", self._on_vent)
+            where = "topics"
+        else:
+            self._board = ValveBoard(registers, port=modbus_port).start()
+            try:
+                self._vrpn = VrpnServer(host="127.0.0.1", port=vrpn_port).start()
+            except OSError:
+                self._board.stop()
+                raise
+            where = (
+                f"Modbus board on 127.0.0.1:{self._board.port}, "
+                f"VRPN on 127.0.0.1:{self._vrpn.port} "
+                f"(trackers {self._base_tracker}, {self._tip_tracker})"
+            )
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wall_start = time.monotonic()
+        self._sim_start_ns = self._sim.now_ns
+        self._last_clock_wall = time.monotonic()
+        if self._lockstep:
+            self.create_timer(_HOLD_REPUBLISH_S / 4, self._on_hold, clock=steady)
+        else:
+            self.create_timer(_FREE_RUN_TICK_S, self._on_free_run, clock=steady)
+        self.create_timer(_DIAGNOSTICS_PERIOD_S, self._on_diagnostics, clock=steady)
+        self._publish_clock(self._sim.now_ns)
+        mode = (
+            f"lock-step, {self._period_s} s per command"
+            if self._lockstep
+            else f"free-running at {self._rtf}x real time"
+        )
+        self.get_logger().info(
+            f"fake hardware ({self._interface}: {where}); {mode}; clock from {start_time_s} s; "
+            f"seed {seed}; arm {config.fingerprint()}; max {config.max_pressure_kpa} kPa"
+        )
+
+    # ----- callbacks
+    def _on_command(self, msg: PressureCommand) -> None:
+        values = list(msg.pressure_kpa)
+        if self._lockstep:
+            accepted, events = self._sim.lockstep(values, self._period_s, msg.header.frame_id)
+        else:
+            accepted, events = self._sim.command(values, msg.header.frame_id), []
+        safety = self._sim.safety
+        if not accepted and safety is not None:
+            self.get_logger().warning(
+                f"rejected pressure_command: {safety.last_rejection} "
+                f"(rejected so far: {dict(safety.rejected)}); the last valid command stays",
+                throttle_duration_sec=1.0,
+            )
+        self._publish(events)
+
+    def _on_free_run(self) -> None:
+        if self._board is not None:
+            self._sim.set_setpoints(self._board.setpoints_kpa(), self._board.enabled())
+        elapsed_ns = (time.monotonic() - self._wall_start) * self._rtf * NS_PER_S
+        self._publish(self._sim.advance_to(self._sim_start_ns + int(elapsed_ns)))
+        if self._board is not None:
+            self._board.set_measured_kpa(self._arm.measured_kpa[0])
+
+    def _on_hold(self) -> None:
+        if time.monotonic() - self._last_clock_wall >= _HOLD_REPUBLISH_S:
+            self._publish_clock(self._sim.now_ns)
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        if request.data:
+            self._sim.enable()
+            response.message = "enabled: valves follow the next command"
+        else:
+            self._sim.disable("disabled on request")
+            response.message = "disabled: vented"
+        response.success = True
+        self.get_logger().info(response.message)
+        self._publish([self._sim.valve_sample()])
+        return response
+
+    def _on_vent(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._sim.vent()
+        response.success = True
+        response.message = "vented: valves follow the next command"
+        self.get_logger().info(response.message)
+        self._publish([self._sim.valve_sample()])
+        return response
+
+    def _on_diagnostics(self) -> None:
+        counters = self._sim.counters
+        values: dict[str, object] = {
+            "interface": self._interface,
+            "lockstep": self._lockstep,
+            "sim_time_s": f"{self._sim.now_s:.3f}",
+            "periods": counters.periods,
+            "valve_samples": counters.valve_samples,
+            "pose_samples": counters.pose_samples,
+            "mocap_dropouts": counters.dropouts,
+            "clock_ticks": counters.clock_ticks,
+        }
+        level, message = OK, f"simulated arm at {self._sim.now_s:.3f} s"
+        safety = self._sim.safety
+        if safety is not None:
+            values.update(safety.counters())
+            values["status"] = safety.status.name
+            values["last_rejection"] = safety.last_rejection
+            if sum(safety.rejected.values()):
+                level = WARN
+                message += f"; {sum(safety.rejected.values())} commands rejected"
+        if self._board is not None and self._vrpn is not None:
+            values["board_enabled"] = self._board.enabled()
+            values["board_writes"] = self._board.write_count
+            values["vrpn_clients"] = self._vrpn.client_count
+        self._diagnostics.publish(level, message, values)
+
+    # ----- publishing
+    def _publish(self, events: list[Event]) -> None:
+        for event in events:
+            if isinstance(event, ValveSample):
+                self._publish_state(event)
+            elif isinstance(event, PoseSample):
+                self._publish_pose(event)
+            elif isinstance(event, ClockTick):
+                self._publish_clock(event.stamp_ns)
+
+    def _publish_clock(self, stamp_ns: int) -> None:
+        self._clock_pub.publish(ClockMsg(clock=to_stamp(stamp_ns)))
+        self._last_clock_wall = time.monotonic()
+
+    def _publish_state(self, event: ValveSample) -> None:
+        msg = ValveState()
+        msg.header.stamp = to_stamp(event.stamp_ns)
+        msg.header.frame_id = _FRAME
+        msg.commanded_kpa = event.commanded_kpa.tolist()
+        msg.measured_kpa = event.measured_kpa.tolist()
+        msg.enabled = event.enabled
+        msg.status = event.status
+        msg.detail = event.detail
+        self._state_pub.publish(msg)
+
+    def _publish_pose(self, event: PoseSample) -> None:
+        sample = event.sample
+        if not sample.valid[0]:
+            return
+        if self._vrpn is not None:
+            base_position, base_orientation = self._arm.base_pose_world()
+            position, orientation = self._arm.to_world(
+                sample.position_m[0], sample.orientation_xyzw[0]
+            )
+            self._vrpn.publish(self._base_tracker, base_position[0], base_orientation[0])
+            self._vrpn.publish(self._tip_tracker, position, orientation)
+            return
+        msg = PoseStamped()
+        msg.header.stamp = to_stamp(event.stamp_ns)
+        msg.header.frame_id = _FRAME
+        x, y, z = sample.position_m[0].tolist()
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
+        qx, qy, qz, qw = sample.orientation_xyzw[0].tolist()
+        orientation = msg.pose.orientation
+        orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
+        self._pose_pub.publish(msg)
+
+    def close(self) -> None:
+        """Vent the simulated valves and stop the device servers, while ROS still works."""
+        if self._sim.safety is not None:
+            self._sim.disable("vented on shutdown")
+            self._publish([self._sim.valve_sample()])
+        if self._vrpn is not None:
+            self._vrpn.stop()
+        if self._board is not None:
+            self._board.stop()
+        self.get_logger().info(f"fake hardware stopped at sim time {self._sim.now_s:.3f} s")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the fake hardware until SIGINT or SIGTERM."""
+    return run_node(FakeHardware, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

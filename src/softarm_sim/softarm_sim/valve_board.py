@@ -1,0 +1,230 @@
+"""A valve board on Modbus TCP, in-process: the device end of the register map.
+
+``ValveBoard`` serves the register map of ``RegisterMap`` with pymodbus on
+127.0.0.1, from an asyncio loop on a background thread. Whatever drives it (the
+fake valve board executable, fake_hardware, tests) reads what a client
+commanded with ``setpoints_kpa()`` and ``enabled()`` and provides sensor
+readings with ``set_measured_kpa()``. For tests of the client's fault handling
+it can answer every request with a Modbus exception (``fail_with``), answer
+late (``stall_s``) or drop its enable coil as a board's local e-stop would
+(``drop_enable``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from collections.abc import Sequence
+
+import numpy as np
+from pymodbus.constants import ExcCodes
+from pymodbus.server import ModbusTcpServer
+from pymodbus.simulator import DataType, SimData, SimDevice
+
+from softarm_common.channels import N_CHANNELS
+from softarm_common.errors import ConfigError, SoftarmError
+from softarm_driver.valves.link import quiet_pymodbus
+from softarm_driver.valves.registers import RegisterMap
+
+#: Function codes by the table they touch.
+_READ_COILS = 1
+_WRITE_COILS = (5, 15)
+_READ_HOLDING = 3
+_WRITE_HOLDING = (6, 16)
+_READ_INPUT = 4
+
+_START_TIMEOUT_S = 10.0
+
+
+class BoardError(SoftarmError):
+    """The board's server could not start or stop."""
+
+
+class ValveBoard:
+    """A six-channel proportional-valve board served over Modbus TCP on loopback."""
+
+    def __init__(
+        self, register_map: RegisterMap | None = None, *, host: str = "127.0.0.1", port: int = 0
+    ) -> None:
+        if not host.startswith("127."):
+            raise ConfigError(f"ValveBoard binds loopback only, not {host!r}")
+        self.register_map = register_map or RegisterMap()
+        self.host = host
+        self._requested_port = port
+        self._port = 0
+        self._lock = threading.Lock()
+        self._written = threading.Condition(self._lock)
+        self._setpoints = [0] * N_CHANNELS
+        self._measured = [self.register_map.no_reading] * N_CHANNELS
+        self._coil = False
+        self._writes = 0
+        self._fault: ExcCodes | None = None
+        self._stall_s = 0.0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._server: ModbusTcpServer | None = None
+        self._thread: threading.Thread | None = None
+
+    # ----- what the simulated hardware sees
+    @property
+    def port(self) -> int:
+        """The TCP port served (the one picked when constructed with port 0)."""
+        return self._port
+
+    def setpoints_kpa(self) -> np.ndarray:
+        """The six setpoints a client wrote, in kPa."""
+        with self._lock:
+            counts = list(self._setpoints)
+        return np.asarray(counts, dtype=float) / self.register_map.counts_per_kpa
+
+    def setpoint_counts(self) -> list[int]:
+        """The six setpoint registers as raw counts."""
+        with self._lock:
+            return list(self._setpoints)
+
+    def enabled(self) -> bool:
+        """True while the enable coil is set (valves may pressurize)."""
+        with self._lock:
+            return self._coil
+
+    def applied_kpa(self) -> np.ndarray:
+        """What reaches the valves: the setpoints while enabled, zeros while vented."""
+        return self.setpoints_kpa() if self.enabled() else np.zeros(N_CHANNELS)
+
+    def set_measured_kpa(self, values: Sequence[float] | np.ndarray) -> None:
+        """Set the six sensor readings clients read; NaN means "no reading"."""
+        counts = self.register_map.measured_to_counts(values)
+        with self._lock:
+            self._measured = counts
+
+    def wait_for_setpoints(self, counts: Sequence[int], timeout: float) -> bool:
+        """Wait until a client has written exactly ``counts``; False on timeout."""
+        expected = [int(c) for c in counts]
+        with self._written:
+            return self._written.wait_for(lambda: self._setpoints == expected, timeout)
+
+    @property
+    def write_count(self) -> int:
+        """How many setpoint writes the board has served."""
+        with self._lock:
+            return self._writes
+
+    # ----- fault injection for tests
+    def fail_with(self, code: ExcCodes | None) -> None:
+        """Answer every request with Modbus exception ``code`` (None: answer normally)."""
+        with self._lock:
+            self._fault = code
+
+    def stall(self, seconds: float) -> None:
+        """Delay every answer by ``seconds`` (0: answer at once)."""
+        with self._lock:
+            self._stall_s = float(seconds)
+
+    def drop_enable(self) -> None:
+        """Clear the enable coil from the board side, as a local e-stop button does."""
+        with self._lock:
+            self._coil = False
+
+    # ----- lifecycle
+    def start(self) -> ValveBoard:
+        """Start serving on a background thread; return once the port is bound."""
+        if self._thread is not None:
+            raise BoardError("ValveBoard already started")
+        quiet_pymodbus()  # a client hanging up is routine here, not a frame dump
+        ready = threading.Event()
+        errors: list[BaseException] = []
+        self._thread = threading.Thread(
+            target=self._run, args=(ready, errors), name="valve-board", daemon=True
+        )
+        self._thread.start()
+        if not ready.wait(_START_TIMEOUT_S) or errors:
+            self.stop()
+            detail = errors[0] if errors else "timed out"
+            raise BoardError(f"valve board on {self.host}:{self._requested_port}: {detail}")
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and close every client connection."""
+        loop, thread = self._loop, self._thread
+        if loop is not None and loop.is_running() and self._server is not None:
+            asyncio.run_coroutine_threadsafe(self._server.shutdown(), loop).result(5)
+        if thread is not None:
+            thread.join(5)
+        self._thread = None
+        self._loop = None
+        self._server = None
+
+    def __enter__(self) -> ValveBoard:
+        return self.start()
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop()
+
+    def _run(self, ready: threading.Event, errors: list[BaseException]) -> None:
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        try:
+            loop.run_until_complete(self._serve(ready))
+        except Exception as error:  # reported to start(), which raises BoardError
+            errors.append(error)
+            ready.set()
+        finally:
+            loop.close()
+
+    async def _serve(self, ready: threading.Event) -> None:
+        m = self.register_map
+        device = SimDevice(
+            id=m.unit_id,
+            simdata=(
+                [SimData(m.enable_coil, values=[False], datatype=DataType.BITS)],
+                [SimData(0, values=[False], datatype=DataType.BITS)],
+                [SimData(m.setpoint_address, count=N_CHANNELS, datatype=DataType.REGISTERS)],
+                [SimData(m.measured_address, count=N_CHANNELS, datatype=DataType.REGISTERS)],
+            ),
+            action=self._action,
+        )
+        self._server = ModbusTcpServer(device, address=(self.host, self._requested_port))
+        await self._server.serve_forever(background=True)
+        self._port = self._server.transport.sockets[0].getsockname()[1]
+        ready.set()
+        await self._server.serving
+
+    async def _action(  # noqa: PLR0917 (pymodbus calls it positionally)
+        self,
+        function_code: int,
+        start_address: int,
+        address: int,
+        count: int,
+        registers: list[int],
+        set_values: list[int] | list[bool] | None,
+    ) -> ExcCodes | None:
+        """Keep the board's state and the served registers in step, on every request."""
+        with self._lock:
+            fault, stall = self._fault, self._stall_s
+        if stall > 0:
+            await asyncio.sleep(stall)
+        if fault is not None:
+            return fault
+        m = self.register_map
+        with self._lock:
+            if function_code in _WRITE_HOLDING and set_values is not None:
+                first = address - m.setpoint_address
+                for i, value in enumerate(set_values):
+                    self._setpoints[first + i] = int(value)
+                self._writes += 1
+                self._written.notify_all()
+            elif function_code == _READ_HOLDING:
+                offset = m.setpoint_address - start_address
+                registers[offset : offset + N_CHANNELS] = self._setpoints
+            elif function_code == _READ_INPUT:
+                offset = m.measured_address - start_address
+                registers[offset : offset + N_CHANNELS] = self._measured
+            elif function_code in _WRITE_COILS and set_values is not None:
+                if address <= m.enable_coil < address + len(set_values):
+                    self._coil = bool(set_values[m.enable_coil - address])
+            elif function_code == _READ_COILS:
+                index = m.enable_coil // 16 - start_address
+                bit = 1 << (m.enable_coil % 16)
+                registers[index] = (
+                    registers[index] | bit if self._coil else registers[index] & ~bit
+                )
+        return None

@@ -1,0 +1,24 @@
+from setuptools import find_packages, setup
+
+package_name = "softarm_tools"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="softarm developers",
+    maintainer_email="softarm@example.com",
+    description="The softarm command: bags, topics and the running stack from a shell.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "softarm = softarm_tools.cli:main",
+        ],
+    },
+)

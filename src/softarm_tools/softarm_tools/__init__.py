@@ -1,0 +1,1 @@
+"""The ``softarm`` command: verbs that parse arguments and call the libraries."""
