@@ -7,6 +7,14 @@
   <maintainer email="softarm@example.com">softarm developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>softarm_common</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-rosbags</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -7,14 +7,18 @@
   <maintainer email="softarm@example.com">softarm developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>softarm_bag</exec_depend>
   <exec_depend>softarm_common</exec_depend>
-  <exec_depend>softarm_msgs</exec_depend>
   <exec_depend>softarm_driver</exec_depend>
-  <exec_depend>softarm_mocap</exec_depend>
   <exec_depend>softarm_ik</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>softarm_mocap</exec_depend>
+  <exec_depend>softarm_msgs</exec_depend>
+  <exec_depend>softarm_sim</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

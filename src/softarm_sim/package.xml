@@ -7,6 +7,17 @@
   <maintainer email="softarm@example.com">softarm developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>softarm_common</exec_depend>
+  <exec_depend>softarm_driver</exec_depend>
+  <exec_depend>softarm_mocap</exec_depend>
+  <exec_depend>softarm_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-pymodbus</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -7,6 +7,10 @@
   <maintainer email="softarm@example.com">softarm developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>softarm_bag</exec_depend>
+  <exec_depend>softarm_common</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>
