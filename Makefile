@@ -11,6 +11,8 @@ BUILD_INPUTS := $(shell find src -name package.xml -o -name setup.py -o -name se
 	-o -name CMakeLists.txt -o -name '*.msg' -o -name '*.srv' -o -path '*/config/*' \
 	-o -path '*/launch/*' -o -path '*/resource/*' 2>/dev/null)
 ENV := source env.sh &&
+# Tests, the demo and benchmarks never leave this machine, whatever the user's shell says.
+LOCAL := export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST &&
 
 .PHONY: setup build demo test lint format bench clean
 
@@ -33,11 +35,11 @@ build: $(BUILD_STAMP)
 
 # The simulated end-to-end demo: campaign, dataset, training, tracking, report (out/demo/).
 demo: setup
-	$(ENV) export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-61} && softarm_demo $(DEMO_ARGS)
+	$(ENV) $(LOCAL) export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-61} && softarm_demo $(DEMO_ARGS)
 
 test: setup
 	$(ENV) ruff check . && ruff format --check .
-	$(ENV) python -m pytest
+	$(ENV) $(LOCAL) python -m pytest
 
 lint:
 	$(ENV) ruff check . && ruff format --check .
@@ -46,7 +48,7 @@ format:
 	$(ENV) ruff format . && ruff check --fix .
 
 bench: setup
-	$(ENV) for b in bench/bench_*.py; do echo "== $$b"; python $$b; done
+	$(ENV) $(LOCAL) for b in bench/bench_*.py; do echo "== $$b"; python $$b; done
 
 clean:
 	rm -rf build install log

@@ -1,5 +1,5 @@
 # Source this file (`source env.sh`) to use the workspace: the venv, the colcon
-# overlay, and loopback-only DDS discovery. `make setup` must have run once.
+# overlay, and loopback-only DDS discovery by default. `make setup` must have run once.
 _softarm_root="$(cd "$(dirname "${BASH_SOURCE[0]:-$0}")" && pwd)"
 if [ ! -x "$_softarm_root/.venv/bin/python" ] || [ ! -f "$_softarm_root/install/local_setup.bash" ]; then
   echo "env.sh: run 'make setup' in $_softarm_root first" >&2
@@ -20,8 +20,10 @@ for _softarm_bin in "$_softarm_root"/install/*/lib/softarm_*; do
 done
 export PATH
 unset _softarm_bin
-# DDS discovery stays on this machine; pick your own ROS_DOMAIN_ID to share a graph.
-export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# DDS discovery stays on this machine unless you chose otherwise before sourcing this
+# (SUBNET, or LOCALHOST with ROS_STATIC_PEERS, to run across machines: see
+# docs/multi-machine.md). Tests, the demo, benchmarks and CI always use LOCALHOST.
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-0}"
 export SOFTARM_ROOT="$_softarm_root"
 unset _softarm_root _softarm_nounset
