@@ -3,7 +3,9 @@ SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 PYTHON ?= python3.11
 VENV := .venv
-VENV_STAMP := $(VENV)/.requirements-installed
+# requirements-runtime.txt for the wearable computer (no torch, no test tools).
+REQUIREMENTS ?= requirements.txt
+VENV_STAMP := $(VENV)/.installed-$(basename $(notdir $(REQUIREMENTS)))
 BUILD_STAMP := install/.softarm-built
 # What a colcon rebuild depends on. Python sources are not listed: the build
 # links them (--symlink-install), so an edit needs no rebuild.
@@ -14,13 +16,17 @@ ENV := source env.sh &&
 # Tests, the demo and benchmarks never leave this machine, whatever the user's shell says.
 LOCAL := export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST &&
 
-.PHONY: setup build demo test lint format bench clean
+.PHONY: setup setup-runtime build demo test lint format bench clean
 
 setup: $(BUILD_STAMP)
 
-$(VENV_STAMP): requirements.txt tools/fix_ros_exports.py
+# The wearable computer: nodes, controller and recording, without torch.
+setup-runtime:
+	$(MAKE) setup REQUIREMENTS=requirements-runtime.txt
+
+$(VENV_STAMP): $(REQUIREMENTS) tools/fix_ros_exports.py
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check -r $(REQUIREMENTS)
 	$(VENV)/bin/python tools/fix_ros_exports.py
 	@touch $@
 

@@ -138,18 +138,21 @@ def test_no_package_imports_one_above_it(package: str) -> None:
     assert not wrong, "\n".join(wrong)
 
 
-def _reaches_ros(name: str, seen: dict[str, bool]) -> bool:
-    """Whether importing ``name`` (one of ours) imports rclpy or launch, at any depth."""
+def _reaches(name: str, tops: frozenset[str], seen: dict[str, bool]) -> bool:
+    """Whether importing ``name`` (one of ours) imports one of ``tops``, at any depth."""
     if name in seen:
         return seen[name]
     seen[name] = False  # an import cycle adds nothing
-    module = MODULES[name]
     reaches = any(
-        _top(target) in ROS_RUNTIME or (target in MODULES and _reaches_ros(target, seen))
-        for target in module.imports
+        _top(target) in tops or (target in MODULES and _reaches(target, tops, seen))
+        for target in MODULES[name].imports
     )
     seen[name] = reaches
     return reaches
+
+
+def _reaches_ros(name: str, seen: dict[str, bool]) -> bool:
+    return _reaches(name, ROS_RUNTIME, seen)
 
 
 def _ros_allowed(name: str) -> bool:
@@ -177,6 +180,37 @@ def test_the_rclpy_check_can_fail() -> None:
     assert _reaches_ros("softarm_driver.valve_bridge_node", seen)
     assert _reaches_ros("softarm_tools.topic", seen)  # through softarm_common.ros.command
     assert not _reaches_ros("softarm_driver.valves.safety", seen)
+
+
+#: Modules that train or compare models: the only ones that may import torch.
+TRAINING_PREFIXES = ("softarm_ik.learn", "softarm_ik.evaluation", "softarm_bringup.demo")
+
+
+def test_the_wearable_install_needs_no_torch() -> None:
+    """Nodes, controller, recording and datasets run from requirements-runtime.txt."""
+    seen: dict[str, bool] = {}
+    wrong = sorted(
+        str(module.path.relative_to(ROOT))
+        for name, module in MODULES.items()
+        if not name.startswith(TRAINING_PREFIXES) and _reaches(name, frozenset({"torch"}), seen)
+    )
+    assert not wrong, "these modules import torch (directly or through ours):\n" + "\n".join(wrong)
+    assert _reaches("softarm_ik.learn.train", frozenset({"torch"}), {})
+
+
+def _pins(path: Path) -> dict[str, str]:
+    lines = (line.strip() for line in path.read_text().splitlines())
+    pairs = (line.split("==", 1) for line in lines if line and not line.startswith("#"))
+    return {name.lower(): version for name, version in pairs}
+
+
+def test_runtime_requirements_are_the_full_pins_without_training() -> None:
+    full, runtime = _pins(ROOT / "requirements.txt"), _pins(ROOT / "requirements-runtime.txt")
+    assert "torch" in full and "torch" not in runtime
+    differ = {name: (version, full.get(name)) for name, version in runtime.items()}
+    assert all(version == pinned for version, pinned in differ.values()), differ
+    for needed in ("numpy", "pyyaml", "pymodbus", "pyserial", "mcap", "rosbags"):
+        assert needed in runtime
 
 
 def test_node_files_follow_one_naming_convention() -> None:
