@@ -13,6 +13,8 @@ nodes:
     parameters:
       output_dir: bags
       name: campaign
+      # The campaign's topics only (not /rosout, /parameter_events, /diagnostics).
+      topics: [pressure_command, valve_state, tip_pose]
   - package: softarm_driver
     executable: valve_bridge
     ready: "valve bridge to"

@@ -13,6 +13,8 @@ nodes:
     parameters:
       output_dir: bags
       name: tracking
+      # The run's topics only (not /rosout, /parameter_events, /diagnostics).
+      topics: [pressure_command, valve_state, tip_pose, controller_state, mapped_path, target]
   - package: softarm_driver
     executable: valve_bridge
     ready: "valve bridge to"

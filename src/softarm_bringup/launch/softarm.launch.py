@@ -12,8 +12,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from softarm_bringup.supervisor import load_config
-from softarm_bringup.track import config_path
+from softarm_bringup.supervisor import config_path, load_config
 
 
 def nodes_from_config(context: LaunchContext, *_args: object, **_kwargs: object) -> list[Node]:

@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 from softarm_bringup.supervisor import Supervisor, load_config
-from softarm_bringup.track import TrackingJob, config_path, results_table, run_job
+from softarm_bringup.track import TrackingJob, results_table, run_job
 from softarm_common.errors import SoftarmError
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES
 from softarm_ik.data.dataset import from_bags
@@ -77,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "fake_hardware": {"seed": args.seed},
             "collector": {"n_frames": args.frames, "seed": args.seed},
         }
-        specs = load_config(config_path("sim_campaign.yaml"), overrides)
+        specs = load_config("sim_campaign", overrides)
         Supervisor(specs, out / "logs" / "campaign", echo=show_progress).run()
         stages.end(f"bag {out / 'campaign'}")
 

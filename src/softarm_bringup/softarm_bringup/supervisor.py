@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import yaml
+from ament_index_python.packages import get_package_share_directory
 
 from softarm_common.errors import ConfigError, SoftarmError
 
@@ -94,17 +95,40 @@ def find_executable(package: str, executable: str) -> Path:
     )
 
 
+def _shipped_configs() -> Path:
+    """Where this package's node sets are: the source tree, else the installed share."""
+    source = Path(__file__).resolve().parents[1] / "config"
+    if source.is_dir():
+        return source
+    return Path(get_package_share_directory("softarm_bringup")) / "config"
+
+
+def config_path(name: str | Path) -> Path:
+    """A node set by path, or by name among this package's (``sim_campaign[.yaml]``)."""
+    given = Path(name)
+    if given.exists() or given.is_absolute() or given.parent != Path():
+        return given
+    stem = given.name if given.suffix in (".yaml", ".yml") else f"{given.name}.yaml"
+    return _shipped_configs() / stem
+
+
 def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) -> list[NodeSpec]:
     """Read a bringup YAML file: ``namespace``, shared ``parameters``, and ``nodes``.
 
     Shared parameters (for example ``use_sim_time``) go to every node, under its own;
     ``overrides`` maps a node label to parameters that replace the file's.
     """
-    file = Path(path)
+    file = config_path(path)
     try:
         data = yaml.safe_load(file.read_text())
     except FileNotFoundError:
-        raise ConfigError(f"bringup configuration {file} does not exist") from None
+        shipped = ", ".join(p.stem for p in sorted(_shipped_configs().glob("*.yaml")))
+        raise ConfigError(
+            f"bringup configuration {path} does not exist (as a path, or as a name in "
+            f"{_shipped_configs()}: {shipped})"
+        ) from None
+    except IsADirectoryError:
+        raise ConfigError(f"bringup configuration {file} is a directory, not a file") from None
     except yaml.YAMLError as error:
         raise ConfigError(f"{file}: not valid YAML: {error}") from None
     if not isinstance(data, dict) or not isinstance(data.get("nodes"), list):

@@ -19,8 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ament_index_python.packages import get_package_share_directory
-
 from softarm_bringup.supervisor import Supervisor, load_config, print_to_stderr
 from softarm_common.errors import SoftarmError
 from softarm_ik.control import runtime
@@ -28,14 +26,6 @@ from softarm_ik.control.trajectories import TRAJECTORY_NAMES, Workspace, traject
 from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking, read_tracking
 
 MODES = {"open": False, "closed": True}
-
-
-def config_path(name: str) -> Path:
-    """A configuration of this package by file name, or the path given."""
-    given = Path(name)
-    if given.exists() or given.is_absolute() or given.parent != Path():
-        return given
-    return Path(get_package_share_directory("softarm_bringup")) / "config" / name
 
 
 @dataclass(frozen=True)
@@ -73,7 +63,7 @@ def run_job(job: TrackingJob, echo: Callable[[str], None] | None = None) -> Trac
     bag = job.out_dir / job.name
     if bag.exists():
         raise SoftarmError(f"bag {bag} exists already: choose another --out")
-    specs = load_config(config_path(str(job.config)), overrides)
+    specs = load_config(job.config, overrides)
     Supervisor(specs, job.out_dir / "logs" / job.name, echo=echo).run(timeout_s=job.timeout_s)
     runs = [r for r in read_tracking(bag) if r.closed_loop == job.closed_loop]
     if len(runs) != 1:

@@ -196,3 +196,26 @@ def test_nodes_stop_when_the_supervisor_is_killed(prefix: Path) -> None:
     while "bridge stopped" not in journal.read_text():
         assert time.monotonic() < deadline + 10, "the node outlived its supervisor"
         time.sleep(0.05)
+
+
+def test_a_shipped_node_set_is_found_by_name_with_or_without_yaml() -> None:
+    by_name = load_config("sim_campaign")
+    by_file = load_config("sim_campaign.yaml")
+    assert [s.label for s in by_name] == [s.label for s in by_file]
+    assert {"collector", "recorder"} <= {s.label for s in by_name}
+
+
+def test_an_unknown_node_set_names_the_shipped_ones(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"no_such_set does not exist.*real_arm_campaign"):
+        load_config("no_such_set")
+    with pytest.raises(ConfigError, match="is a directory"):
+        load_config(tmp_path)
+
+
+@pytest.mark.parametrize("name", ["real_arm_campaign", "real_arm_tracking"])
+def test_real_arm_node_sets_record_their_topics_only(name: str) -> None:
+    """A ten-hour bag must not fill with /rosout, /parameter_events and /diagnostics."""
+    (recorder,) = [spec for spec in load_config(name) if spec.executable == "recorder"]
+    topics = recorder.parameters["topics"]
+    assert {"pressure_command", "valve_state", "tip_pose"} <= set(topics)
+    assert not any(topic.startswith("/") for topic in topics), topics
