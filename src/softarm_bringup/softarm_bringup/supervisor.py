@@ -11,6 +11,7 @@ only, which then stops the children one by one.
 from __future__ import annotations
 
 import ctypes
+import difflib
 import os
 import signal
 import subprocess
@@ -143,6 +144,13 @@ def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) ->
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"{file}: two nodes share a name: {labels}")
+    for label in sorted(set(overrides or {}) - set(labels)):
+        close = difflib.get_close_matches(label, labels, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(
+            f"--set names node {label!r}{hint}, which {file} does not start; "
+            f"its nodes: {', '.join(labels)}"
+        )
     return specs
 
 

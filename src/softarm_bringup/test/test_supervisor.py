@@ -219,3 +219,8 @@ def test_real_arm_node_sets_record_their_topics_only(name: str) -> None:
     topics = recorder.parameters["topics"]
     assert {"pressure_command", "valve_state", "tip_pose"} <= set(topics)
     assert not any(topic.startswith("/") for topic in topics), topics
+
+
+def test_set_for_a_node_the_set_does_not_start_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"'valve_brigde' \(did you mean 'valve_bridge'\?\)"):
+        load_config("real_arm_campaign", {"valve_brigde": {"max_pressure_kpa": 100.0}})

@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from softarm_common.errors import SoftarmError
+from softarm_common.ros.params import refuse_undeclared
 
 #: How long the loop may block before it looks at the stop flag again.
 _SPIN_PERIOD_S = 0.05
@@ -54,6 +55,7 @@ def run_node(
     try:
         try:
             node = make_node()
+            refuse_undeclared(node)
         except SoftarmError as error:
             print(f"[ERROR] {error}", file=sys.stderr, flush=True)
             return 2
