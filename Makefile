@@ -11,8 +11,10 @@ BUILD_INPUTS := $(shell find src -name package.xml -o -name setup.py -o -name se
 	-o -name CMakeLists.txt -o -name '*.msg' -o -name '*.srv' -o -path '*/config/*' \
 	-o -path '*/launch/*' -o -path '*/resource/*' 2>/dev/null)
 ENV := source env.sh &&
+# Any Python 3 runs the documentation tools: the venv's if there is one.
+PYTHON_ANY := $(if $(wildcard $(VENV)/bin/python),$(VENV)/bin/python,python3)
 
-.PHONY: setup build demo test lint format bench clean
+.PHONY: setup build demo test lint format reference bench clean
 
 setup: $(BUILD_STAMP)
 
@@ -44,6 +46,10 @@ lint:
 
 format:
 	$(ENV) ruff format . && ruff check --fix .
+
+# The parameter reference, generated from the declare(...) calls in src/ (no ROS needed).
+reference:
+	$(PYTHON_ANY) tools/param_reference.py
 
 bench: setup
 	$(ENV) for b in bench/bench_*.py; do echo "== $$b"; python $$b; done
