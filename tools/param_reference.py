@@ -131,6 +131,10 @@ class Source:
             elif isinstance(node, ast.AnnAssign) and node.value is not None:
                 if isinstance(node.target, ast.Name):
                     module.constants[node.target.id] = node.value
+            elif isinstance(node, ast.Import):
+                for alias in node.names:
+                    if alias.asname:
+                        module.imports[alias.asname] = (alias.name, "")
             elif isinstance(node, ast.ImportFrom):
                 base = node.module or ""
                 if node.level:
@@ -226,7 +230,11 @@ def _descriptor(call: ast.Call | None) -> tuple[str, bool | str]:
 
 def declarations(source: Source, module: Module, body: ast.AST) -> Iterator[Param]:
     """Yield every parameter declared anywhere inside ``body``, in source order."""
-    calls = [n for n in ast.walk(body) if isinstance(n, ast.Call)]
+    implementations = [
+        n for n in ast.walk(body) if isinstance(n, ast.FunctionDef) and n.name == "declare"
+    ]
+    inside = {id(n) for f in implementations for n in ast.walk(f)}
+    calls = [n for n in ast.walk(body) if isinstance(n, ast.Call) and id(n) not in inside]
     for call in sorted(calls, key=lambda c: (c.lineno, c.col_offset)):
         if _is_declare(call):
             args = list(call.args)
@@ -303,12 +311,24 @@ def _node_name(tree: ast.Module) -> str | None:
     return None
 
 
-def _called_names(tree: ast.Module) -> set[str]:
-    return {
-        n.func.id
-        for n in ast.walk(tree)
-        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
-    }
+def _calls(module: Module, helper_module: str, function: str) -> bool:
+    """Whether ``module`` calls ``helper_module.function`` (imported by name or via its module)."""
+    for node in ast.walk(module.tree):
+        if not isinstance(node, ast.Call):
+            continue
+        func = node.func
+        if isinstance(func, ast.Name) and func.id == function:
+            if module.imports.get(function) == (helper_module, function):
+                return True
+        elif (
+            isinstance(func, ast.Attribute)
+            and func.attr == function
+            and isinstance(func.value, ast.Name)
+        ):
+            source, name = module.imports.get(func.value.id, ("", ""))
+            if (f"{source}.{name}" if name else source) == helper_module:
+                return True
+    return False
 
 
 def collect(src: Path = SRC) -> list[Section]:
@@ -317,14 +337,23 @@ def collect(src: Path = SRC) -> list[Section]:
     entries = _entry_points(src)
     node_modules = [m for m in source.modules.values() if m.path.name.endswith("_node.py")]
     helpers: dict[tuple[str, str], list[Param]] = {}
+    elsewhere: list[Section] = []
     for module in source.modules.values():
         if module.path.relative_to(src) == IMPLEMENTATION or module in node_modules:
             continue
+        lines: set[int] = set()
         for function in module.tree.body:
             if isinstance(function, ast.FunctionDef):
                 params = list(declarations(source, module, function))
                 if params:
                     helpers[(module.name, function.name)] = params
+                    lines |= {p.line for p in params}
+        rest = [p for p in declarations(source, module, module.tree) if p.line not in lines]
+        if rest:
+            # Declared outside a helper function (in a class?): listed, but not attributed.
+            rel = module.path.relative_to(src.parent).as_posix()
+            print(f"note: {rel} declares parameters outside a *_node.py", file=sys.stderr)
+            elsewhere.append(Section(f"`{rel}`", ["Declared outside a node module."], rest))
 
     def label(module: Module) -> str:
         return entries.get(module.name, ("", module.path.stem))[1]
@@ -336,12 +365,10 @@ def collect(src: Path = SRC) -> list[Section]:
         rel = module.path.relative_to(src.parent).as_posix()
         node_name = _node_name(module.tree) or executable
         intro = [f"`ros2 run {package} {executable}`; node name `{node_name}`; `{rel}`."]
-        called = _called_names(module.tree)
         shared = []
         for key in helpers:
             helper_module, function = key
-            imported = module.imports.get(function)
-            if function in called and imported == (helper_module, function):
+            if _calls(module, helper_module, function):
                 users[key].append(executable)
                 shared.append(f"`{_short(helper_module, function)}`")
         if shared:
@@ -363,7 +390,7 @@ def collect(src: Path = SRC) -> list[Section]:
         ]
         title = f"`{_short(helper_module, function)}` ({', '.join(sorted(users[key]))})"
         sections.append(Section(title, intro, params))
-    return sections
+    return sections + elsewhere
 
 
 def _short(module: str, function: str) -> str:
