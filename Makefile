@@ -15,8 +15,10 @@ BUILD_INPUTS := $(shell find src -name package.xml -o -name setup.py -o -name se
 ENV := source env.sh &&
 # Tests, the demo and benchmarks never leave this machine, whatever the user's shell says.
 LOCAL := export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST &&
+# Any Python 3 runs the documentation tools: the venv's if there is one.
+PYTHON_ANY := $(if $(wildcard $(VENV)/bin/python),$(VENV)/bin/python,python3)
 
-.PHONY: setup setup-runtime build demo test lint format bench clean
+.PHONY: setup setup-runtime build demo test lint format reference bench clean
 
 setup: $(BUILD_STAMP)
 
@@ -52,6 +54,10 @@ lint:
 
 format:
 	$(ENV) ruff format . && ruff check --fix .
+
+# The parameter reference, generated from the declare(...) calls in src/ (no ROS needed).
+reference:
+	$(PYTHON_ANY) tools/param_reference.py
 
 bench: setup
 	$(ENV) $(LOCAL) for b in bench/bench_*.py; do echo "== $$b"; python $$b; done
