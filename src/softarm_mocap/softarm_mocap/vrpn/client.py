@@ -1,8 +1,13 @@
 """A VRPN tracker client: connects, exchanges cookies, delivers ``Pos_Quat`` reports.
 
 The client runs its socket on a background thread and never gives up: when the
-server goes away (or was never there, or turns out not to speak VRPN) it closes
-the connection, waits with exponential backoff and connects again. Every
+server goes away (or was never there, or turns out not to speak VRPN, or goes
+silent with the socket open, as a hung mocap computer or a pulled cable does) it
+closes the connection, waits with exponential backoff and connects again. The
+backoff starts over only after a connection delivered a report, so a peer that
+accepts and then talks nonsense is retried ever more slowly. A silent connection
+is first pinged (VRPN's ping, which every tracker answers with a pong) and dropped
+only when even that gets no answer within ``read_timeout_s``. Every
 report of every tracker the server sends is delivered, with its arrival time,
 to a callback or through an iterator; messages of other types and from other
 senders are decoded, counted and ignored. The connection state and the reason
@@ -22,12 +27,17 @@ from dataclasses import dataclass, replace
 
 from softarm_mocap.vrpn.codec import (
     DEFAULT_PORT,
+    PING_TYPE,
+    SENDER_DESCRIPTION,
+    TYPE_DESCRIPTION,
     Decoder,
     DecoderStats,
     Disconnect,
     TrackerReport,
     VrpnProtocolError,
     pack_cookie,
+    pack_description,
+    pack_message,
 )
 from softarm_mocap.vrpn.worker import Worker
 
@@ -60,6 +70,10 @@ class ClientStats:
     unknown: int = 0
     #: Reports thrown away because the iterator's queue was full.
     overflowed: int = 0
+    #: Reports of senders beyond ``max_senders`` distinct names, not delivered.
+    ignored_senders: int = 0
+    #: Connections dropped because the server said nothing for ``read_timeout_s``.
+    silent_drops: int = 0
 
 
 class VrpnClient:
@@ -82,12 +96,18 @@ class VrpnClient:
         connect_timeout_s: float = 2.0,
         backoff_min_s: float = 0.1,
         backoff_max_s: float = 5.0,
+        read_timeout_s: float = 3.0,
+        max_senders: int = 64,
         queue_size: int = 10_000,
     ) -> None:
         if not 0 < backoff_min_s <= backoff_max_s:
             raise ValueError(
                 f"need 0 < backoff_min_s <= backoff_max_s, got {backoff_min_s}, {backoff_max_s}"
             )
+        if not read_timeout_s > 3 * _POLL_S:
+            raise ValueError(f"read_timeout_s must exceed {3 * _POLL_S} s, got {read_timeout_s}")
+        if max_senders < 1:
+            raise ValueError(f"max_senders must be at least 1, got {max_senders}")
         self.host = host
         self.port = port
         self._on_report = on_report
@@ -96,6 +116,10 @@ class VrpnClient:
         self._connect_timeout_s = connect_timeout_s
         self._backoff_min_s = backoff_min_s
         self._backoff_max_s = backoff_max_s
+        self._read_timeout_s = read_timeout_s
+        self._max_senders = max_senders
+        #: Reports delivered on the current connection (the backoff resets only after one).
+        self._session_reports = 0
         self._queue: queue.Queue[tuple[TrackerReport, int]] = queue.Queue(queue_size)
         self._worker = Worker("vrpn-client")
         self._stop = self._worker.stopping
@@ -182,7 +206,8 @@ class VrpnClient:
             if self._stop.is_set():
                 break
             if self.state is ConnectionState.CONNECTED:
-                backoff = self._backoff_min_s
+                if self._session_reports:
+                    backoff = self._backoff_min_s
                 with self._lock:
                     self._stats.disconnects += 1
             self.last_error = detail
@@ -194,6 +219,7 @@ class VrpnClient:
         """One connection: cookie exchange, then reports until it ends or we stop."""
         sock = socket.create_connection((self.host, self.port), timeout=self._connect_timeout_s)
         decoder = Decoder()
+        self._session_reports = 0
         with self._lock:
             self._decoder = decoder
         try:
@@ -201,6 +227,10 @@ class VrpnClient:
             sock.sendall(pack_cookie())
             sock.settimeout(_POLL_S)
             deadline = time.monotonic() + self._connect_timeout_s
+            heard = time.monotonic()
+            #: Our sender ids on this connection, by name (the ping's type has id 0).
+            described: dict[str, int] = {}
+            pinged = False
             while not self._stop.is_set():
                 try:
                     data = sock.recv(_RECV_BYTES)
@@ -209,9 +239,14 @@ class VrpnClient:
                         raise VrpnProtocolError(
                             f"no VRPN cookie within {self._connect_timeout_s} s of connecting"
                         ) from None
+                    silent_s = time.monotonic() - heard
+                    self._check_silence(silent_s)
+                    if not pinged and silent_s > self._read_timeout_s / 3:
+                        pinged = self._ping(sock, described)
                     continue
                 if not data:
                     raise ConnectionResetError(0, "closed by the server")
+                heard, pinged = time.monotonic(), False
                 arrival_ns = self._clock()
                 try:
                     events = decoder.feed(data)
@@ -231,6 +266,31 @@ class VrpnClient:
                 _add(self._stats, decoder.stats)
                 self._decoder = None
 
+    def _check_silence(self, silent_s: float) -> None:
+        """Drop a connection whose server said nothing, not even a pong, for too long."""
+        if silent_s > self._read_timeout_s:
+            with self._lock:
+                self._stats.silent_drops += 1
+            raise TimeoutError(
+                f"the server sent nothing for {silent_s:.1f} s (read_timeout_s "
+                f"{self._read_timeout_s:g}): a hung server or a broken link"
+            )
+
+    def _ping(self, sock: socket.socket, described: dict[str, int]) -> bool:
+        """Ask the last tracker heard from for a pong; False when none was heard yet."""
+        with self._lock:
+            sender = next(reversed(self._senders_seen), None)
+        if sender is None:
+            return False
+        data = b""
+        if not described:
+            data += pack_description(TYPE_DESCRIPTION, 0, PING_TYPE)
+        if sender not in described:
+            described[sender] = len(described)
+            data += pack_description(SENDER_DESCRIPTION, described[sender], sender)
+        sock.sendall(data + pack_message(described[sender], 0, b""))
+        return True
+
     def _connected(self, version: str) -> None:
         """The server's cookie checked out (counted once per connection)."""
         if self.state is not ConnectionState.CONNECTED:
@@ -243,7 +303,13 @@ class VrpnClient:
 
     def _deliver(self, report: TrackerReport, arrival_ns: int) -> None:
         with self._lock:
+            known = report.sender in self._senders_seen
+            if not known and len(self._senders_seen) >= self._max_senders:
+                # A server streaming thousands of names must not grow us without bound.
+                self._stats.ignored_senders += 1
+                return
             self._senders_seen[report.sender] = self._senders_seen.get(report.sender, 0) + 1
+        self._session_reports += 1
         if self._on_report is not None:
             self._on_report(report, arrival_ns)
             return
