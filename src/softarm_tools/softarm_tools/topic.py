@@ -17,15 +17,10 @@ from softarm_common.errors import SoftarmError
 from softarm_common.msgtypes import message_class
 from softarm_common.qos import parse_offered_qos, subscription_qos
 from softarm_common.ros.command import Session, to_rclpy
+from softarm_tools.graph import settled
 from softarm_tools.rate import RateWindow
 from softarm_tools.yamlfmt import message_to_yaml
 
-#: The graph is taken as discovered once it has not changed for this long...
-_SETTLE_S = 1.0
-#: ... and at least this long after start: a participant that missed another's first
-#: announcements finds it at its next periodic one (Fast DDS announces every 3 s; seen
-#: here up to 2.4 s late), plus a margin for a loaded machine.
-_MIN_DISCOVERY_S = 3.5
 #: With the type given, how long to look for publishers (to match their QoS).
 _TYPED_WAIT_S = 0.5
 
@@ -37,24 +32,10 @@ class TopicError(SoftarmError):
 def list_topics(session: Session, spin_time_s: float, out: TextIO = sys.stdout) -> int:
     """Print every discovered topic with its types.
 
-    There is no discovery daemon here, so the graph is watched until it has not
-    changed for ``_SETTLE_S`` after at least ``_MIN_DISCOVERY_S``, or
+    The graph is watched until it has settled (``graph.settled``) or
     ``spin_time_s`` has passed.
     """
-    node = session.node
-    began = time.monotonic()
-    seen = node.get_topic_names_and_types()
-    changed = began
-    while not session.stop.is_set():
-        now = time.monotonic()
-        if now - began >= spin_time_s:
-            break
-        if now - began >= _MIN_DISCOVERY_S and now - changed >= _SETTLE_S:
-            break
-        session.spin(0.05)
-        current = node.get_topic_names_and_types()
-        if current != seen:
-            seen, changed = current, time.monotonic()
+    seen = settled(session, session.node.get_topic_names_and_types, spin_time_s)
     for name, types in sorted(seen):
         print(f"{name} [{', '.join(types)}]", file=out)
     return 0
