@@ -46,6 +46,10 @@ ROS_ALLOWED_MODULES = frozenset(
         "softarm_tools.cli",  # dispatches to ROS verbs (imports them lazily)
         "softarm_tools.__main__",  # python -m softarm_tools
         "softarm_tools.topic",  # `softarm topic`: graph queries, subscriptions
+        "softarm_tools.graph",  # discovery until settled, `softarm node list`
+        "softarm_tools.service",  # `softarm service`: service clients (param, valves use it)
+        "softarm_tools.param",  # `softarm param`: the nodes' parameter services
+        "softarm_tools.valves",  # `softarm valves`: bridge services, valve_state subscription
     }
 )
 

@@ -3,12 +3,18 @@
 <package format="3">
   <name>softarm_tools</name>
   <version>0.1.0</version>
-  <description>The softarm command: bags, topics and the running stack from a shell.</description>
+  <description>The softarm command: bags, topics, services, parameters, valves and the mocap stream from a shell.</description>
   <maintainer email="softarm@example.com">softarm developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>softarm_bag</exec_depend>
   <exec_depend>softarm_common</exec_depend>
+  <!-- softarm_tools' layer is above softarm_mocap: `softarm mocap check` uses its VRPN client. -->
+  <exec_depend>softarm_mocap</exec_depend>
+  <exec_depend>softarm_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -16,6 +16,8 @@ from pathlib import Path
 
 from softarm_common.errors import SoftarmError
 
+#: ``softarm valves``' verbs (kept here: the parser must not import rclpy).
+VALVE_VERBS = ("enable", "disable", "vent", "status")
 #: ``ros2 bag play --clock``'s default /clock frequency.
 DEFAULT_CLOCK_HZ = 40.0
 
@@ -83,7 +85,80 @@ def _parser() -> argparse.ArgumentParser:
     rate = topic_commands.choices["hz"]
     rate.add_argument("-w", "--window", type=int, default=10_000, help="intervals averaged")
     rate.add_argument("-n", "--count", type=int, metavar="N", help="print N reports and exit")
+    _add_operator_commands(commands)
     return parser
+
+
+def _add_operator_commands(commands: argparse._SubParsersAction) -> None:
+    """``service``, ``param``, ``node``, ``valves`` and ``mocap``: the running stack."""
+    timeout = {"type": float, "default": 5.0, "metavar": "S"}
+    service = commands.add_parser("service", help="call and list services")
+    service_commands = service.add_subparsers(dest="command", required=True)
+    service_call = service_commands.add_parser("call", help="call a service (like ros2)")
+    service_call.add_argument("name", help="service name, e.g. /softarm/enable")
+    service_call.add_argument("type", help="service type pkg/srv/Type, e.g. std_srvs/srv/SetBool")
+    service_call.add_argument("values", nargs="?", help='request fields as YAML: "{data: true}"')
+    service_call.add_argument(
+        "--timeout", **timeout, help="wait this long for the service, and for its answer"
+    )
+    service_list = service_commands.add_parser("list", help="services on the graph")
+    service_list.add_argument("-t", "--show-types", action="store_true", help="with types")
+    service_list.add_argument(
+        "--spin-time", type=float, default=6.0, metavar="S", help="longest discovery wait"
+    )
+
+    param = commands.add_parser("param", help="a running node's parameters")
+    param_commands = param.add_subparsers(dest="command", required=True)
+    for verb, text in (
+        ("list", "the node's parameter names"),
+        ("get", "one parameter's value"),
+        ("set", "set one parameter (VALUE as YAML)"),
+        ("describe", "type, description, range, read-only"),
+    ):
+        sub = param_commands.add_parser(verb, help=text)
+        sub.add_argument("node", help="node name, e.g. /softarm/valve_bridge")
+        if verb != "list":
+            sub.add_argument("name", help="parameter name")
+        if verb == "set":
+            sub.add_argument("value", help="new value, read as YAML (2.5, true, [1, 2], text)")
+        sub.add_argument("--timeout", **timeout, help="wait this long for the node")
+
+    node = commands.add_parser("node", help="nodes on the graph")
+    node_commands = node.add_subparsers(dest="command", required=True)
+    node_list = node_commands.add_parser("list", help="fully qualified node names")
+    node_list.add_argument(
+        "--spin-time", type=float, default=6.0, metavar="S", help="longest discovery wait"
+    )
+
+    valves = commands.add_parser("valves", help="enable, disable, vent the valve bridge")
+    valves.add_argument("command", choices=VALVE_VERBS, help="what to do")
+    valves.add_argument(
+        "--namespace", default="/softarm", help="the bridge's namespace (default /softarm)"
+    )
+    valves.add_argument("--timeout", **timeout, help="wait this long for the bridge (default 5)")
+
+    mocap = commands.add_parser("mocap", help="check a VRPN (XINGYING) stream; no ROS needed")
+    mocap_commands = mocap.add_subparsers(dest="command", required=True)
+    check = mocap_commands.add_parser(
+        "check", help="bodies, rates, positions, base-to-tip, and a position_scale verdict"
+    )
+    check.add_argument("--host", default="127.0.0.1", help="VRPN server (default 127.0.0.1)")
+    check.add_argument("--port", type=int, default=3883, help="VRPN port (default 3883)")
+    check.add_argument(
+        "--seconds", type=float, default=3.0, metavar="S", help="listen this long (default 3)"
+    )
+    check.add_argument(
+        "--position-scale",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="mocap_node's position_scale (1.0: metres, 0.001: mm)",
+    )
+    check.add_argument(
+        "--up-axis", choices=["y", "z", "y_up", "z_up"], default="z", help="mocap_node's up_axis"
+    )
+    check.add_argument("--base", default="arm_base", help="base body name (default arm_base)")
+    check.add_argument("--tip", default="arm_tip", help="tip body name (default arm_tip)")
 
 
 def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
@@ -107,7 +182,13 @@ def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
             wait_for_subscribers=args.wait_for_subscribers,
         )
         return play(options, ros_args)
+    if args.group == "mocap":
+        return _mocap_check(args)
     from softarm_common.ros.command import Session  # noqa: PLC0415 (rclpy only when needed)
+
+    if args.group in ("service", "param", "node", "valves"):
+        with Session(f"_softarm_{args.group}", ros_args) as session:
+            return _run_operator(session, args)
     from softarm_tools import topic  # noqa: PLC0415 (rclpy only when needed)
 
     with Session("_softarm_topic", ros_args) as session:
@@ -124,6 +205,39 @@ def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
             reports=args.count,
             timeout_s=args.timeout,
         )
+
+
+def _mocap_check(args: argparse.Namespace) -> int:
+    from softarm_mocap.frames import WorldFrame  # noqa: PLC0415 (numpy only when needed)
+    from softarm_tools.mocap_check import check  # noqa: PLC0415
+
+    if args.seconds <= 0:
+        raise SoftarmError(f"--seconds must be positive, got {args.seconds:g}")
+    if not 0 < args.port < 65536:
+        raise SoftarmError(f"--port must be 1..65535, got {args.port}")
+    frame = WorldFrame(args.position_scale, args.up_axis[0])
+    return check(args.host, args.port, args.seconds, frame=frame, base=args.base, tip=args.tip)
+
+
+def _run_operator(session: object, args: argparse.Namespace) -> int:
+    """The ROS verbs of ``service``, ``param``, ``node`` and ``valves``."""
+    from softarm_tools import graph, param, service, valves  # noqa: PLC0415 (rclpy)
+
+    if args.group == "service" and args.command == "call":
+        return service.call_command(session, args.name, args.type, args.values, args.timeout)
+    if args.group == "service":
+        return service.list_services(session, args.spin_time, args.show_types)
+    if args.group == "node":
+        return graph.list_nodes(session, args.spin_time)
+    if args.group == "valves":
+        return valves.run(session, args.command, args.namespace, args.timeout)
+    if args.command == "list":
+        return param.list_parameters(session, args.node, args.timeout)
+    if args.command == "get":
+        return param.get_parameter(session, args.node, args.name, args.timeout)
+    if args.command == "set":
+        return param.set_parameter(session, args.node, args.name, args.value, args.timeout)
+    return param.describe_parameter(session, args.node, args.name, args.timeout)
 
 
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
