@@ -2,9 +2,13 @@
 
 ``softarm bag info BAG``, ``softarm bag play BAG``, ``softarm topic list``,
 ``softarm topic echo TOPIC`` and ``softarm topic hz TOPIC`` do what their
-``ros2`` namesakes do (see the README). Arguments after ``--ros-args`` go to
-rclpy. ROS is started only by the subcommands that need it, so ``bag info``
-works without a ROS environment.
+``ros2`` namesakes do (see the README), and so do ``softarm service call|list``,
+``softarm param list|get|set|describe`` and ``softarm node list``;
+``softarm valves enable|disable|vent|status`` drive the valve bridge and
+``softarm mocap check`` looks at a VRPN stream (see docs/operator.md).
+Arguments after ``--ros-args`` go to rclpy. ROS is started only by the
+subcommands that need it, so ``bag info`` and ``mocap check`` work without a
+ROS environment.
 """
 
 from __future__ import annotations
