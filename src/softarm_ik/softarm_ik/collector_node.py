@@ -17,6 +17,7 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
+from softarm_common.periodic import PeriodicSchedule
 from softarm_common.ros import COMMAND_QOS, declare, run_node
 from softarm_common.ros.gate import SubscriberGate
 from softarm_ik.data.campaign import MODES, CollectionConfig, Schedule
@@ -78,15 +79,15 @@ class Collector(Node):
             period_s=period,
         )
         self.schedule = Schedule(config, seed)
-        self.period_ns = round(period * 1e9)
+        self.frames = PeriodicSchedule.every(
+            period, start_step=self.start_frame, stop_step=self.n_frames
+        )
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.publisher = self.create_publisher(PressureCommand, "pressure_command", COMMAND_QOS)
         self.listeners = SubscriberGate(self, {"pressure_command": self.min_subscribers})
-        self.next_frame = self.start_frame
-        self.first_ns: int | None = None
         self._wall_start = 0.0
         self._last_log = 0.0
-        self.finished = self.start_frame >= self.n_frames
+        self.finished = self.frames.exhausted
         self.create_timer(_POLL_S, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"campaign: frames {self.start_frame} to {self.n_frames - 1}, one every {period} s "
@@ -97,40 +98,39 @@ class Collector(Node):
         if self.finished:
             return
         now = self.get_clock().now().nanoseconds
-        if self.first_ns is None:
+        if not self.frames.started:
             if self.sim_time and now == 0:
                 return
             if not self.listeners.check():
                 return
-            self.first_ns = now
+            self.frames.start(now)
             self._wall_start = time.monotonic()
-        done = self.next_frame - self.start_frame
-        if self.next_frame >= self.n_frames:
-            if now >= self.first_ns + done * self.period_ns:
-                self.finished = True
-                self.get_logger().info(f"campaign done: {done} frames published")
+        if self.frames.finished(now):
+            self.finished = True
+            self.get_logger().info(f"campaign done: {self.frames.sent} frames published")
             return
-        if now < self.first_ns + done * self.period_ns:
+        frame = self.frames.due(now)
+        if frame is None:
             return
         message = PressureCommand()
         message.header.stamp = self.get_clock().now().to_msg()
         message.header.frame_id = self.frame_id
-        message.pressure_kpa = self.schedule.frame(self.next_frame).tolist()
+        message.pressure_kpa = self.schedule.frame(frame).tolist()
         self.publisher.publish(message)
-        self.next_frame += 1
-        self._progress(done + 1)
+        self.frames.advance()
+        self._progress(frame)
 
-    def _progress(self, done: int) -> None:
-        total = self.n_frames - self.start_frame
+    def _progress(self, frame: int) -> None:
+        done, left = self.frames.sent, self.frames.remaining or 0
+        total = done + left
         wall = time.monotonic() - self._wall_start
         if done not in (1, total) and wall - self._last_log < 10.0:
             return
         self._last_log = wall
-        left = total - done
-        arm_left = left * self.period_ns / 1e9
+        arm_left = left * self.frames.period_ns / 1e9
         wall_left = wall / done * left if done else float("nan")
         self.get_logger().info(
-            f"frame {self.next_frame - 1}: {done}/{total} done, left {arm_left:.0f} s of arm "
+            f"frame {frame}: {done}/{total} done, left {arm_left:.0f} s of arm "
             f"time, about {wall_left:.0f} s of wall time"
         )
 
