@@ -15,6 +15,9 @@ With ``lockstep:=false`` the clock runs at ``real_time_factor``.
 Modbus TCP valve board (``softarm_sim.valve_board``) that ``valve_bridge`` drives,
 and a VRPN server (``softarm_mocap.vrpn``) streaming the base and tip bodies in the
 mocap ``world`` frame for the mocap node; the clock runs at ``real_time_factor``.
+
+The two are ``TopicsInterface`` (here) and ``softarm_sim.interfaces.DevicesInterface``,
+one interface chosen at start; the diagnostics are ``softarm_sim.interfaces``'s.
 """
 
 from __future__ import annotations
@@ -30,12 +33,10 @@ from std_srvs.srv import SetBool, Trigger
 from softarm_common.arm import ArmConfig
 from softarm_common.errors import ConfigError
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
-from softarm_common.ros.diagnostics import OK, WARN
 from softarm_common.ros.time import to_stamp
 from softarm_driver.valve_params import declare_register_map, declare_safety_config
 from softarm_driver.valves.safety import SafetyMachine
 from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY
-from softarm_mocap.vrpn import VrpnServer
 from softarm_msgs.msg import PressureCommand, ValveState
 from softarm_sim import SimulatedArm
 from softarm_sim.hardware import (
@@ -46,7 +47,13 @@ from softarm_sim.hardware import (
     PoseSample,
     ValveSample,
 )
-from softarm_sim.valve_board import ValveBoard
+from softarm_sim.interfaces import (
+    DevicesInterface,
+    HardwareInterface,
+    InterfaceReport,
+    hardware_health,
+    safety_report,
+)
 
 #: Wall period of the free-running clock's updates, s.
 _FREE_RUN_TICK_S = 0.02
@@ -62,7 +69,7 @@ class FakeHardware(Node):
 
     def __init__(self) -> None:
         super().__init__("fake_hardware")
-        self._interface = declare(
+        interface = declare(
             self,
             "interface",
             "topics",
@@ -75,8 +82,9 @@ class FakeHardware(Node):
             True,
             "topics interface: each pressure_command covers one lockstep_period_s of sim time",
         )
-        self._lockstep = lockstep and self._interface == "topics"
-        self._period_s = declare(
+        topics = interface == "topics"
+        self._lockstep = lockstep and topics
+        period_s = declare(
             self,
             "lockstep_period_s",
             3.0,
@@ -138,22 +146,22 @@ class FakeHardware(Node):
         vrpn_port = declare(
             self, "vrpn_port", 0, "devices: VRPN TCP port (0 = pick a free one)", lo=0, hi=65535
         )
-        self._base_tracker = declare(
+        base_tracker = declare(
             self,
             "base_tracker",
             DEFAULT_BASE_BODY,
             "devices: VRPN tracker name of the base body (the mocap node's base_body)",
         )
-        self._tip_tracker = declare(
+        tip_tracker = declare(
             self,
             "tip_tracker",
             DEFAULT_TIP_BODY,
             "devices: VRPN tracker name of the tip body (the mocap node's tip_body)",
         )
-        if self._lockstep and safety.command_timeout_s <= self._period_s:
+        if self._lockstep and safety.command_timeout_s <= period_s:
             raise ConfigError(
                 f"command_timeout_s {safety.command_timeout_s} must exceed lockstep_period_s "
-                f"{self._period_s}: the watchdog would vent inside every period"
+                f"{period_s}: the watchdog would vent inside every period"
             )
 
         config = ArmConfig.load(arm_config or None)
@@ -161,42 +169,37 @@ class FakeHardware(Node):
             max_pressure_kpa=min(config.max_pressure_kpa, safety.max_pressure_kpa)
         )
         self._arm = SimulatedArm(config, seed=seed)
-        topics = self._interface == "topics"
-        self._sim = HardwareSim(
-            self._arm,
-            start_time_s=start_time_s,
-            clock_step_s=clock_step_s,
-            state_rate_hz=state_rate_hz,
-            pose_rate_hz=pose_rate_hz,
-            safety=SafetyMachine(safety, enabled=start_enabled) if topics else None,
-        )
+        timing = {
+            "start_time_s": start_time_s,
+            "clock_step_s": clock_step_s,
+            "state_rate_hz": state_rate_hz,
+            "pose_rate_hz": pose_rate_hz,
+        }
+        self._interface: HardwareInterface
+        if topics:
+            # The valve bridge's rules run inside the simulation.
+            gate = SafetyMachine(safety, enabled=start_enabled)
+            self._sim = HardwareSim(self._arm, safety=gate, **timing)
+            self._interface = TopicsInterface(
+                self,
+                self._sim,
+                gate,
+                lockstep=self._lockstep,
+                period_s=period_s,
+                pose_reliable=pose_reliable,
+            )
+        else:
+            self._sim = HardwareSim(self._arm, **timing)
+            self._interface = DevicesInterface(
+                self._sim,
+                registers,
+                modbus_port=modbus_port,
+                vrpn_port=vrpn_port,
+                base_tracker=base_tracker,
+                tip_tracker=tip_tracker,
+            )
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
         self._diagnostics = Diagnostics(self, hardware_id=f"simulated arm {config.fingerprint()}")
-        self._board: ValveBoard | None = None
-        self._vrpn: VrpnServer | None = None
-        if topics:
-            self._state_pub = self.create_publisher(ValveState, "valve_state", STATE_QOS)
-            self._pose_pub = self.create_publisher(
-                PoseStamped, "tip_pose", STATE_QOS if pose_reliable else POSE_QOS
-            )
-            self.create_subscription(
-                PressureCommand, "pressure_command", self._on_command, COMMAND_QOS
-            )
-            self.create_service(SetBool, "enable", self._on_enable)
-            self.create_service(Trigger, "vent", self._on_vent)
-            where = "topics"
-        else:
-            self._board = ValveBoard(registers, port=modbus_port).start()
-            try:
-                self._vrpn = VrpnServer(host="127.0.0.1", port=vrpn_port).start()
-            except OSError:
-                self._board.stop()
-                raise
-            where = (
-                f"Modbus board on 127.0.0.1:{self._board.port}, "
-                f"VRPN on 127.0.0.1:{self._vrpn.port} "
-                f"(trackers {self._base_tracker}, {self._tip_tracker})"
-            )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wall_start = time.monotonic()
         self._sim_start_ns = self._sim.now_ns
@@ -208,42 +211,106 @@ class FakeHardware(Node):
         self.create_timer(_DIAGNOSTICS_PERIOD_S, self._on_diagnostics, clock=steady)
         self._publish_clock(self._sim.now_ns)
         mode = (
-            f"lock-step, {self._period_s} s per command"
+            f"lock-step, {period_s} s per command"
             if self._lockstep
             else f"free-running at {self._rtf}x real time"
         )
         self.get_logger().info(
-            f"fake hardware ({self._interface}: {where}); {mode}; clock from {start_time_s} s; "
+            f"fake hardware ({interface}: {self._interface.description}); {mode}; "
+            f"clock from {start_time_s} s; "
             f"seed {seed}; arm {config.fingerprint()}; max {config.max_pressure_kpa} kPa"
         )
 
-    # ----- callbacks
+    # ----- timers
+    def _on_free_run(self) -> None:
+        self._interface.before_free_run()
+        elapsed_ns = (time.monotonic() - self._wall_start) * self._rtf * NS_PER_S
+        self.publish(self._sim.advance_to(self._sim_start_ns + int(elapsed_ns)))
+        self._interface.after_free_run()
+
+    def _on_hold(self) -> None:
+        if time.monotonic() - self._last_clock_wall >= _HOLD_REPUBLISH_S:
+            self._publish_clock(self._sim.now_ns)
+
+    def _on_diagnostics(self) -> None:
+        health = hardware_health(
+            self._sim, self._interface.name, self._lockstep, self._interface.report()
+        )
+        self._diagnostics.publish(health.level, health.message, health.values)
+
+    # ----- publishing
+    def publish(self, events: list[Event]) -> None:
+        """Publish simulated events in order: the clock here, samples through the interface.
+
+        Public because the topics interface publishes what a lock-step command produced.
+        """
+        for event in events:
+            if isinstance(event, ValveSample):
+                self._interface.publish_valve(event)
+            elif isinstance(event, PoseSample):
+                self._interface.publish_pose(event)
+            elif isinstance(event, ClockTick):
+                self._publish_clock(event.stamp_ns)
+
+    def _publish_clock(self, stamp_ns: int) -> None:
+        self._clock_pub.publish(ClockMsg(clock=to_stamp(stamp_ns)))
+        self._last_clock_wall = time.monotonic()
+
+    def close(self) -> None:
+        """Vent the simulated valves or stop the device servers, while ROS still works."""
+        self._interface.close()
+        self.get_logger().info(f"fake hardware stopped at sim time {self._sim.now_s:.3f} s")
+
+
+class TopicsInterface:
+    """ROS topics and services with the valve bridge's rules, in lock-step or free-running.
+
+    With ``lockstep`` every ``pressure_command`` covers ``period_s`` of simulated time,
+    simulated at once; without, a command applies from when it arrives.
+    """
+
+    name = "topics"
+    description = "topics"
+
+    def __init__(
+        self,
+        node: FakeHardware,
+        sim: HardwareSim,
+        safety: SafetyMachine,
+        *,
+        lockstep: bool,
+        period_s: float,
+        pose_reliable: bool,
+    ) -> None:
+        self._node = node
+        self._sim = sim
+        self._safety = safety
+        self._lockstep = lockstep
+        self._period_s = period_s
+        self._state_pub = node.create_publisher(ValveState, "valve_state", STATE_QOS)
+        self._pose_pub = node.create_publisher(
+            PoseStamped, "tip_pose", STATE_QOS if pose_reliable else POSE_QOS
+        )
+        node.create_subscription(
+            PressureCommand, "pressure_command", self._on_command, COMMAND_QOS
+        )
+        node.create_service(SetBool, "enable", self._on_enable)
+        node.create_service(Trigger, "vent", self._on_vent)
+
     def _on_command(self, msg: PressureCommand) -> None:
         values = list(msg.pressure_kpa)
         if self._lockstep:
             accepted, events = self._sim.lockstep(values, self._period_s, msg.header.frame_id)
         else:
             accepted, events = self._sim.command(values, msg.header.frame_id), []
-        safety = self._sim.safety
-        if not accepted and safety is not None:
-            self.get_logger().warning(
+        if not accepted:
+            safety = self._safety
+            self._node.get_logger().warning(
                 f"rejected pressure_command: {safety.last_rejection} "
                 f"(rejected so far: {dict(safety.rejected)}); the last valid command stays",
                 throttle_duration_sec=1.0,
             )
-        self._publish(events)
-
-    def _on_free_run(self) -> None:
-        if self._board is not None:
-            self._sim.set_setpoints(self._board.setpoints_kpa(), self._board.enabled())
-        elapsed_ns = (time.monotonic() - self._wall_start) * self._rtf * NS_PER_S
-        self._publish(self._sim.advance_to(self._sim_start_ns + int(elapsed_ns)))
-        if self._board is not None:
-            self._board.set_measured_kpa(self._arm.measured_kpa[0])
-
-    def _on_hold(self) -> None:
-        if time.monotonic() - self._last_clock_wall >= _HOLD_REPUBLISH_S:
-            self._publish_clock(self._sim.now_ns)
+        self._node.publish(events)
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if request.data:
@@ -253,60 +320,26 @@ class FakeHardware(Node):
             self._sim.disable("disabled on request")
             response.message = "disabled: vented"
         response.success = True
-        self.get_logger().info(response.message)
-        self._publish([self._sim.valve_sample()])
+        self._node.get_logger().info(response.message)
+        self.publish_valve(self._sim.valve_sample())
         return response
 
     def _on_vent(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._sim.vent()
         response.success = True
         response.message = "vented: valves follow the next command"
-        self.get_logger().info(response.message)
-        self._publish([self._sim.valve_sample()])
+        self._node.get_logger().info(response.message)
+        self.publish_valve(self._sim.valve_sample())
         return response
 
-    def _on_diagnostics(self) -> None:
-        counters = self._sim.counters
-        values: dict[str, object] = {
-            "interface": self._interface,
-            "lockstep": self._lockstep,
-            "sim_time_s": f"{self._sim.now_s:.3f}",
-            "periods": counters.periods,
-            "valve_samples": counters.valve_samples,
-            "pose_samples": counters.pose_samples,
-            "mocap_dropouts": counters.dropouts,
-            "clock_ticks": counters.clock_ticks,
-        }
-        level, message = OK, f"simulated arm at {self._sim.now_s:.3f} s"
-        safety = self._sim.safety
-        if safety is not None:
-            values.update(safety.counters())
-            values["status"] = safety.status.name
-            values["last_rejection"] = safety.last_rejection
-            if sum(safety.rejected.values()):
-                level = WARN
-                message += f"; {sum(safety.rejected.values())} commands rejected"
-        if self._board is not None and self._vrpn is not None:
-            values["board_enabled"] = self._board.enabled()
-            values["board_writes"] = self._board.write_count
-            values["vrpn_clients"] = self._vrpn.client_count
-        self._diagnostics.publish(level, message, values)
+    def before_free_run(self) -> None:
+        """Nothing: commands reach the simulation as they arrive."""
 
-    # ----- publishing
-    def _publish(self, events: list[Event]) -> None:
-        for event in events:
-            if isinstance(event, ValveSample):
-                self._publish_state(event)
-            elif isinstance(event, PoseSample):
-                self._publish_pose(event)
-            elif isinstance(event, ClockTick):
-                self._publish_clock(event.stamp_ns)
+    def after_free_run(self) -> None:
+        """Nothing: the readings go out as ``valve_state`` and ``tip_pose`` samples."""
 
-    def _publish_clock(self, stamp_ns: int) -> None:
-        self._clock_pub.publish(ClockMsg(clock=to_stamp(stamp_ns)))
-        self._last_clock_wall = time.monotonic()
-
-    def _publish_state(self, event: ValveSample) -> None:
+    def publish_valve(self, event: ValveSample) -> None:
+        """Publish ``valve_state``."""
         msg = ValveState()
         msg.header.stamp = to_stamp(event.stamp_ns)
         msg.header.frame_id = _FRAME
@@ -317,17 +350,10 @@ class FakeHardware(Node):
         msg.detail = event.detail
         self._state_pub.publish(msg)
 
-    def _publish_pose(self, event: PoseSample) -> None:
+    def publish_pose(self, event: PoseSample) -> None:
+        """Publish ``tip_pose`` in ``softarm_base`` (a dropout publishes nothing)."""
         sample = event.sample
         if not sample.valid[0]:
-            return
-        if self._vrpn is not None:
-            base_position, base_orientation = self._arm.base_pose_world()
-            position, orientation = self._arm.to_world(
-                sample.position_m[0], sample.orientation_xyzw[0]
-            )
-            self._vrpn.publish(self._base_tracker, base_position[0], base_orientation[0])
-            self._vrpn.publish(self._tip_tracker, position, orientation)
             return
         msg = PoseStamped()
         msg.header.stamp = to_stamp(event.stamp_ns)
@@ -339,16 +365,14 @@ class FakeHardware(Node):
         orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
         self._pose_pub.publish(msg)
 
+    def report(self) -> InterfaceReport:
+        """The valve gate's counters, status and rejections."""
+        return safety_report(self._safety)
+
     def close(self) -> None:
-        """Vent the simulated valves and stop the device servers, while ROS still works."""
-        if self._sim.safety is not None:
-            self._sim.disable("vented on shutdown")
-            self._publish([self._sim.valve_sample()])
-        if self._vrpn is not None:
-            self._vrpn.stop()
-        if self._board is not None:
-            self._board.stop()
-        self.get_logger().info(f"fake hardware stopped at sim time {self._sim.now_s:.3f} s")
+        """Vent the simulated valves and say so on ``valve_state``."""
+        self._sim.disable("vented on shutdown")
+        self.publish_valve(self._sim.valve_sample())
 
 
 def main(args: list[str] | None = None) -> int:

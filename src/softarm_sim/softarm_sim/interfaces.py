@@ -1,0 +1,177 @@
+"""The fake hardware's two faces, and its health, without ROS.
+
+``fake_hardware`` runs a ``HardwareSim`` behind one of two interfaces, chosen once
+when it starts; both have the methods of ``HardwareInterface``:
+
+- ``topics`` (``TopicsInterface``, in the node: it is made of ROS publishers,
+  subscriptions and services) talks ROS directly, with the valve bridge's rules
+  (``SafetyMachine``) inside the simulation; ``safety_report`` is its part of the
+  diagnostics;
+- ``devices`` (``DevicesInterface``, here) serves the hardware's own protocols on
+  127.0.0.1: a Modbus TCP valve board that ``valve_bridge`` drives (its setpoints
+  are applied as written while its enable coil is on) and a VRPN server streaming
+  the base and tip bodies in the mocap ``world`` frame for the mocap node.
+
+``hardware_health`` is what the node reports on ``/diagnostics`` once a second.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from softarm_common.health import Health, Level
+from softarm_driver.valves.registers import RegisterMap
+from softarm_driver.valves.safety import SafetyMachine
+from softarm_mocap.vrpn import VrpnServer
+from softarm_sim.hardware import HardwareSim, PoseSample, ValveSample
+from softarm_sim.valve_board import ValveBoard
+
+
+@dataclass(frozen=True)
+class InterfaceReport:
+    """An interface's part of the diagnostics: key-values, and a warning ('' when none)."""
+
+    values: dict[str, object] = field(default_factory=dict)
+    warning: str = ""
+
+
+class HardwareInterface(Protocol):
+    """How the simulated hardware meets the world (the node picks one at start)."""
+
+    #: ``topics`` or ``devices`` (the node's ``interface`` parameter).
+    name: str
+
+    @property
+    def description(self) -> str:
+        """Where the hardware can be reached, for the node's start-up log line."""
+        ...
+
+    def before_free_run(self) -> None:
+        """Take what was commanded since the last free-running update into the simulation."""
+        ...
+
+    def after_free_run(self) -> None:
+        """Hand the simulation's new readings to whoever reads them."""
+        ...
+
+    def publish_valve(self, event: ValveSample) -> None:
+        """Make a valve state sample known."""
+        ...
+
+    def publish_pose(self, event: PoseSample) -> None:
+        """Make a mocap sample known (a dropout is not published)."""
+        ...
+
+    def report(self) -> InterfaceReport:
+        """The interface's part of the diagnostics."""
+        ...
+
+    def close(self) -> None:
+        """Vent or stop serving, while the node can still publish."""
+        ...
+
+
+def safety_report(safety: SafetyMachine) -> InterfaceReport:
+    """The valve gate's counters and state; rejected commands make it a warning."""
+    values: dict[str, object] = dict(safety.counters())
+    values["status"] = safety.status.name
+    values["last_rejection"] = safety.last_rejection
+    rejected = sum(safety.rejected.values())
+    return InterfaceReport(values, f"{rejected} commands rejected" if rejected else "")
+
+
+def hardware_health(
+    sim: HardwareSim, interface: str, lockstep: bool, report: InterfaceReport
+) -> Health:
+    """The fake hardware's status: simulated time and counters, plus the interface's part."""
+    counters = sim.counters
+    values: dict[str, object] = {
+        "interface": interface,
+        "lockstep": lockstep,
+        "sim_time_s": f"{sim.now_s:.3f}",
+        "periods": counters.periods,
+        "valve_samples": counters.valve_samples,
+        "pose_samples": counters.pose_samples,
+        "mocap_dropouts": counters.dropouts,
+        "clock_ticks": counters.clock_ticks,
+        **report.values,
+    }
+    message = f"simulated arm at {sim.now_s:.3f} s"
+    if report.warning:
+        return Health(Level.WARN, f"{message}; {report.warning}", values)
+    return Health(Level.OK, message, values)
+
+
+class DevicesInterface:
+    """A Modbus TCP valve board and a VRPN server on 127.0.0.1, fed by the simulation."""
+
+    name = "devices"
+
+    def __init__(
+        self,
+        sim: HardwareSim,
+        registers: RegisterMap | None = None,
+        *,
+        modbus_port: int = 0,
+        vrpn_port: int = 0,
+        base_tracker: str,
+        tip_tracker: str,
+    ) -> None:
+        self._sim = sim
+        self._arm = sim.arm
+        self._base_tracker = base_tracker
+        self._tip_tracker = tip_tracker
+        self.board = ValveBoard(registers, port=modbus_port).start()
+        try:
+            self.vrpn = VrpnServer(host="127.0.0.1", port=vrpn_port).start()
+        except OSError:
+            self.board.stop()
+            raise
+
+    @property
+    def description(self) -> str:
+        """The ports served and the tracker names streamed."""
+        return (
+            f"Modbus board on 127.0.0.1:{self.board.port}, "
+            f"VRPN on 127.0.0.1:{self.vrpn.port} "
+            f"(trackers {self._base_tracker}, {self._tip_tracker})"
+        )
+
+    def before_free_run(self) -> None:
+        """What the bridge wrote to the board's registers and coil is what the valves get."""
+        self._sim.set_setpoints(self.board.setpoints_kpa(), self.board.enabled())
+
+    def after_free_run(self) -> None:
+        """The pressure sensors' readings into the board's input registers."""
+        self.board.set_measured_kpa(self._arm.measured_kpa[0])
+
+    def publish_valve(self, event: ValveSample) -> None:
+        """Nothing: the valve bridge reads the board and publishes the valve state itself."""
+
+    def publish_pose(self, event: PoseSample) -> None:
+        """Stream the base and the tip in the mocap world frame (a dropout streams nothing)."""
+        sample = event.sample
+        if not sample.valid[0]:
+            return
+        base_position, base_orientation = self._arm.base_pose_world()
+        position, orientation = self._arm.to_world(
+            sample.position_m[0], sample.orientation_xyzw[0]
+        )
+        self.vrpn.publish(self._base_tracker, base_position[0], base_orientation[0])
+        self.vrpn.publish(self._tip_tracker, position, orientation)
+
+    def report(self) -> InterfaceReport:
+        """The board's coil and write count and the VRPN clients connected."""
+        return InterfaceReport(
+            {
+                "board_enabled": self.board.enabled(),
+                "board_writes": self.board.write_count,
+                "vrpn_clients": self.vrpn.client_count,
+            }
+        )
+
+    def close(self) -> None:
+        """Stop serving both protocols."""
+        self.vrpn.stop()
+        self.board.stop()
