@@ -1,8 +1,9 @@
 """mocap_node: NOKOV XINGYING tracker poses over VRPN, published as the tip pose in the arm base.
 
-A thin node: parameters, publishers, diagnostics. The VRPN client runs the
-socket on its own thread and hands every report to ``BodyTracker``, which drops
-lost tracking and computes the tip in ``softarm_base``; poses are published
+A thin node: parameters, publishers, diagnostics (judged by ``softarm_mocap.health``).
+The VRPN client runs the socket on its own thread and hands every report to
+``BodyTracker``, which drops lost tracking and computes the tip in
+``softarm_base``; poses are published
 straight from that thread, so latency does not wait on the executor. Stale
 bodies and a silent connection are checked on a steady-clock timer, so they are
 noticed even while a simulated clock is held.
@@ -20,9 +21,9 @@ from rclpy.node import Node
 
 from softarm_common.errors import ConfigError
 from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, run_node, to_stamp
-from softarm_common.ros.diagnostics import ERROR, OK, WARN
 from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY, BodyTracker, topic_token
 from softarm_mocap.frames import Pose, WorldFrame, invalid_reason
+from softarm_mocap.health import ClientStatus, mocap_health
 from softarm_mocap.stamping import ServerClockOffset
 from softarm_mocap.vrpn import DEFAULT_PORT, ConnectionState, TrackerReport, VrpnClient
 
@@ -30,8 +31,6 @@ BASE_FRAME = "softarm_base"
 WORLD_FRAME = "world"
 _WATCH_PERIOD_S = 0.05
 _DIAGNOSTICS_PERIOD_S = 1.0
-#: A body below this fraction of the expected rate makes the diagnostics WARN.
-_RATE_WARN_FRACTION = 0.8
 
 
 class MocapNode(Node):
@@ -237,58 +236,17 @@ class MocapNode(Node):
 
     def _publish_diagnostics(self) -> None:
         now_s = time.monotonic()
-        client = self._client
-        stats = client.stats
-        state = client.state
-        values: dict[str, object] = {
-            "connection": state.value,
-            "server": f"{client.host}:{client.port}",
-            "last_error": client.last_error,
-            "senders_seen": ", ".join(f"{n}:{c}" for n, c in client.senders_seen.items()),
-            "reconnects": max(stats.connects - 1, 0),
-            "decoder_rejected": stats.rejected,
-            "decoder_unknown": stats.unknown,
-        }
-        problems = []
+        client = ClientStatus.of(self._client)
         with self._lock:
-            tracker = self._tracker
-            names = list(dict.fromkeys([*tracker.required, *tracker.bodies]))
-            dropped = stale_events = 0
-            for name in names:
-                body = tracker.body(name)
-                rate = body.rate_hz(now_s)
-                values[f"{name}.rate_hz"] = "" if rate is None else f"{rate:.1f}"
-                values[f"{name}.expected_hz"] = self._expected_hz
-                values[f"{name}.valid"] = body.valid
-                values[f"{name}.dropped"] = body.dropped_total
-                for reason, count in body.dropped.items():
-                    values[f"{name}.dropped.{reason}"] = count
-                values[f"{name}.stale"] = body.stale
-                values[f"{name}.stale_events"] = body.stale_events
-                dropped += body.dropped_total
-                stale_events += body.stale_events
-                if name in tracker.required and body.stale:
-                    problems.append(f"{name} stale")
-                elif (
-                    name in tracker.required
-                    and rate is not None
-                    and self._expected_hz > 0
-                    and rate < _RATE_WARN_FRACTION * self._expected_hz
-                ):
-                    problems.append(f"{name} at {rate:.0f} Hz of {self._expected_hz:.0f}")
-            values["dropped"] = dropped
-            values["stale_events"] = stale_events
-            values["tip_without_base"] = tracker.tip_without_base
-            values["other_sensors"] = tracker.other_sensors
-            values["tip_published"] = self._published
-            values["no_clock"] = self._no_clock
-        if state is not ConnectionState.CONNECTED:
-            level, message = ERROR, f"{state.value}: {client.last_error}"
-        elif problems:
-            level, message = WARN, "; ".join(problems)
-        else:
-            level, message = OK, "tracking"
-        self._diagnostics.publish(level, message, values)
+            health = mocap_health(
+                client,
+                self._tracker,
+                now_s,
+                expected_hz=self._expected_hz,
+                published=self._published,
+                no_clock=self._no_clock,
+            )
+        self._diagnostics.publish(health.level, health.message, health.values)
 
 
 def _base_pose(values: list[float]) -> Pose:
