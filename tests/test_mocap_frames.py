@@ -1,4 +1,4 @@
-"""Mocap math without ROS: quaternions, frames, validity, rigid fits, stamps, body tracking."""
+"""Mocap math without ROS: frames, validity, rigid fits, stamps, body tracking."""
 
 from __future__ import annotations
 
@@ -10,16 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from softarm_common.errors import ConfigError
+from softarm_common.geometry import quat_rotate
 from softarm_mocap.bodies import BodyTracker
 from softarm_mocap.frames import (
     Pose,
     WorldFrame,
     fit_rigid,
     invalid_reason,
-    matrix_to_quat,
-    quat_multiply,
-    quat_rotate,
-    quat_to_matrix,
     tip_in_base,
 )
 from softarm_mocap.stamping import ServerClockOffset
@@ -38,18 +35,6 @@ def axis_angle(axis: tuple[float, float, float], degrees: float) -> np.ndarray:
 
 def same_rotation(a: np.ndarray, b: np.ndarray) -> bool:
     return abs(abs(float(np.dot(a, b))) - 1.0) < 1e-9
-
-
-@settings(max_examples=60, deadline=None)
-@given(quaternions, quaternions, vectors)
-def test_quaternion_algebra_agrees_with_matrices(qa: list, qb: list, v: list) -> None:
-    a = Pose.of([0, 0, 0], qa).orientation
-    b = Pose.of([0, 0, 0], qb).orientation
-    np.testing.assert_allclose(quat_rotate(a, v), quat_to_matrix(a) @ v, atol=1e-9)
-    np.testing.assert_allclose(
-        quat_to_matrix(quat_multiply(a, b)), quat_to_matrix(a) @ quat_to_matrix(b), atol=1e-9
-    )
-    assert same_rotation(matrix_to_quat(quat_to_matrix(a)), a)
 
 
 @settings(max_examples=40, deadline=None)

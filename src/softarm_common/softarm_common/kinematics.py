@@ -13,8 +13,8 @@ the bend. From three actuator lengths the curvature is the least-squares solutio
 part of the lengths drops out (the wire does not stretch), so equal elongation of
 all three actuators does not bend the segment.
 
-Quaternions are ``(x, y, z, w)``. The formulas use ``np.sinc`` so that a straight
-segment (``k = 0``) needs no special case.
+Quaternions are ``(x, y, z, w)`` (``softarm_common.geometry``). The formulas use
+``np.sinc`` so that a straight segment (``k = 0``) needs no special case.
 """
 
 from __future__ import annotations
@@ -23,47 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a * b`` of quaternions ``(..., 4)`` in x, y, z, w order."""
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        (
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ),
-        axis=-1,
-    )
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` of (..., 3) vectors without its per-call overhead."""
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), axis=-1)
-
-
-def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors ``v`` (..., 3) by unit quaternions ``q`` (..., 4)."""
-    u = q[..., :3]
-    t = 2.0 * _cross(u, v)
-    return v + q[..., 3:4] * t + _cross(u, t)
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    """The inverse of unit quaternions ``q`` (..., 4)."""
-    return q * np.array([-1.0, -1.0, -1.0, 1.0])
-
-
-def quat_from_rotation_vector(rotvec: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) of rotation vectors (..., 3) (axis times angle, rad)."""
-    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
-    return np.concatenate(
-        (rotvec * (0.5 * np.sinc(angle / (2 * np.pi))), np.cos(angle / 2)), axis=-1
-    )
+from softarm_common.geometry import compose
 
 
 def segment_transform(curvature: np.ndarray, length_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -84,19 +44,6 @@ def segment_transform(curvature: np.ndarray, length_m: float) -> tuple[np.ndarra
         (-ky * scale, kx * scale, np.zeros_like(kx), np.cos(angle / 2)), axis=-1
     )
     return position, orientation
-
-
-def compose(
-    position_a: np.ndarray,
-    orientation_a: np.ndarray,
-    position_b: np.ndarray,
-    orientation_b: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Pose of frame b given in frame a, expressed in a's parent: ``T_a * T_b``."""
-    return (
-        position_a + quat_rotate(orientation_a, position_b),
-        quat_multiply(orientation_a, orientation_b),
-    )
 
 
 def ring_directions(angles_deg: Sequence[float], twist_deg: float = 0.0) -> np.ndarray:

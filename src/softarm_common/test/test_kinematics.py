@@ -6,12 +6,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from softarm_common.geometry import quat_rotate
 from softarm_common.kinematics import (
     curvature_from_lengths,
     lengths_from_curvature,
-    quat_from_rotation_vector,
-    quat_multiply,
-    quat_rotate,
     ring_directions,
     segment_transform,
     tip_from_curvatures,
@@ -89,20 +87,3 @@ def test_an_elongated_actuator_bends_the_segment_away_from_itself() -> None:
     lengths[0] += 0.01  # s1_a, at angle 0 (+x)
     position, _ = tip_from_lengths(lengths, L, R)
     assert position[0] < -0.01 and abs(position[1]) < 1e-12
-
-
-def test_quaternion_helpers_agree_with_rotation_matrices() -> None:
-    rng = np.random.default_rng(3)
-    rotvec = rng.normal(size=(5, 3))
-    q = quat_from_rotation_vector(rotvec)
-    v = rng.normal(size=(5, 3))
-    for i in range(5):
-        angle = np.linalg.norm(rotvec[i])
-        axis = rotvec[i] / angle
-        skew = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        matrix = np.eye(3) + np.sin(angle) * skew + (1 - np.cos(angle)) * skew @ skew
-        np.testing.assert_allclose(quat_rotate(q[i], v[i]), matrix @ v[i], atol=1e-12)
-    both = quat_multiply(q[0], q[1])
-    np.testing.assert_allclose(
-        quat_rotate(both, v[2]), quat_rotate(q[0], quat_rotate(q[1], v[2])), atol=1e-12
-    )

@@ -1,8 +1,9 @@
 """Poses and frames of the motion capture, without ROS.
 
-Quaternions are ``(x, y, z, w)`` (VRPN's and ROS's order), positions metres
-once ``position_scale`` is applied. A ``Pose`` maps points of its child frame
-into its parent frame: ``p_parent = R p_child + t``.
+Quaternions are ``(x, y, z, w)`` (VRPN's and ROS's order; the algebra is
+``softarm_common.geometry``), positions metres once ``position_scale`` is
+applied. A ``Pose`` maps points of its child frame into its parent frame:
+``p_parent = R p_child + t``.
 
 The mocap ``world`` frame here is always Z-up. XINGYING can be set to Y-up
 (X right, Y up, Z towards the viewer); such poses are turned into Z-up by a
@@ -24,6 +25,13 @@ from typing import NamedTuple
 import numpy as np
 
 from softarm_common.errors import ConfigError
+from softarm_common.geometry import (
+    compose,
+    invert,
+    matrix_to_quat,
+    quat_normalize,
+    quat_to_matrix,
+)
 
 #: Any coordinate at or above this (in the server's units) means lost tracking.
 SENTINEL = 99999.0
@@ -53,84 +61,18 @@ class Pose(NamedTuple):
 
     def inverse(self) -> Pose:
         """The transform from parent back to child."""
-        conjugate = quat_conjugate(self.orientation)
-        return Pose(-quat_rotate(conjugate, self.position), conjugate)
+        return Pose(*invert(self.position, self.orientation))
 
     def compose(self, child: Pose) -> Pose:
         """``self * child``: the pose of ``child``'s frame in ``self``'s parent frame."""
-        return Pose(
-            self.position + quat_rotate(self.orientation, child.position),
-            quat_normalize(quat_multiply(self.orientation, child.orientation)),
+        position, orientation = compose(
+            self.position, self.orientation, child.position, child.orientation
         )
+        return Pose(position, quat_normalize(orientation))
 
     def transform(self, points: np.ndarray) -> np.ndarray:
         """Map points (..., 3) of the child frame into the parent frame."""
         return np.asarray(points, dtype=float) @ quat_to_matrix(self.orientation).T + self.position
-
-
-def quat_normalize(q: np.ndarray) -> np.ndarray:
-    """Return ``q`` scaled to unit length, with w >= 0 (one of the two equal quaternions)."""
-    q = np.asarray(q, dtype=float)
-    unit = q / np.linalg.norm(q)
-    return -unit if unit[3] < 0 else unit
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    """The inverse rotation of a unit quaternion."""
-    return np.array([-q[0], -q[1], -q[2], q[3]])
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a * b`` (apply ``b`` first, then ``a``)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ]
-    )
-
-
-def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vector ``v`` (3,) by unit quaternion ``q``."""
-    u = np.asarray(q[:3], dtype=float)
-    w = float(q[3])
-    v = np.asarray(v, dtype=float)
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """The 3x3 rotation matrix of unit quaternion ``q``."""
-    x, y, z, w = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """The unit quaternion (x, y, z, w) of rotation matrix ``m`` (Shepperd's method)."""
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
-    return quat_normalize(np.array(q))
 
 
 #: World Y-up (XINGYING's other convention) to world Z-up: +90 degrees about X.

@@ -22,13 +22,15 @@ import numpy as np
 from softarm_common.arm import ArmConfig
 from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import CommandRejectedError, SoftarmError
-from softarm_common.kinematics import (
+from softarm_common.geometry import (
     compose,
-    curvature_from_lengths,
     quat_conjugate,
     quat_from_rotation_vector,
     quat_multiply,
     quat_rotate,
+)
+from softarm_common.kinematics import (
+    curvature_from_lengths,
     ring_directions,
     segment_transform,
     tip_from_curvatures,

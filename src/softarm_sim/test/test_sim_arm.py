@@ -7,7 +7,7 @@ import pytest
 
 from softarm_common.arm import ArmConfig
 from softarm_common.errors import CommandRejectedError
-from softarm_common.kinematics import compose, quat_conjugate, quat_rotate
+from softarm_common.geometry import compose, quat_conjugate, quat_rotate
 from softarm_sim import SimulatedArm, SimulationError
 
 CONFIG = ArmConfig.default()

@@ -1,0 +1,115 @@
+"""Quaternions and rigid transforms, vectorised over leading axes, without ROS.
+
+Quaternions are ``(x, y, z, w)`` (VRPN's and ROS's order). A pose ``(position,
+orientation)`` maps points of its child frame into its parent frame:
+``p_parent = R p_child + t``. Inputs may be any array-likes; the functions that take
+``(..., 4)`` quaternions or ``(..., 3)`` vectors work on one or on a batch alike.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` of quaternions ``(..., 4)`` (apply ``b`` first, then ``a``)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack(
+        (
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ),
+        axis=-1,
+    )
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (..., 3) vectors without its per-call overhead."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), axis=-1)
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v`` (..., 3) by unit quaternions ``q`` (..., 4)."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    u = q[..., :3]
+    t = 2.0 * _cross(u, v)
+    return v + q[..., 3:4] * t + _cross(u, t)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """The inverse of unit quaternions ``q`` (..., 4)."""
+    return np.asarray(q, dtype=float) * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    """Return quaternion ``q`` (4,) scaled to unit length, with w >= 0 (of the two equal ones)."""
+    q = np.asarray(q, dtype=float)
+    unit = q / np.linalg.norm(q)
+    return -unit if unit[3] < 0 else unit
+
+
+def quat_from_rotation_vector(rotvec: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation vectors (..., 3) (axis times angle, rad)."""
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    return np.concatenate(
+        (rotvec * (0.5 * np.sinc(angle / (2 * np.pi))), np.cos(angle / 2)), axis=-1
+    )
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """The 3x3 rotation matrix of unit quaternion ``q`` (4,)."""
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def matrix_to_quat(m: np.ndarray) -> np.ndarray:
+    """The unit quaternion (x, y, z, w) of rotation matrix ``m`` (Shepperd's method)."""
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
+    return quat_normalize(np.array(q))
+
+
+def compose(
+    position_a: np.ndarray,
+    orientation_a: np.ndarray,
+    position_b: np.ndarray,
+    orientation_b: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of frame b given in frame a, expressed in a's parent: ``T_a * T_b``."""
+    return (
+        position_a + quat_rotate(orientation_a, position_b),
+        quat_multiply(orientation_a, orientation_b),
+    )
+
+
+def invert(position: np.ndarray, orientation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The transform from parent back to child of the pose ``(position, orientation)``."""
+    conjugate = quat_conjugate(orientation)
+    return -quat_rotate(conjugate, position), conjugate

@@ -1,0 +1,72 @@
+"""Quaternion and rigid-transform helpers against rotation matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from softarm_common.geometry import (
+    compose,
+    invert,
+    matrix_to_quat,
+    quat_conjugate,
+    quat_from_rotation_vector,
+    quat_multiply,
+    quat_normalize,
+    quat_rotate,
+    quat_to_matrix,
+)
+
+quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
+    lambda q: np.linalg.norm(q) > 0.1
+)
+vectors = st.lists(st.floats(-10, 10), min_size=3, max_size=3)
+
+
+def same_rotation(a: np.ndarray, b: np.ndarray) -> bool:
+    return abs(abs(float(np.dot(a, b))) - 1.0) < 1e-9
+
+
+def test_rotation_vectors_agree_with_rodrigues() -> None:
+    rng = np.random.default_rng(3)
+    rotvec = rng.normal(size=(5, 3))
+    q = quat_from_rotation_vector(rotvec)
+    v = rng.normal(size=(5, 3))
+    for i in range(5):
+        angle = np.linalg.norm(rotvec[i])
+        axis = rotvec[i] / angle
+        skew = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        matrix = np.eye(3) + np.sin(angle) * skew + (1 - np.cos(angle)) * skew @ skew
+        np.testing.assert_allclose(quat_rotate(q[i], v[i]), matrix @ v[i], atol=1e-12)
+    both = quat_multiply(q[0], q[1])
+    np.testing.assert_allclose(
+        quat_rotate(both, v[2]), quat_rotate(q[0], quat_rotate(q[1], v[2])), atol=1e-12
+    )
+    # Batched and one-at-a-time agree.
+    np.testing.assert_allclose(quat_rotate(q, v)[4], quat_rotate(q[4], v[4]), atol=0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(quaternions, quaternions, vectors)
+def test_quaternion_algebra_agrees_with_matrices(qa: list, qb: list, v: list) -> None:
+    a = quat_normalize(qa)
+    b = quat_normalize(qb)
+    assert a[3] >= 0 and np.isclose(np.linalg.norm(a), 1.0)
+    np.testing.assert_allclose(quat_rotate(a, v), quat_to_matrix(a) @ v, atol=1e-9)
+    np.testing.assert_allclose(
+        quat_to_matrix(quat_multiply(a, b)), quat_to_matrix(a) @ quat_to_matrix(b), atol=1e-9
+    )
+    np.testing.assert_allclose(quat_to_matrix(quat_conjugate(a)), quat_to_matrix(a).T, atol=1e-9)
+    assert same_rotation(matrix_to_quat(quat_to_matrix(a)), a)
+
+
+@settings(max_examples=40, deadline=None)
+@given(vectors, quaternions, vectors)
+def test_compose_and_invert(p: list, q: list, point: list) -> None:
+    position, orientation = np.asarray(p, dtype=float), quat_normalize(q)
+    back_p, back_q = compose(position, orientation, *invert(position, orientation))
+    np.testing.assert_allclose(back_p, 0, atol=1e-9)
+    assert same_rotation(back_q, np.array([0, 0, 0, 1.0]))
+    moved = quat_rotate(orientation, point) + position
+    np.testing.assert_allclose(quat_to_matrix(orientation) @ point + position, moved, atol=1e-9)
