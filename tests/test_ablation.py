@@ -15,7 +15,7 @@ from softarm_ik.data.dataset import from_simulation
 from softarm_ik.data.windows import frames_from_datasets
 from softarm_ik.evaluation import ablation, evaluate
 from softarm_ik.learn.baselines import ConstantCurvatureModel, MemorylessModel, MlpModel
-from softarm_ik.learn.train import TrainConfig, arm_for, save, train
+from softarm_ik.learn.train import TrainConfig, save, train
 from softarm_sim import SimulatedArm
 
 torch.set_num_threads(1)
@@ -24,9 +24,7 @@ torch.set_num_threads(1)
 @pytest.fixture(scope="module")
 def frames():
     dataset = from_simulation(n_frames=600, seed=2)
-    return frames_from_datasets(
-        [dataset], ["sim"], fingerprint=dataset.fingerprint, val_fraction=0.15
-    )
+    return frames_from_datasets([dataset], ["sim"], arm=dataset.arm_config, val_fraction=0.15)
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +57,7 @@ def test_tracking_error_is_distance_from_target_to_the_tip(workspace) -> None:
 
 
 def test_constant_curvature_baseline_fits_and_inverts(frames, workspace) -> None:
-    arm = arm_for(None)
+    arm = ArmConfig.default().record()
     cc = ConstantCurvatureModel.fit(frames, arm)
     val = frames.usable & ~frames.train
     error_mm = np.linalg.norm(cc.tip(frames.u_kpa[val]) - frames.p_m[val], axis=1) * 1000
@@ -90,7 +88,7 @@ def test_evaluate_command_reports_each_trajectory(tmp_path: Path, capsys) -> Non
         [dataset],
         ["sim"],
         TrainConfig(epochs=1, min_train_windows=32),
-        arm_for(None),
+        ArmConfig.default().record(),
         log=lambda _: None,
     )
     model = save(trained, tmp_path / "m.npz")

@@ -140,9 +140,7 @@ class Recorder(Node):
         custom = {}
         if arm_file != "none":
             arm = ArmConfig.load(arm_file or None)
-            custom[ARM_CONFIG_KEY] = json.dumps(
-                {**arm.to_dict(), "fingerprint": arm.fingerprint()}, sort_keys=True
-            )
+            custom[ARM_CONFIG_KEY] = json.dumps(arm.record(), sort_keys=True)
         self.path = Path(output_dir) / name
         try:
             writer = BagWriter(

@@ -3,6 +3,11 @@
 ``config/arm.yaml`` in this package is the default and documents every parameter
 (unit and meaning). ``ArmConfig.fingerprint()`` hashes the parameters that define
 the arm's geometry and mechanics, so a model trained on one arm can refuse another.
+
+Bags, datasets and models carry an arm as its *record*, ``ArmConfig.record()``:
+every parameter plus ``fingerprint``. ``ArmConfig.from_record`` reads one back and
+``check_same_arm`` is the one test that two records describe one arm (it names the
+parameters that differ when they do not).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ import dataclasses
 import hashlib
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +24,7 @@ import yaml
 from ament_index_python.packages import get_package_share_directory
 
 from softarm_common.channels import PRESSURE_CEILING_KPA
-from softarm_common.errors import ConfigError
+from softarm_common.errors import ConfigError, SoftarmError
 
 #: Parameters that do not change the arm itself (sensors, where the mocap sees it,
 #: numerics): they are left out of the fingerprint.
@@ -191,6 +197,55 @@ class ArmConfig:
         text = json.dumps(mechanical, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:12]
 
+    def record(self) -> dict[str, Any]:
+        """The arm as bags, datasets and models record it: ``to_dict()`` plus ``fingerprint``."""
+        return {**self.to_dict(), "fingerprint": self.fingerprint()}
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any], where: str = "record") -> ArmConfig:
+        """Rebuild an arm from its ``record()``; ConfigError if the fingerprint disagrees."""
+        config = cls.from_dict(dict(record), where=where)
+        recorded = record.get("fingerprint")
+        if recorded is not None and recorded != config.fingerprint():
+            raise ConfigError(
+                f"arm config {where}: fingerprint {recorded} does not match its parameters "
+                f"({config.fingerprint()})"
+            )
+        return config
+
     def replace(self, **changes: Any) -> ArmConfig:
         """A copy with some parameters changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+def arm_differences(expected: Mapping[str, Any], actual: Mapping[str, Any]) -> list[str]:
+    """The mechanical parameters two arm records both give and disagree on, as text."""
+    return [
+        f"{name} {expected[name]!r} vs {actual[name]!r}"
+        for name in sorted(set(expected) & set(actual) - _NOT_MECHANICAL - {"fingerprint"})
+        if expected[name] != actual[name]
+    ]
+
+
+def check_same_arm(
+    expected: Mapping[str, Any],
+    actual: Mapping[str, Any],
+    message: str,
+    hint: str = "",
+    error: type[SoftarmError] = ConfigError,
+) -> None:
+    """Raise ``error`` unless two arm records (``ArmConfig.record()``) are one arm.
+
+    They are one arm when their fingerprints agree (a record without one is an
+    unknown arm, ``""``). ``message`` may name ``{expected}`` and ``{actual}``, the
+    two fingerprints; the parameters that differ follow it, then ``hint``.
+    """
+    want = str(expected.get("fingerprint", ""))
+    got = str(actual.get("fingerprint", ""))
+    if want == got:
+        return
+    text = message.format(expected=want or "unknown", actual=got or "unknown")
+    differences = arm_differences(expected, actual)
+    if differences:
+        text += f" (differ in {', '.join(differences)})"
+    raise error(f"{text}: {hint}" if hint else text)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from softarm_common.arm import ArmConfig, default_config_path
+from softarm_common.arm import ArmConfig, check_same_arm, default_config_path
 from softarm_common.errors import ConfigError
 
 
@@ -57,3 +57,22 @@ def test_bad_files_are_rejected_with_the_parameter_named(
         ArmConfig.load(path)
     with pytest.raises(ConfigError, match="cannot read"):
         ArmConfig.load(tmp_path / "missing.yaml")
+
+
+def test_records_round_trip_and_name_what_differs() -> None:
+    config = ArmConfig.default()
+    record = config.record()
+    assert record == {**config.to_dict(), "fingerprint": config.fingerprint()}
+    assert ArmConfig.from_record(record) == config
+    with pytest.raises(ConfigError, match="does not match its parameters"):
+        ArmConfig.from_record({**record, "fingerprint": "0123456789ab"})
+    check_same_arm(record, config.replace(mocap_noise_m=0.01).record(), "never")
+    other = config.replace(segment_length_m=0.16, saturation_kpa=160.0).record()
+    with pytest.raises(ConfigError) as raised:
+        check_same_arm(record, other, "arm {expected} is not {actual}", "use the right arm")
+    assert str(raised.value) == (
+        f"arm {record['fingerprint']} is not {other['fingerprint']} (differ in "
+        "saturation_kpa 150.0 vs 160.0, segment_length_m 0.15 vs 0.16): use the right arm"
+    )
+    with pytest.raises(ConfigError, match="arm unknown is not"):
+        check_same_arm({}, record, "arm {expected} is not {actual}")

@@ -125,7 +125,7 @@ class IkController(Node):
         if not model_path:
             raise ConfigError("parameter 'model' is empty: give the model file to run")
         self.model = runtime.load(model_path)
-        self.model.check_arm(ArmConfig.load(arm_path or None).fingerprint())
+        self.model.check_arm(ArmConfig.load(arm_path or None))
         if not self.model.workspace:
             raise ConfigError(f"{model_path} records no workspace: retrain it with softarm_train")
         workspace = Workspace.from_dict(self.model.workspace)

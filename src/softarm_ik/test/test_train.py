@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 import torch
 
+from softarm_common.arm import ArmConfig
 from softarm_ik.control import runtime
 from softarm_ik.data.dataset import Dataset, DatasetError, from_simulation
 from softarm_ik.data.windows import frames_from_datasets, window_targets
 from softarm_ik.learn.models import state_arrays
-from softarm_ik.learn.train import TrainConfig, arm_for, main, train
+from softarm_ik.learn.train import TrainConfig, main, train
 
 torch.set_num_threads(1)
 QUIET = {"log": lambda _: None}
@@ -26,7 +27,7 @@ def campaign() -> Dataset:
 
 @pytest.fixture(scope="module")
 def arm() -> dict:
-    return arm_for(None)
+    return ArmConfig.default().record()
 
 
 def _weights(trained) -> dict[str, np.ndarray]:
@@ -64,7 +65,7 @@ def test_windows_never_cross_episodes_invalid_frames_or_the_split(campaign) -> N
     data.valid[50] = False
     data.tip_position_m[50] = np.nan  # a mocap dropout
     data.episode[120:] = 1
-    frames = frames_from_datasets([data], ["d"], fingerprint=None, val_fraction=0.2, split="time")
+    frames = frames_from_datasets([data], ["d"], arm=None, val_fraction=0.2, split="time")
     assert frames.train[:160].all() and not frames.train[160:].any()  # one contiguous block
     for train_part in (True, False):
         targets = window_targets(frames, 3, 2, train=train_part)
@@ -82,7 +83,7 @@ def test_windows_never_cross_episodes_invalid_frames_or_the_split(campaign) -> N
 def test_split_by_episode_keeps_whole_episodes(campaign) -> None:
     data = campaign.select(np.arange(300))
     data.episode[:] = np.repeat(np.arange(6), 50)
-    frames = frames_from_datasets([data], ["d"], fingerprint=None, val_fraction=0.15)
+    frames = frames_from_datasets([data], ["d"], arm=None, val_fraction=0.15)
     assert "episode" in frames.split
     assert not frames.train[250:].any() and frames.train[:250].all()
 

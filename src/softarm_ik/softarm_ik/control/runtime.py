@@ -1,7 +1,7 @@
 """Run a trained dual LSTM with numpy alone (no torch): what the controller uses.
 
     model = runtime.load("models/arm.npz")
-    model.check_arm(arm.fingerprint())           # refuse a model of another arm
+    model.check_arm(arm)           # refuse a model of another arm
     session = runtime.Session(model)
     session.prime(rest_kpa, rest_position_m)     # fill the history window
     for target in targets:
@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from softarm_common.arm import ArmConfig, check_same_arm
 from softarm_common.errors import ConfigError
 from softarm_ik.control.modelfile import Normalization, normalization_from_meta, read_model_file
 
@@ -125,13 +126,14 @@ class DualModel:
         self._f_head = _Head(arrays, "forward", shape["forward_output"] == "sigmoid")
         self._g_head = _Head(arrays, "inverse", True)
 
-    def check_arm(self, fingerprint: str) -> None:
-        """Raise ConfigError unless the model was trained on the arm ``fingerprint``."""
-        if fingerprint != self.fingerprint:
-            raise ConfigError(
-                f"model trained on arm configuration {self.fingerprint}, but this arm is "
-                f"{fingerprint}: train a model on data from this arm"
-            )
+    def check_arm(self, arm: ArmConfig) -> None:
+        """Raise ConfigError (naming what differs) unless the model was trained on ``arm``."""
+        check_same_arm(
+            {**self.arm_config, "fingerprint": self.fingerprint},
+            arm.record(),
+            "model trained on arm configuration {expected}, but this arm is {actual}",
+            "train a model on data from this arm",
+        )
 
     # -- the networks in z-space (batched), mirroring softarm_ik.learn.models ------------------
     def forward_z(self, u_window: np.ndarray) -> np.ndarray:

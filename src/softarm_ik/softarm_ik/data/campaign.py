@@ -191,8 +191,6 @@ def simulate_campaign(
         position[row] = np.asarray(sample.position_m).reshape(-1)[:3]
         orientation[row] = np.asarray(sample.orientation_xyzw).reshape(-1)[:4]
         valid[row] = bool(np.asarray(sample.valid).reshape(-1)[0])
-    arm_dict = dict(config.to_dict())
-    arm_dict["fingerprint"] = config.fingerprint()
     return CampaignArrays(
         time_s=time_s,
         commanded_kpa=commanded,
@@ -200,7 +198,7 @@ def simulate_campaign(
         tip_position_m=position,
         tip_orientation_xyzw=orientation,
         valid=valid,
-        arm_config=arm_dict,
+        arm_config=config.record(),
         collection={
             **collection.to_dict(),
             "seed": seed,

@@ -38,7 +38,7 @@ from softarm_bag import (
     bag_topics,
     read_messages,
 )
-from softarm_common.arm import ArmConfig
+from softarm_common.arm import ArmConfig, check_same_arm
 from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import SoftarmError
 from softarm_ik.data.campaign import simulate_campaign
@@ -162,10 +162,12 @@ class Dataset:
         """Join datasets of one arm; episodes are renumbered so none merge."""
         if not datasets:
             raise DatasetError("concat needs at least one dataset")
-        prints = {d.fingerprint for d in datasets}
-        if len(prints) > 1:
-            raise DatasetError(
-                f"cannot concat datasets of different arms (fingerprints {sorted(prints)})"
+        for dataset in datasets[1:]:
+            check_same_arm(
+                datasets[0].arm_config,
+                dataset.arm_config,
+                "cannot concat datasets of different arms (fingerprints {expected} and {actual})",
+                error=DatasetError,
             )
         episodes = []
         offset = 0
@@ -279,7 +281,7 @@ def from_bags(
     prints = {part.arm_config.get("fingerprint", "") for part in parts} - {""}
     given = None
     if arm_config is not None:
-        given = {**arm_config.to_dict(), "fingerprint": arm_config.fingerprint()}
+        given = arm_config.record()
         prints.add(given["fingerprint"])
     if len(prints) > 1:
         raise DatasetError(

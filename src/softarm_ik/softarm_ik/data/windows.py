@@ -10,12 +10,13 @@ would put copies of validation frames in the training set).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from softarm_common.arm import check_same_arm
 from softarm_ik.data.dataset import DatasetError
 
 
@@ -31,16 +32,12 @@ class Frames:
     split: str  #: how the split was made, for the record
 
 
-def dataset_fingerprint(dataset: Any) -> str:
-    """The arm fingerprint a dataset records, or DatasetError."""
-    fingerprint = (getattr(dataset, "arm_config", None) or {}).get("fingerprint")
-    if not fingerprint:
-        raise DatasetError("dataset records no arm_config fingerprint: cannot tell its arm")
-    return str(fingerprint)
+def check_dataset(dataset: Any, name: str, arm: Mapping[str, Any] | None) -> None:
+    """Raise DatasetError naming ``name`` if the dataset cannot be trained on.
 
-
-def check_dataset(dataset: Any, name: str, fingerprint: str | None) -> None:
-    """Raise DatasetError naming ``name`` if the dataset cannot be trained on."""
+    ``arm`` is the record (``ArmConfig.record()``) of the arm training is for; None
+    skips the check.
+    """
     bad_u = ~np.isfinite(dataset.commanded_kpa).all(1)
     if bad_u.any():
         raise DatasetError(
@@ -54,12 +51,19 @@ def check_dataset(dataset: Any, name: str, fingerprint: str | None) -> None:
             f"{name}: {bad_p.sum()} frames are marked valid but have a NaN or infinite "
             f"tip_position_m (first at row {np.flatnonzero(bad_p)[0]})"
         )
-    if fingerprint is not None and dataset_fingerprint(dataset) != fingerprint:
-        raise DatasetError(
-            f"{name} was recorded on arm configuration {dataset_fingerprint(dataset)}, "
-            f"but training was asked for arm {fingerprint}: train with the matching "
-            "--arm-config or record a dataset on this arm"
-        )
+    if arm is None:
+        return
+    recorded = getattr(dataset, "arm_config", None) or {}
+    if not recorded.get("fingerprint"):
+        raise DatasetError("dataset records no arm_config fingerprint: cannot tell its arm")
+    check_same_arm(
+        recorded,
+        arm,
+        f"{name} was recorded on arm configuration {{expected}}, "
+        "but training was asked for arm {actual}",
+        "train with the matching --arm-config or record a dataset on this arm",
+        error=DatasetError,
+    )
 
 
 def _split_blocks(episode: np.ndarray, val_fraction: float, split: str) -> tuple[np.ndarray, str]:
@@ -86,7 +90,7 @@ def frames_from_datasets(
     datasets: Sequence[Any],
     names: Sequence[str],
     *,
-    fingerprint: str | None,
+    arm: Mapping[str, Any] | None,
     val_fraction: float,
     split: str = "auto",
 ) -> Frames:
@@ -96,7 +100,7 @@ def frames_from_datasets(
     parts = []
     descriptions = []
     for index, (dataset, name) in enumerate(zip(datasets, names, strict=True)):
-        check_dataset(dataset, name, fingerprint)
+        check_dataset(dataset, name, arm)
         episode = np.asarray(dataset.episode)
         train, description = _split_blocks(episode, val_fraction, split)
         descriptions.append(f"{name}: {description}")

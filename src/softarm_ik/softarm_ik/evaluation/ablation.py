@@ -35,7 +35,7 @@ from softarm_ik.data.windows import frames_from_datasets
 from softarm_ik.evaluation.evaluate import evaluate, summarize
 from softarm_ik.learn.baselines import ConstantCurvatureModel, MlpModel
 from softarm_ik.learn.losses import LOSS_SETS
-from softarm_ik.learn.train import TrainConfig, arm_dict, to_arrays_meta, train
+from softarm_ik.learn.train import TrainConfig, to_arrays_meta, train
 
 CC = "constant curvature"
 MLP = "memoryless MLP"
@@ -58,7 +58,7 @@ def run_ablation(
 ) -> dict[str, Any]:
     """Train and track every method; return the per-seed summaries and the setup."""
     arm_config = arm_config or ArmConfig.default()
-    arm = arm_dict(arm_config)
+    arm = arm_config.record()
     options = dict(train_options or {})
     base = TrainConfig(**options)
     collection = CollectionConfig(
@@ -66,7 +66,7 @@ def run_ablation(
     )
     dataset = from_simulation(arm_config, n_frames, seed=data_seed, collection=collection)
     frames = frames_from_datasets(
-        [dataset], ["simulation"], fingerprint=arm["fingerprint"], val_fraction=base.val_fraction
+        [dataset], ["simulation"], arm=arm, val_fraction=base.val_fraction
     )
     workspace = Workspace.from_positions(frames.p_m[frames.usable & frames.train])
     track = {

@@ -147,7 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         model = runtime.load(args.model)
         arm_config = ArmConfig.load(args.arm_config)
-        model.check_arm(arm_config.fingerprint())
+        model.check_arm(arm_config)
         workspace = Workspace.from_dict(model.workspace)
         seed = campaign_arm_seed(model.meta) if args.arm_seed is None else args.arm_seed
         runs = evaluate(

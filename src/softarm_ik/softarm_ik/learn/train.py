@@ -160,7 +160,7 @@ def train(
     frames: Frames = frames_from_datasets(
         datasets,
         names,
-        fingerprint=arm_config["fingerprint"],
+        arm=arm_config,
         val_fraction=config.val_fraction,
         split=config.split,
     )
@@ -367,16 +367,6 @@ def load_inputs(
     return datasets, names
 
 
-def arm_dict(arm_config: ArmConfig) -> dict[str, Any]:
-    """An arm configuration as the dict models record: its parameters and fingerprint."""
-    return {**arm_config.to_dict(), "fingerprint": arm_config.fingerprint()}
-
-
-def arm_for(path: str | None) -> dict[str, Any]:
-    """The arm of a configuration file as ``arm_dict`` (None: the packaged default)."""
-    return arm_dict(ArmConfig.load(path))
-
-
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     """Command-line options for every TrainConfig field (shared with the ablation)."""
     defaults = TrainConfig()
@@ -413,7 +403,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             datasets,
             names,
             config,
-            arm_dict(arm_config),
+            arm_config.record(),
             log=(lambda _: None) if args.quiet else print,
         )
         path = save(trained, args.output)
