@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import Reader
 
-from softarm_bag import BagWriter, TopicInfo, qos_profile, typestore
+from softarm_bag import BagWriter, TopicInfo, typestore
+from softarm_common.qos import qos_profile
 from softarm_ik.data.dataset import from_bags
 
 FRAMES = int(sys.argv[1]) if len(sys.argv) > 1 else 13_000

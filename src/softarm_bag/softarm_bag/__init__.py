@@ -11,8 +11,6 @@ from softarm_bag.metadata import (
     BagWriteError,
     FileInfo,
     TopicInfo,
-    dump_qos,
-    qos_profile,
 )
 from softarm_bag.msgdefs import UnknownTypeError, message_definition, type_hash, typestore
 from softarm_bag.reader import (
@@ -51,9 +49,7 @@ __all__ = [
     "UnknownTypeError",
     "bag_files",
     "bag_topics",
-    "dump_qos",
     "message_definition",
-    "qos_profile",
     "read_messages",
     "recover",
     "type_hash",

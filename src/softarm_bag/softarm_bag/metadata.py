@@ -1,4 +1,6 @@
-"""rosbag2's ``metadata.yaml`` (version 9) and the QoS profiles it records.
+"""rosbag2's ``metadata.yaml`` (version 9).
+
+The offered QoS profiles it records are ``softarm_common.qos``'s (``qos_profile``).
 
 ``BagMetadata`` is what ``metadata.yaml`` says about a bag: files, topics with
 counts, times and ``custom_data``. It is built by the writer as it goes (and
@@ -20,49 +22,9 @@ from softarm_bag.mcapscan import BagError
 VERSION = 9
 METADATA_FILE = "metadata.yaml"
 
-#: rmw's infinite duration as rosbag2 Jazzy writes it (INT64_MAX nanoseconds).
-INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
-
 
 class BagWriteError(BagError, OSError):
     """Writing a bag failed (full disk, unwritable path); the message names the file."""
-
-
-def qos_profile(
-    *,
-    history: str = "keep_last",
-    depth: int = 10,
-    reliability: str = "reliable",
-    durability: str = "volatile",
-    liveliness: str = "automatic",
-    deadline_ns: int | None = None,
-    lifespan_ns: int | None = None,
-    liveliness_lease_ns: int | None = None,
-    avoid_ros_namespace_conventions: bool = False,
-) -> dict[str, Any]:
-    """Return one offered QoS profile in metadata v9 form (policy names as strings)."""
-
-    def duration(ns: int | None) -> dict[str, int]:
-        if ns is None:
-            return dict(INFINITE_DURATION)
-        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-    return {
-        "history": history,
-        "depth": int(depth),
-        "reliability": reliability,
-        "durability": durability,
-        "deadline": duration(deadline_ns),
-        "lifespan": duration(lifespan_ns),
-        "liveliness": liveliness,
-        "liveliness_lease_duration": duration(liveliness_lease_ns),
-        "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),
-    }
-
-
-def dump_qos(profiles: list[dict[str, Any]]) -> str:
-    """Return profiles as the YAML string an MCAP channel's ``offered_qos_profiles`` holds."""
-    return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).strip()
 
 
 @dataclass

@@ -21,7 +21,6 @@ from typing import Any
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
 
 from softarm_bag import (
@@ -30,7 +29,6 @@ from softarm_bag import (
     BagWriter,
     TopicInfo,
     message_definition,
-    qos_profile,
 )
 from softarm_bag.recording import RecordingSession
 from softarm_common.arm import ArmConfig
@@ -38,30 +36,8 @@ from softarm_common.errors import ConfigError, SoftarmError
 from softarm_common.msgtypes import MessageTypeError, message_class
 from softarm_common.qos import parse_offered_qos, subscription_qos
 from softarm_common.ros import Diagnostics, declare, run_node
-from softarm_common.ros.command import to_rclpy
 from softarm_common.ros.diagnostics import ERROR, OK, WARN
-
-_INFINITE_NS = 9223372036854775807
-
-
-def offered_qos(profile: QoSProfile) -> dict[str, Any]:
-    """Return a publisher's rclpy QoS as rosbag2 metadata v9 records it."""
-
-    def ns(duration: Any) -> int | None:
-        value = int(duration.nanoseconds)
-        return None if value in (0, _INFINITE_NS) else value
-
-    return qos_profile(
-        history=profile.history.name.lower(),
-        depth=profile.depth,
-        reliability=profile.reliability.name.lower(),
-        durability=profile.durability.name.lower(),
-        liveliness=profile.liveliness.name.lower(),
-        deadline_ns=ns(profile.deadline),
-        lifespan_ns=ns(profile.lifespan),
-        liveliness_lease_ns=ns(profile.liveliness_lease_duration),
-        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions,
-    )
+from softarm_common.ros.qos import offered_qos, to_rclpy
 
 
 class Recorder(Node):

@@ -29,10 +29,10 @@ from softarm_bag.metadata import (
     BagWriteError,
     FileInfo,
     TopicInfo,
-    dump_qos,
     write_error,
 )
 from softarm_bag.msgdefs import message_definition, type_hash
+from softarm_common.qos import dump_qos
 
 COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD}
 LIBRARY = "softarm recorder (mcap-python)"

@@ -151,7 +151,8 @@ def test_command_line_prints_info_and_exits_2_on_errors(bag: Path, tmp_path: Pat
 
 
 def test_a_split_zstd_bag_of_our_writer_lists_every_file(tmp_path: Path) -> None:
-    from softarm_bag import BagWriter, TopicInfo, qos_profile
+    from softarm_bag import BagWriter, TopicInfo
+    from softarm_common.qos import qos_profile
 
     writer = BagWriter(
         tmp_path / "split", split_duration_ns=1_000_000_000, compression="zstd", chunk_size=512

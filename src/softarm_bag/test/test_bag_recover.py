@@ -20,11 +20,11 @@ from softarm_bag import (
     TopicInfo,
     TruncatedBagError,
     TruncatedBagWarning,
-    qos_profile,
     read_messages,
     recover,
 )
 from softarm_bag.recover import main as recover_main
+from softarm_common.qos import qos_profile
 
 PC = "softarm_msgs/msg/PressureCommand"
 
@@ -34,7 +34,8 @@ def crashed_bag(path, flushed: int, extra: int) -> list[bytes]:
     script = textwrap.dedent(
         f"""
         import os
-        from softarm_bag import BagWriter, TopicInfo, qos_profile
+        from softarm_bag import BagWriter, TopicInfo
+        from softarm_common.qos import qos_profile
         writer = BagWriter({str(path)!r}, custom_data={{"softarm_arm_config": "{{}}"}})
         writer.add_topic(TopicInfo("/x", {PC!r}, [qos_profile(depth=7)]))
         for i in range({flushed + extra}):

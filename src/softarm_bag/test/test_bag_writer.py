@@ -16,11 +16,11 @@ from softarm_bag import (
     BagWriteError,
     BagWriter,
     TopicInfo,
-    qos_profile,
     read_messages,
     type_hash,
     typestore,
 )
+from softarm_common.qos import qos_profile
 
 PC = "softarm_msgs/msg/PressureCommand"
 VS = "softarm_msgs/msg/ValveState"

@@ -4,7 +4,8 @@ rosbag2 stores each topic's offered QoS profiles (one per publisher seen while
 recording) as YAML: in metadata version 9 the values are strings (``keep_last``,
 ``reliable``, ``transient_local``, ...), in version 8 and before they are the
 rmw enum integers. Both are read here into ``QosSpec``, a plain description
-that the ROS side turns into an ``rclpy`` profile. No rclpy in this module.
+that the ROS side (``softarm_common.ros.qos``) turns into an ``rclpy`` profile;
+``qos_profile`` and ``dump_qos`` write the version-9 form. No rclpy in this module.
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ from softarm_common.errors import SoftarmError
 #: From this many seconds on, a recorded duration means "infinite": rosbag2 has
 #: written rmw's infinite both as (2147483647 s, 4294967295 ns) and as INT64_MAX ns.
 INFINITE_SEC = 2147483647
+#: rmw's infinite duration as rosbag2 Jazzy writes it (INT64_MAX nanoseconds).
+INFINITE_NS = 9223372036854775807
+INFINITE_DURATION = {"sec": INFINITE_NS // 1_000_000_000, "nsec": INFINITE_NS % 1_000_000_000}
 
 # rmw enum values (rmw/types.h) of the policies, as version-8 metadata stores them.
 _HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
@@ -70,6 +74,46 @@ class QosSpec:
         else:
             history = self.history if self.history == "keep_all" else f"history {self.history}"
         return f"{self.reliability}, {self.durability}, {history}"
+
+
+def qos_profile(
+    *,
+    history: str = "keep_last",
+    depth: int = 10,
+    reliability: str = "reliable",
+    durability: str = "volatile",
+    liveliness: str = "automatic",
+    deadline_ns: int | None = None,
+    lifespan_ns: int | None = None,
+    liveliness_lease_ns: int | None = None,
+    avoid_ros_namespace_conventions: bool = False,
+) -> dict[str, Any]:
+    """Return one offered QoS profile in metadata v9 form (policy names as strings).
+
+    ``None`` durations are infinite; ``parse_offered_qos`` reads the result back.
+    """
+
+    def duration(ns: int | None) -> dict[str, int]:
+        if ns is None:
+            return dict(INFINITE_DURATION)
+        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+    return {
+        "history": history,
+        "depth": int(depth),
+        "reliability": reliability,
+        "durability": durability,
+        "deadline": duration(deadline_ns),
+        "lifespan": duration(lifespan_ns),
+        "liveliness": liveliness,
+        "liveliness_lease_duration": duration(liveliness_lease_ns),
+        "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),
+    }
+
+
+def dump_qos(profiles: list[dict[str, Any]]) -> str:
+    """Return profiles as the YAML string an MCAP channel's ``offered_qos_profiles`` holds."""
+    return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).strip()
 
 
 def _policy(value: Any, names: Mapping[int, str], what: str, where: str) -> str:

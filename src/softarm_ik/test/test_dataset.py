@@ -97,7 +97,8 @@ def _header(store, ns: int):
 
 def synthetic_bag(path, frames: int = 6, arm: dict | None = None, pose_type: str | None = None):
     """Commands every 3 s; valve states and poses at 1 s steps; frame 2 has no pose."""
-    from softarm_bag import BagWriter, TopicInfo, qos_profile
+    from softarm_bag import BagWriter, TopicInfo
+    from softarm_common.qos import qos_profile
 
     store = _store()
     t = store.types

@@ -122,7 +122,8 @@ def test_command_line_writes_one_model_file_and_a_plot(campaign, tmp_path: Path,
 
 def _write_bag(path: Path, data: Dataset, arm_config: dict) -> None:
     """A recorder-like bag of a campaign: command at t, valve state and tip pose at t + 3 s."""
-    from softarm_bag import BagWriter, TopicInfo, qos_profile, typestore
+    from softarm_bag import BagWriter, TopicInfo, typestore
+    from softarm_common.qos import qos_profile
 
     store = typestore()
     t = store.types

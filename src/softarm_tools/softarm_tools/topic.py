@@ -12,11 +12,11 @@ import time
 from collections.abc import Callable
 from typing import Any, TextIO
 
-from softarm_bag.recorder_node import offered_qos
 from softarm_common.errors import SoftarmError
 from softarm_common.msgtypes import message_class
 from softarm_common.qos import parse_offered_qos, subscription_qos
-from softarm_common.ros.command import Session, to_rclpy
+from softarm_common.ros.command import Session
+from softarm_common.ros.qos import offered_qos, to_rclpy
 from softarm_tools.rate import RateWindow
 from softarm_tools.yamlfmt import message_to_yaml
 

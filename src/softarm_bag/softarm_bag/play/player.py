@@ -32,8 +32,9 @@ from softarm_bag.play.schedule import (
 )
 from softarm_common.msgtypes import message_class
 from softarm_common.ros import to_stamp
-from softarm_common.ros.command import Session, to_rclpy
+from softarm_common.ros.command import Session
 from softarm_common.ros.gate import SubscriberGate
+from softarm_common.ros.qos import to_rclpy
 
 #: Longest sleep between looks at the stop flag and the keyboard.
 _POLL_S = 0.1

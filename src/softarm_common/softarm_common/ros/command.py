@@ -15,51 +15,9 @@ from collections.abc import Sequence
 from types import FrameType, TracebackType
 
 import rclpy
-from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    LivelinessPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-)
 from rclpy.signals import SignalHandlerOptions
-
-from softarm_common.qos import QosSpec
-
-_HISTORY = {"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_ALL}
-_RELIABILITY = {
-    "reliable": ReliabilityPolicy.RELIABLE,
-    "best_effort": ReliabilityPolicy.BEST_EFFORT,
-}
-_DURABILITY = {
-    "volatile": DurabilityPolicy.VOLATILE,
-    "transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
-}
-_LIVELINESS = {
-    "automatic": LivelinessPolicy.AUTOMATIC,
-    "manual_by_topic": LivelinessPolicy.MANUAL_BY_TOPIC,
-}
-
-
-def to_rclpy(spec: QosSpec) -> QoSProfile:
-    """The rclpy profile of ``spec`` (unknown or system-default policies: the ROS default)."""
-    profile = QoSProfile(
-        history=_HISTORY.get(spec.history, HistoryPolicy.KEEP_LAST),
-        depth=max(1, spec.depth),
-        reliability=_RELIABILITY.get(spec.reliability, ReliabilityPolicy.RELIABLE),
-        durability=_DURABILITY.get(spec.durability, DurabilityPolicy.VOLATILE),
-        liveliness=_LIVELINESS.get(spec.liveliness, LivelinessPolicy.AUTOMATIC),
-    )
-    if spec.deadline_ns is not None:
-        profile.deadline = Duration(nanoseconds=spec.deadline_ns)
-    if spec.lifespan_ns is not None:
-        profile.lifespan = Duration(nanoseconds=spec.lifespan_ns)
-    if spec.liveliness_lease_ns is not None:
-        profile.liveliness_lease_duration = Duration(nanoseconds=spec.liveliness_lease_ns)
-    return profile
 
 
 class Session:
