@@ -27,8 +27,8 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", "211")
 
 import numpy as np
-import yaml
 
+from softarm_common.launching import find_executable, node_command, write_params_file
 from softarm_mocap.vrpn import VrpnServer, codec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,15 +146,13 @@ def bench_latency() -> tuple[np.ndarray, int]:
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     server = VrpnServer(port=0).start()
-    params = Path(tempfile.mkstemp(suffix=".yaml")[1])
-    params.write_text(
-        yaml.safe_dump(
-            {"/**": {"ros__parameters": {"port": server.port, "base_body": "", "tip_body": "tip"}}}
-        )
+    params = write_params_file(
+        tempfile.mkstemp(suffix=".yaml")[1],
+        {"port": server.port, "base_body": "", "tip_body": "tip"},
     )
-    exe = ROOT / "install/softarm_mocap/lib/softarm_mocap/mocap_node"
+    exe = find_executable("softarm_mocap", "mocap_node", prefixes=[ROOT / "install/softarm_mocap"])
     process = subprocess.Popen(
-        [str(exe), "--ros-args", "-r", "__ns:=/softarm", "--params-file", str(params)],
+        node_command([exe], namespace="/softarm", params_file=params),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from softarm_bag import read_messages
+from softarm_common.launching import find_executable, node_command, write_params_file
 from softarm_msgs.msg import PressureCommand
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,21 +74,19 @@ def main() -> None:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     out = Path(tempfile.mkdtemp(prefix="bench-recorder-"))
     topics = [topic(r) for r in RATES]
+    params = write_params_file(
+        out.with_suffix(".params.yaml"),
+        {
+            "output_dir": str(out),
+            "name": "bench",
+            "topics": topics,
+            "discovery_period_s": 0.2,
+            "arm_config": "none",
+        },
+    )
+    exe = find_executable("softarm_bag", "recorder", prefixes=[ROOT / "install/softarm_bag"])
     recorder = subprocess.Popen(
-        [
-            str(ROOT / "install/softarm_bag/lib/softarm_bag/recorder"),
-            "--ros-args",
-            "-p",
-            f"output_dir:={out}",
-            "-p",
-            "name:=bench",
-            "-p",
-            f"topics:=[{','.join(topics)}]",
-            "-p",
-            "discovery_period_s:=0.2",
-            "-p",
-            "arm_config_file:=none",
-        ],
+        node_command([exe], params_file=params),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

@@ -21,22 +21,20 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-import yaml
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+
+from softarm_common.launching import find_executable, node_command, write_params_file
 
 ROOT = Path(__file__).resolve().parents[1]
 INSTALL = ROOT / "install"
 
 
 def executable(package: str, name: str) -> Path:
-    """Return where colcon installed ``name`` of ``package`` (what ``ros2 run`` runs)."""
-    path = INSTALL / package / "lib" / package / name
-    if not path.exists():
-        raise FileNotFoundError(f"{path} is not installed: run 'make setup'")
-    return path
+    """Return where colcon installed ``name`` of ``package`` in this checkout."""
+    return find_executable(package, name, prefixes=[INSTALL / package])
 
 
 class NodeProcess:
@@ -55,18 +53,14 @@ class NodeProcess:
     ) -> None:
         self.label = name or Path(command[-1]).name
         self.log_path = log_dir / f"{self.label}-{time.monotonic_ns()}.log"
-        ros_args: list[str] = []
-        if name:
-            ros_args += ["-r", f"__node:={name}"]
-        if namespace:
-            ros_args += ["-r", f"__ns:={namespace}"]
-        for source, target in (remap or {}).items():
-            ros_args += ["-r", f"{source}:={target}"]
+        params_file = None
         if params:
-            params_file = log_dir / f"{self.label}-{time.monotonic_ns()}.yaml"
-            params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": dict(params)}}))
-            ros_args += ["--params-file", str(params_file)]
-        self.command = command + (["--ros-args", *ros_args] if ros_args else [])
+            params_file = write_params_file(
+                log_dir / f"{self.label}-{time.monotonic_ns()}.yaml", params
+            )
+        self.command = node_command(
+            command, namespace=namespace, name=name, remap=remap, params_file=params_file
+        )
         self._log = self.log_path.open("wb")
         self.process = subprocess.Popen(
             self.command,

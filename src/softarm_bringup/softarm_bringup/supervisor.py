@@ -25,6 +25,7 @@ from typing import IO, Any
 import yaml
 
 from softarm_common.errors import ConfigError, SoftarmError
+from softarm_common.launching import find_executable, node_command, write_params_file
 
 _PR_SET_PDEATHSIG = 1
 
@@ -81,19 +82,6 @@ class NodeSpec:
         return cls(**{"namespace": namespace, **data})
 
 
-def find_executable(package: str, executable: str) -> Path:
-    """Find ``lib/<package>/<executable>`` on AMENT_PREFIX_PATH, as ``ros2 run`` does."""
-    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    for prefix in prefixes:
-        candidate = Path(prefix) / "lib" / package / executable
-        if candidate.is_file() and os.access(candidate, os.X_OK):
-            return candidate
-    raise ConfigError(
-        f"no executable {executable!r} of package {package!r} on AMENT_PREFIX_PATH "
-        "(run 'make setup' and 'source env.sh')"
-    )
-
-
 def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) -> list[NodeSpec]:
     """Read a bringup YAML file: ``namespace``, shared ``parameters``, and ``nodes``.
 
@@ -128,19 +116,16 @@ class _Child:
     def __init__(self, spec: NodeSpec, log_dir: Path, echo: Callable[[str], None] | None):
         self.spec = spec
         self.log_path = log_dir / f"{spec.label}.log"
-        command = [str(find_executable(spec.package, spec.executable)), *spec.arguments]
-        ros_args = ["-r", f"__ns:={spec.namespace}"]
-        if spec.name:
-            ros_args += ["-r", f"__node:={spec.name}"]
-        for source, target in spec.remappings.items():
-            ros_args += ["-r", f"{source}:={target}"]
+        params = None
         if spec.parameters:
-            params_path = log_dir / f"{spec.label}.params.yaml"
-            params_path.write_text(
-                yaml.safe_dump({"/**": {"ros__parameters": spec.parameters}}, sort_keys=False)
-            )
-            ros_args += ["--params-file", str(params_path)]
-        self.command = [*command, "--ros-args", *ros_args]
+            params = write_params_file(log_dir / f"{spec.label}.params.yaml", spec.parameters)
+        self.command = node_command(
+            [find_executable(spec.package, spec.executable), *spec.arguments],
+            namespace=spec.namespace,
+            name=spec.name,
+            remap=spec.remappings,
+            params_file=params,
+        )
         self.process = subprocess.Popen(
             self.command,
             stdout=subprocess.PIPE,

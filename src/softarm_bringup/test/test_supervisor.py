@@ -15,10 +15,10 @@ from softarm_bringup.supervisor import (
     NodeFailedError,
     NodeSpec,
     Supervisor,
-    find_executable,
     load_config,
 )
 from softarm_common.errors import ConfigError, SoftarmError
+from softarm_common.launching import find_executable
 
 # A "node" that notes its start and its SIGINT in a shared file, then behaves as told.
 NODE = textwrap.dedent(
