@@ -32,6 +32,7 @@ from softarm_bag import (
 )
 from softarm_bag.recording import RecordingSession
 from softarm_common.arm import ArmConfig
+from softarm_common.cli import EXIT_ERROR
 from softarm_common.errors import ConfigError, SoftarmError
 from softarm_common.msgtypes import MessageTypeError, message_class
 from softarm_common.qos import parse_offered_qos, subscription_qos
@@ -249,7 +250,7 @@ class Recorder(Node):
             metadata = self.session.close()
         except SoftarmError as error:
             self.get_logger().error(f"the bag is incomplete: {error}; run bag_recover on it")
-            self.exit_code = 1
+            self.exit_code = EXIT_ERROR
             return
         lost = sum(self.session.lost.values())
         self.get_logger().info(

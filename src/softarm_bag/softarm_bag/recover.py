@@ -11,7 +11,6 @@ summary, and rebuilds ``metadata.yaml`` from what the files hold, keeping the
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from softarm_bag.metadata import (
 )
 from softarm_bag.reader import bag_files
 from softarm_bag.writer import LIBRARY
+from softarm_common.cli import command_main, report_error
 
 
 @dataclass
@@ -130,6 +130,7 @@ def _rewrite(file: Path, scan: McapScan, messages: list[tuple[int, int, int, int
         raise write_error(file, error) from error
 
 
+@command_main("bag_recover")
 def main(argv: list[str] | None = None) -> int:
     """Console script ``bag_recover BAG...``: make crashed bags complete."""
     parser = argparse.ArgumentParser(
@@ -142,6 +143,5 @@ def main(argv: list[str] | None = None) -> int:
         try:
             print(recover(bag))
         except BagError as error:
-            print(f"[ERROR] {error}", file=sys.stderr)
-            code = 1
+            code = report_error("bag_recover", error)  # and go on with the next bag
     return code

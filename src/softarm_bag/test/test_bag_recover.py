@@ -111,6 +111,6 @@ def test_recover_refuses_what_is_no_mcap_file_naming_it(tmp_path, capsys) -> Non
     (bag / "bag_0.mcap").write_bytes(b"this is not an mcap file at all, it is text")
     with pytest.raises(BagError, match=r"bag_0\.mcap"):
         recover(bag)
-    assert recover_main([str(bag)]) == 1
+    assert recover_main([str(bag)]) == 2
     assert "bag_0.mcap" in capsys.readouterr().err
     os.remove(bag / "bag_0.mcap")

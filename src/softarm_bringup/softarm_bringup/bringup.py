@@ -18,6 +18,7 @@ from pathlib import Path
 import yaml
 
 from softarm_bringup.supervisor import Supervisor, load_config, print_to_stderr
+from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 
 
@@ -33,6 +34,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
     return overrides
 
 
+@command_main("bringup")
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the bringup command line."""
     parser = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
@@ -54,14 +56,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="do not echo node output")
     args = parser.parse_args(list(argv) if argv is not None else sys.argv[1:])
     log_dir = args.log_dir or Path("log") / time.strftime("bringup-%Y%m%d-%H%M%S")
-    try:
-        specs = load_config(args.config, parse_overrides(args.overrides))
-        supervisor = Supervisor(specs, log_dir, echo=None if args.quiet else print_to_stderr)
-        print(f"bringup: {len(specs)} nodes from {args.config}, logs in {log_dir}", flush=True)
-        code = supervisor.run()
-    except SoftarmError as error:
-        print(f"bringup: {error}", file=sys.stderr)
-        return 1
+    specs = load_config(args.config, parse_overrides(args.overrides))
+    supervisor = Supervisor(specs, log_dir, echo=None if args.quiet else print_to_stderr)
+    print(f"bringup: {len(specs)} nodes from {args.config}, logs in {log_dir}", flush=True)
+    code = supervisor.run()
     print(f"bringup: stopped; exit codes {supervisor.exit_codes}", flush=True)
     return code
 

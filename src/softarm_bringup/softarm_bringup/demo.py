@@ -22,7 +22,7 @@ import torch
 
 from softarm_bringup.supervisor import Supervisor, load_config
 from softarm_bringup.track import TrackingJob, config_path, results_table, run_job
-from softarm_common.errors import SoftarmError
+from softarm_common.cli import command_main
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES
 from softarm_ik.data.dataset import from_bags
 from softarm_ik.learn import train
@@ -57,6 +57,7 @@ def show_progress(line: str) -> None:
         print("   " + line, flush=True)
 
 
+@command_main("softarm_demo")
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the demo."""
     parser = argparse.ArgumentParser(prog="softarm_demo", description=__doc__.split("\n\n")[0])
@@ -70,59 +71,54 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.out / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True)
     stages = Stages()
-    try:
-        stages.begin(f"1/5 data collection: {args.frames} frames, one every 3 s of sim time")
-        overrides = {
-            "recorder": {"output_dir": str(out), "name": "campaign"},
-            "fake_hardware": {"seed": args.seed},
-            "collector": {"n_frames": args.frames, "seed": args.seed},
-        }
-        specs = load_config(config_path("sim_campaign.yaml"), overrides)
-        Supervisor(specs, out / "logs" / "campaign", echo=show_progress).run()
-        stages.end(f"bag {out / 'campaign'}")
+    stages.begin(f"1/5 data collection: {args.frames} frames, one every 3 s of sim time")
+    overrides = {
+        "recorder": {"output_dir": str(out), "name": "campaign"},
+        "fake_hardware": {"seed": args.seed},
+        "collector": {"n_frames": args.frames, "seed": args.seed},
+    }
+    specs = load_config(config_path("sim_campaign.yaml"), overrides)
+    Supervisor(specs, out / "logs" / "campaign", echo=show_progress).run()
+    stages.end(f"bag {out / 'campaign'}")
 
-        stages.begin("2/5 bag to dataset")
-        dataset = from_bags([out / "campaign"])
-        dataset.save(out / "dataset.npz")
-        print(dataset.summary(), flush=True)
-        stages.end(f"{len(dataset)} frames")
+    stages.begin("2/5 bag to dataset")
+    dataset = from_bags([out / "campaign"])
+    dataset.save(out / "dataset.npz")
+    print(dataset.summary(), flush=True)
+    stages.end(f"{len(dataset)} frames")
 
-        stages.begin("3/5 training F and G with L = L_forward + lambda L_consistency (f+c)")
-        config = train.TrainConfig(losses="f+c", epochs=args.epochs, seed=args.seed)
-        trained = train.train(
-            [dataset], ["campaign"], config, dataset.arm_config, log=lambda m: print("   " + m)
-        )
-        model = train.save(trained, out / "model.npz")
-        train.plot_history(trained.history, out / "training.png", "f+c training")
-        stages.end(f"model {model}")
+    stages.begin("3/5 training F and G with L = L_forward + lambda L_consistency (f+c)")
+    config = train.TrainConfig(losses="f+c", epochs=args.epochs, seed=args.seed)
+    trained = train.train(
+        [dataset], ["campaign"], config, dataset.arm_config, log=lambda m: print("   " + m)
+    )
+    model = train.save(trained, out / "model.npz")
+    train.plot_history(trained.history, out / "training.png", "f+c training")
+    stages.end(f"model {model}")
 
-        stages.begin("4/5 tracking the four trajectories through ROS, open and closed loop")
-        summaries = []
-        for trajectory in TRAJECTORY_NAMES:
-            for closed in (False, True):
-                job = TrackingJob(
-                    model, trajectory, closed, out, n_steps=args.steps, seed=args.seed + 1
-                )
-                summary = run_job(job, echo=show_progress).summary()
-                summaries.append(summary)
-                print(
-                    f"   {job.name}: mean {summary['mean_mm']:.1f} mm, "
-                    f"max {summary['max_mm']:.1f} mm",
-                    flush=True,
-                )
-        stages.end()
+    stages.begin("4/5 tracking the four trajectories through ROS, open and closed loop")
+    summaries = []
+    for trajectory in TRAJECTORY_NAMES:
+        for closed in (False, True):
+            job = TrackingJob(
+                model, trajectory, closed, out, n_steps=args.steps, seed=args.seed + 1
+            )
+            summary = run_job(job, echo=show_progress).summary()
+            summaries.append(summary)
+            print(
+                f"   {job.name}: mean {summary['mean_mm']:.1f} mm, max {summary['max_mm']:.1f} mm",
+                flush=True,
+            )
+    stages.end()
 
-        stages.begin("5/5 results")
-        report = write_report(out, args, summaries, trained.metrics, stages)
-        print(results_table(summaries + overall(summaries)))
-        print(
-            f"\npaper (open loop, four trajectories): mean {PAPER['tracking'][0]} mm, "
-            f"std {PAPER['tracking'][1]} mm, max {PAPER['tracking'][2]} mm"
-        )
-        stages.end(f"report {report}")
-    except SoftarmError as error:
-        print(f"demo: {error}", file=sys.stderr)
-        return 1
+    stages.begin("5/5 results")
+    report = write_report(out, args, summaries, trained.metrics, stages)
+    print(results_table(summaries + overall(summaries)))
+    print(
+        f"\npaper (open loop, four trajectories): mean {PAPER['tracking'][0]} mm, "
+        f"std {PAPER['tracking'][1]} mm, max {PAPER['tracking'][2]} mm"
+    )
+    stages.end(f"report {report}")
     print(f"\ndemo finished in {time.monotonic() - stages.started:.0f} s; everything is in {out}")
     return 0
 

@@ -22,6 +22,7 @@ from typing import Any
 from ament_index_python.packages import get_package_share_directory
 
 from softarm_bringup.supervisor import Supervisor, load_config, print_to_stderr
+from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 from softarm_ik.control import runtime
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES, Workspace, trajectory_targets
@@ -99,6 +100,7 @@ def results_table(summaries: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+@command_main("softarm_track")
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the softarm_track command line."""
     parser = argparse.ArgumentParser(prog="softarm_track", description=__doc__.split("\n\n")[0])
@@ -118,29 +120,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(list(argv) if argv is not None else sys.argv[1:])
     modes = list(MODES) if args.mode == "both" else [args.mode]
     summaries = []
-    try:
-        for trajectory in args.trajectory or TRAJECTORY_NAMES:
-            for mode in modes:
-                job = TrackingJob(
-                    args.model,
-                    trajectory,
-                    MODES[mode],
-                    args.out,
-                    Path(args.config),
-                    args.steps,
-                    args.seed,
-                )
-                print(f"softarm_track: {job.name} ...", flush=True)
-                summary = run_job(job, print_to_stderr if args.verbose else None).summary()
-                print(
-                    f"  mean {summary['mean_mm']:.1f} mm, std {summary['std_mm']:.1f} mm, "
-                    f"max {summary['max_mm']:.1f} mm",
-                    flush=True,
-                )
-                summaries.append(summary)
-    except SoftarmError as error:
-        print(f"softarm_track: {error}", file=sys.stderr)
-        return 1
+    for trajectory in args.trajectory or TRAJECTORY_NAMES:
+        for mode in modes:
+            job = TrackingJob(
+                args.model,
+                trajectory,
+                MODES[mode],
+                args.out,
+                Path(args.config),
+                args.steps,
+                args.seed,
+            )
+            print(f"softarm_track: {job.name} ...", flush=True)
+            summary = run_job(job, print_to_stderr if args.verbose else None).summary()
+            print(
+                f"  mean {summary['mean_mm']:.1f} mm, std {summary['std_mm']:.1f} mm, "
+                f"max {summary['max_mm']:.1f} mm",
+                flush=True,
+            )
+            summaries.append(summary)
     print(results_table(summaries))
     (args.out / "results.json").write_text(json.dumps(summaries, indent=2))
     return 0

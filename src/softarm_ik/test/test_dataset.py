@@ -233,7 +233,7 @@ def test_bad_bags_are_errors_naming_the_file_and_the_problem(tmp_path, capsys) -
     synthetic_bag(tmp_path / "other", arm={"fingerprint": "beef"})
     with pytest.raises(DatasetError, match="different arms"):
         from_bags([tmp_path / "ok", tmp_path / "other"])
-    assert main([str(tmp_path / "cut"), "-o", str(tmp_path / "x")]) == 1
+    assert main([str(tmp_path / "cut"), "-o", str(tmp_path / "x")]) == 2
     assert "cut_0.mcap" in capsys.readouterr().err
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,9 +32,10 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from softarm_common.cli import command_main
 from softarm_common.errors import ConfigError
 from softarm_mocap.bodies import topic_token
 from softarm_mocap.frames import Y_UP_TO_Z_UP, Pose, fit_rigid, tip_in_base
@@ -346,6 +346,7 @@ def convert(
     return ImportSummary(len(data.frames), written, skipped)
 
 
+@command_main("trc_to_bag")
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``trc_to_bag``."""
     parser = argparse.ArgumentParser(prog="trc_to_bag", description=__doc__.split("\n\n")[0])
@@ -367,21 +368,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--max-residual-mm", type=float, default=5.0, help="skip fits worse than this RMS"
     )
     args = parser.parse_args(argv)
-    try:
-        summary = convert(
-            args.trc,
-            args.bag,
-            dict(args.body),
-            tip=args.tip,
-            base=args.base,
-            layouts=load_layouts(args.layout) if args.layout else None,
-            up_axis=args.up_axis,
-            start_time_s=args.start_time_s,
-            max_residual_m=args.max_residual_mm * 1e-3,
-        )
-    except (ConfigError, WriterError) as error:
-        print(f"trc_to_bag: {error}", file=sys.stderr)
-        return 2
+    summary = convert(
+        args.trc,
+        args.bag,
+        dict(args.body),
+        tip=args.tip,
+        base=args.base,
+        layouts=load_layouts(args.layout) if args.layout else None,
+        up_axis=args.up_axis,
+        start_time_s=args.start_time_s,
+        max_residual_m=args.max_residual_mm * 1e-3,
+    )
     print(f"{summary.frames} frames -> {args.bag}")
     for topic, count in summary.written.items():
         print(f"  {topic}: {count} poses")

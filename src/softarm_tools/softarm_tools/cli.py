@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from softarm_common.errors import SoftarmError
+from softarm_common.cli import command_main
 
 #: ``ros2 bag play --clock``'s default /clock frequency.
 DEFAULT_CLOCK_HZ = 40.0
@@ -135,14 +135,9 @@ def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     return argv, []
 
 
+@command_main("softarm")
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``softarm`` subcommand; return its exit code (2 for a usage or input error)."""
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(own)
-    try:
-        return _run(args, ros_args)
-    except SoftarmError as error:
-        print(f"softarm: error: {error}", file=sys.stderr, flush=True)
-        return 2
-    except BrokenPipeError:
-        return 0
+    return _run(args, ros_args)

@@ -12,12 +12,14 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import rclpy
 from rclpy.executors import Executor, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from softarm_common.cli import report_error
 from softarm_common.errors import SoftarmError
 
 #: How long the loop may block before it looks at the stop flag again.
@@ -34,8 +36,9 @@ def run_node(
 
     The node may define ``close()`` (called once on the way out, ROS still up),
     ``finished`` (a bool property: true ends the loop) and ``exit_code``.
-    A ``SoftarmError`` while building the node is reported as one line and
-    exit code 2, not a traceback: it is the user's configuration to fix.
+    A ``SoftarmError`` while building the node is reported as one line
+    (``<executable>: error: <message>``) and exit code 2, not a traceback: it is
+    the user's configuration to fix (``softarm_common.cli``'s rule).
     """
     rclpy.init(
         args=list(args) if args is not None else sys.argv,
@@ -55,8 +58,7 @@ def run_node(
         try:
             node = make_node()
         except SoftarmError as error:
-            print(f"[ERROR] {error}", file=sys.stderr, flush=True)
-            return 2
+            return report_error(Path(sys.argv[0]).name, error)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok() and not getattr(node, "finished", False):
             executor.spin_once(timeout_sec=_SPIN_PERIOD_S)

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import struct
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -40,6 +39,7 @@ from softarm_bag import (
 )
 from softarm_common.arm import ArmConfig, check_same_arm
 from softarm_common.channels import N_CHANNELS
+from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 from softarm_ik.data.campaign import simulate_campaign
 
@@ -432,6 +432,7 @@ def last_in_frames(
     return out
 
 
+@command_main("softarm_dataset")
 def main(argv: list[str] | None = None) -> int:
     """Console script ``softarm_dataset BAG... -o FILE``: bags into a training dataset."""
     parser = argparse.ArgumentParser(
@@ -444,15 +445,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--period-s", type=float, default=None, help="frame period, s")
     parser.add_argument("--arm-config", type=Path, default=None, help="arm YAML for bags without")
     args = parser.parse_args(argv)
-    try:
-        arm = ArmConfig.load(args.arm_config) if args.arm_config else None
-        dataset = from_bags(
-            args.bags, namespace=args.namespace, period_s=args.period_s, arm_config=arm
-        )
-        path = dataset.save(args.output)
-    except SoftarmError as error:
-        print(f"[ERROR] {error}", file=sys.stderr)
-        return 1
+    arm = ArmConfig.load(args.arm_config) if args.arm_config else None
+    dataset = from_bags(
+        args.bags, namespace=args.namespace, period_s=args.period_s, arm_config=arm
+    )
+    path = dataset.save(args.output)
     print(f"wrote {path}")
     print(dataset.summary())
     return 0

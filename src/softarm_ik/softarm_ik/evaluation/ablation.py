@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
@@ -26,7 +25,7 @@ import numpy as np
 import torch
 
 from softarm_common.arm import ArmConfig
-from softarm_common.errors import SoftarmError
+from softarm_common.cli import command_main
 from softarm_ik.control.runtime import DualModel
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES, Workspace
 from softarm_ik.data.campaign import MODES, CollectionConfig
@@ -169,6 +168,7 @@ def format_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+@command_main("softarm_ablation")
 def main(argv: Sequence[str] | None = None) -> int:
     """``softarm_ablation``: Table I (and baselines) on one simulated campaign."""
     parser = argparse.ArgumentParser(prog="softarm_ablation", description=__doc__.split("\n")[0])
@@ -195,27 +195,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    try:
-        report = run_ablation(
-            n_frames=args.frames,
-            seeds=args.seeds,
-            data_seed=args.data_seed,
-            trajectories=args.trajectories,
-            n_steps=args.steps,
-            fill=args.fill,
-            closed_loop=args.closed_loop,
-            collection_mode=args.collection_mode,
-            train_options={
-                "epochs": args.epochs,
-                "patience": args.patience,
-                "consistency_weight": args.consistency_weight,
-                "rollout": args.rollout,
-                "consistency_updates_forward": args.consistency_updates_forward,
-            },
-        )
-    except SoftarmError as error:
-        print(f"softarm_ablation: error: {error}", file=sys.stderr)
-        return 2
+    report = run_ablation(
+        n_frames=args.frames,
+        seeds=args.seeds,
+        data_seed=args.data_seed,
+        trajectories=args.trajectories,
+        n_steps=args.steps,
+        fill=args.fill,
+        closed_loop=args.closed_loop,
+        collection_mode=args.collection_mode,
+        train_options={
+            "epochs": args.epochs,
+            "patience": args.patience,
+            "consistency_weight": args.consistency_weight,
+            "rollout": args.rollout,
+            "consistency_updates_forward": args.consistency_updates_forward,
+        },
+    )
     table = format_table(report)
     Path(args.output).write_text(table + "\n")
     if args.json:

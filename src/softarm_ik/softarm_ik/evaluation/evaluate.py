@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from softarm_common.arm import ArmConfig
-from softarm_common.errors import SoftarmError
+from softarm_common.cli import command_main
 from softarm_ik.control import runtime
 from softarm_ik.control.controller import InverseController
 from softarm_ik.control.trajectories import (
@@ -128,6 +127,7 @@ def campaign_arm_seed(meta: dict[str, Any]) -> int:
     return 0
 
 
+@command_main("softarm_evaluate")
 def main(argv: Sequence[str] | None = None) -> int:
     """``softarm_evaluate``: track the paper's trajectories with a model on the simulator."""
     parser = argparse.ArgumentParser(prog="softarm_evaluate", description=__doc__.split("\n")[0])
@@ -144,27 +144,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--json", help="write the summary as JSON here")
     parser.add_argument("--plots", help="directory for one Figure-4 style PNG per trajectory")
     args = parser.parse_args(argv)
-    try:
-        model = runtime.load(args.model)
-        arm_config = ArmConfig.load(args.arm_config)
-        model.check_arm(arm_config)
-        workspace = Workspace.from_dict(model.workspace)
-        seed = campaign_arm_seed(model.meta) if args.arm_seed is None else args.arm_seed
-        runs = evaluate(
-            model,
-            workspace,
-            arm_config,
-            args.trajectories,
-            arm_seed=seed,
-            n_steps=args.steps,
-            fill=args.fill,
-            lead_in=args.lead_in,
-            closed_loop=args.closed_loop,
-        )
-        summary = summarize(runs)
-    except SoftarmError as error:
-        print(f"softarm_evaluate: error: {error}", file=sys.stderr)
-        return 2
+    model = runtime.load(args.model)
+    arm_config = ArmConfig.load(args.arm_config)
+    model.check_arm(arm_config)
+    workspace = Workspace.from_dict(model.workspace)
+    seed = campaign_arm_seed(model.meta) if args.arm_seed is None else args.arm_seed
+    runs = evaluate(
+        model,
+        workspace,
+        arm_config,
+        args.trajectories,
+        arm_seed=seed,
+        n_steps=args.steps,
+        fill=args.fill,
+        lead_in=args.lead_in,
+        closed_loop=args.closed_loop,
+    )
+    summary = summarize(runs)
     print(format_summary(summary))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=1))

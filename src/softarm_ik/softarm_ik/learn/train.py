@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -26,7 +25,7 @@ import torch
 
 import softarm_ik.data.dataset as dataset_io
 from softarm_common.arm import ArmConfig
-from softarm_common.errors import SoftarmError
+from softarm_common.cli import command_main
 from softarm_ik.control.modelfile import (
     Normalization,
     normalization_from_meta,
@@ -384,6 +383,7 @@ def config_from_arguments(args: argparse.Namespace, **override: Any) -> TrainCon
     return TrainConfig(**{**values, **override})
 
 
+@command_main("softarm_train")
 def main(argv: Sequence[str] | None = None) -> int:
     """``softarm_train``: train F and G on datasets or bags, write the model file."""
     parser = argparse.ArgumentParser(prog="softarm_train", description=__doc__.split("\n")[0])
@@ -395,24 +395,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_config_arguments(parser)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    try:
-        config = config_from_arguments(args)
-        arm_config = ArmConfig.load(args.arm_config)
-        datasets, names = load_inputs(args.inputs, arm_config)
-        trained = train(
-            datasets,
-            names,
-            config,
-            arm_config.record(),
-            log=(lambda _: None) if args.quiet else print,
-        )
-        path = save(trained, args.output)
-        png = plot_history(
-            trained.history, path.with_suffix(".png"), f"{path.name}: {config.losses}"
-        )
-    except SoftarmError as error:
-        print(f"softarm_train: error: {error}", file=sys.stderr)
-        return 2
+    config = config_from_arguments(args)
+    arm_config = ArmConfig.load(args.arm_config)
+    datasets, names = load_inputs(args.inputs, arm_config)
+    trained = train(
+        datasets,
+        names,
+        config,
+        arm_config.record(),
+        log=(lambda _: None) if args.quiet else print,
+    )
+    path = save(trained, args.output)
+    png = plot_history(trained.history, path.with_suffix(".png"), f"{path.name}: {config.losses}")
     val = trained.metrics["validation"]
     print(
         f"wrote {path} and {png}: best epoch {trained.metrics['best_epoch']}, validation "
