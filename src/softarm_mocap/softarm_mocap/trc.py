@@ -24,19 +24,11 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from rosbags.interfaces import (
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
+from softarm_bag import BagWriter, TopicInfo, typestore
 from softarm_common.cli import command_main
 from softarm_common.errors import ConfigError
+from softarm_common.qos import qos_profile
 from softarm_mocap.bodies import topic_token
 from softarm_mocap.frames import Y_UP_TO_Z_UP, Pose, fit_rigid, tip_in_base
 
@@ -231,7 +223,7 @@ def write_bag(
     start_time_s: float = 0.0,
 ) -> dict[str, int]:
     """Write the poses into a new rosbag2 (version 9, MCAP) at ``path``; return counts."""
-    store = get_typestore(Stores.ROS2_JAZZY)
+    store = typestore(POSE_TYPE)
     pose_stamped = store.types[POSE_TYPE]
     header_t = store.types["std_msgs/msg/Header"]
     time_t = store.types["builtin_interfaces/msg/Time"]
@@ -250,50 +242,31 @@ def write_bag(
         )
         return bytes(store.serialize_cdr(msg, POSE_TYPE))
 
-    counts: dict[str, int] = {}
-    with Writer(Path(path), version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        connections = {
-            name: writer.add_connection(
-                f"/softarm/bodies/{topic_token(name)}",
-                POSE_TYPE,
-                typestore=store,
-                offered_qos_profiles=[_QOS],
-            )
-            for name in tracks
-        }
-        tip_connection = None
-        if tip and base:
-            tip_connection = writer.add_connection(
-                "/softarm/tip_pose", POSE_TYPE, typestore=store, offered_qos_profiles=[_QOS]
-            )
+    writer = BagWriter(path)
+    topics = {name: f"/softarm/bodies/{topic_token(name)}" for name in tracks}
+    tip_topic = "/softarm/tip_pose" if tip and base else None
+    for topic in [*topics.values(), *([tip_topic] if tip_topic else [])]:
+        writer.add_topic(TopicInfo(topic, POSE_TYPE, [_QOS]))
+    try:
         for i, t in enumerate(times_s):
             stamp = round((start_time_s + float(t)) * 1e9)
             for name, track in tracks.items():
                 if track.valid[i]:
                     pose = Pose(track.positions[i], track.orientations[i])
-                    writer.write(connections[name], stamp, message(pose, "world", stamp))
-                    counts[connections[name].topic] = counts.get(connections[name].topic, 0) + 1
-            if tip_connection is not None and tracks[tip].valid[i] and tracks[base].valid[i]:
+                    writer.write(topics[name], message(pose, "world", stamp), stamp, stamp)
+            if tip_topic is not None and tracks[tip].valid[i] and tracks[base].valid[i]:
                 pose = tip_in_base(
                     Pose(tracks[base].positions[i], tracks[base].orientations[i]),
                     Pose(tracks[tip].positions[i], tracks[tip].orientations[i]),
                 )
-                writer.write(tip_connection, stamp, message(pose, "softarm_base", stamp))
-                counts[tip_connection.topic] = counts.get(tip_connection.topic, 0) + 1
-    return counts
+                writer.write(tip_topic, message(pose, "softarm_base", stamp), stamp, stamp)
+    finally:
+        metadata = writer.close()
+    return {topic: count for topic, count in metadata.counts.items() if count}
 
 
-_QOS = Qos(
-    QosHistory.KEEP_LAST,
-    5,
-    QosReliability.BEST_EFFORT,
-    QosDurability.VOLATILE,
-    QosTime(0, 0),
-    QosTime(0, 0),
-    QosLiveliness.AUTOMATIC,
-    QosTime(0, 0),
-    False,
-)
+#: What mocap_node offers for poses: best effort, shallow.
+_QOS = qos_profile(depth=5, reliability="best_effort")
 
 
 def _parse_body(text: str) -> tuple[str, list[str]]:
