@@ -34,7 +34,13 @@ from softarm_ik.data.windows import frames_from_datasets
 from softarm_ik.evaluation.evaluate import evaluate, summarize
 from softarm_ik.learn.baselines import ConstantCurvatureModel, MlpModel
 from softarm_ik.learn.losses import LOSS_SETS
-from softarm_ik.learn.train import TrainConfig, to_arrays_meta, train
+from softarm_ik.learn.train import (
+    TrainConfig,
+    add_config_arguments,
+    config_options,
+    to_arrays_meta,
+    train,
+)
 
 CC = "constant curvature"
 MLP = "memoryless MLP"
@@ -187,11 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         default="duplicate",
         help="how the campaign expands its 3-D draws to six channels (softarm_ik.data.campaign)",
     )
-    parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
-    parser.add_argument("--patience", type=int, default=TrainConfig.patience)
-    parser.add_argument("--consistency-weight", type=float, default=TrainConfig.consistency_weight)
-    parser.add_argument("--rollout", type=int, default=TrainConfig.rollout)
-    parser.add_argument("--consistency-updates-forward", action="store_true")
+    add_config_arguments(parser, exclude=("losses", "seed"))  # each run sets both
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -204,13 +206,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         fill=args.fill,
         closed_loop=args.closed_loop,
         collection_mode=args.collection_mode,
-        train_options={
-            "epochs": args.epochs,
-            "patience": args.patience,
-            "consistency_weight": args.consistency_weight,
-            "rollout": args.rollout,
-            "consistency_updates_forward": args.consistency_updates_forward,
-        },
+        train_options=config_options(args),
     )
     table = format_table(report)
     Path(args.output).write_text(table + "\n")

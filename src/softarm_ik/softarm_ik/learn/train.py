@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import copy
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -366,10 +366,15 @@ def load_inputs(
     return datasets, names
 
 
-def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """Command-line options for every TrainConfig field (shared with the ablation)."""
-    defaults = TrainConfig()
-    for name, value in asdict(defaults).items():
+def add_config_arguments(parser: argparse.ArgumentParser, exclude: Iterable[str] = ()) -> None:
+    """The one definition of the training options: one per TrainConfig field.
+
+    ``softarm_train`` takes them all; ``softarm_ablation`` all but those it sets
+    itself (``exclude``: the loss set and the seed).
+    """
+    for name, value in asdict(TrainConfig()).items():
+        if name in exclude:
+            continue
         flag = "--" + name.replace("_", "-")
         if isinstance(value, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=value)
@@ -377,10 +382,14 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             parser.add_argument(flag, type=type(value), default=value, metavar=name.upper())
 
 
+def config_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The TrainConfig fields that ``add_config_arguments`` gave ``args``, by name."""
+    return {name: getattr(args, name) for name in asdict(TrainConfig()) if hasattr(args, name)}
+
+
 def config_from_arguments(args: argparse.Namespace, **override: Any) -> TrainConfig:
     """A TrainConfig from parsed arguments (with ``override`` applied)."""
-    values = {name: getattr(args, name) for name in asdict(TrainConfig())}
-    return TrainConfig(**{**values, **override})
+    return TrainConfig(**{**config_options(args), **override})
 
 
 @command_main("softarm_train")
