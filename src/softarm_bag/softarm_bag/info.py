@@ -1,33 +1,29 @@
 """What is in a rosbag2 MCAP bag, read without ROS: ``softarm bag info`` (``softarm_tools``).
 
 A bag is a directory (``metadata.yaml`` plus its ``.mcap`` files) or one lone
-``.mcap`` file. Counts, topics and QoS come from ``metadata.yaml``, or from the
-MCAP summary for a lone file; each topic's first and last message time (for its
-rate) comes from the MCAP message indexes, so no message data is read. Every
-file is checked on the way: a truncated or foreign file is reported by name
-with what is wrong with it. No rclpy in this module.
+``.mcap`` file. Counts, topics and QoS come from ``metadata.yaml``
+(``BagMetadata``), or from the MCAP summary for a lone file; each topic's first and
+last message time (for its rate) comes from the MCAP message indexes
+(``mcapindex.read_indexed``, which also checks every file: a truncated or foreign
+file is reported by name with what is wrong with it), so no message data is read.
+No rclpy in this module.
 """
 
 from __future__ import annotations
 
 import json
-import struct
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import yaml
-from mcap.exceptions import McapError
-from mcap.reader import SeekingReader
-from mcap.summary import Summary
 
 from softarm_bag import LOST_MESSAGES_KEY, METADATA_FILE, BagError, BagMetadata
-from softarm_bag.mcapscan import MAGIC as MCAP_MAGIC
+from softarm_bag.mcapindex import IndexedFile, merge_spans, read_indexed
 from softarm_common.qos import QosError, QosSpec, parse_offered_qos
 
-_SQLITE_MAGIC = b"SQLite format 3\x00"
 _NS_PER_S = 1_000_000_000
 
 
@@ -123,109 +119,8 @@ class BagInfo:
 # Reading
 
 
-@dataclass
-class _McapFile:
-    path: Path
-    profile: str
-    summary: Summary
-    spans: dict[str, tuple[int, int]]
-    metadata: dict[str, dict[str, str]]
-
-
-def _check_magic(path: Path, stream: BinaryIO) -> None:
-    size = path.stat().st_size
-    head = stream.read(len(_SQLITE_MAGIC))
-    if not head:
-        raise BagError(f"{path}: the file is empty (0 bytes), not an MCAP bag file")
-    if head.startswith(_SQLITE_MAGIC):
-        raise BagError(
-            f"{path}: a SQLite3 (.db3) rosbag2 file; only MCAP storage is read here "
-            "(convert it with 'ros2 bag convert' on a ROS install)"
-        )
-    if not head.startswith(MCAP_MAGIC):
-        raise BagError(
-            f"{path}: not an MCAP file (it starts with {head[:8]!r}, not the MCAP magic)"
-        )
-    stream.seek(max(0, size - len(MCAP_MAGIC)))
-    if size < 2 * len(MCAP_MAGIC) or stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-        raise BagError(
-            f"{path}: truncated: its {size} bytes end without the MCAP footer, so the writer "
-            "did not finish it (crash, power loss or kill -9); its completed chunks can be "
-            "recovered, but it cannot be read as it is"
-        )
-    stream.seek(0)
-
-
-def _read_message_index(stream: BinaryIO, offset: int) -> list[int]:
-    """Log times listed by the MessageIndex record at ``offset``."""
-    stream.seek(offset)
-    opcode_length = stream.read(9)
-    _opcode, length = struct.unpack("<BQ", opcode_length)
-    body = stream.read(length)
-    (records_length,) = struct.unpack_from("<I", body, 2)
-    count = records_length // 16
-    pairs = struct.unpack_from(f"<{2 * count}Q", body, 6)
-    return list(pairs[0::2])
-
-
-def _spans(
-    stream: BinaryIO, reader: SeekingReader, summary: Summary
-) -> dict[str, tuple[int, int]]:
-    """First and last log time of each topic, from message indexes (or a scan without them)."""
-    topic_of = {cid: channel.topic for cid, channel in summary.channels.items()}
-    spans: dict[str, tuple[int, int]] = {}
-
-    def note(topic: str, times: Iterable[int]) -> None:
-        times = list(times)
-        if not times:
-            return
-        low, high = min(times), max(times)
-        if topic in spans:
-            low, high = min(low, spans[topic][0]), max(high, spans[topic][1])
-        spans[topic] = (low, high)
-
-    indexed = bool(summary.chunk_indexes) and all(
-        chunk.message_index_offsets for chunk in summary.chunk_indexes
-    )
-    if indexed:
-        for chunk in summary.chunk_indexes:
-            for cid, offset in chunk.message_index_offsets.items():
-                note(topic_of[cid], _read_message_index(stream, offset))
-    else:
-        stream.seek(0)
-        for _schema, channel, message in reader.iter_messages(log_time_order=False):
-            note(channel.topic, [message.log_time])
-    return spans
-
-
-def _open_mcap(path: Path) -> _McapFile:
-    if not path.is_file():
-        raise BagError(f"{path}: no such file (listed by the bag but missing)")
-    with path.open("rb") as stream:
-        _check_magic(path, stream)
-        try:
-            reader = SeekingReader(stream, validate_crcs=False)
-            header = reader.get_header()
-            if header.profile != "ros2":
-                raise BagError(
-                    f"{path}: an MCAP file with profile {header.profile!r}, not a ROS 2 bag "
-                    "(rosbag2 writes profile 'ros2')"
-                )
-            summary = reader.get_summary()
-            if summary is None or summary.statistics is None:
-                raise BagError(
-                    f"{path}: has no summary section (statistics and indexes), which "
-                    "rosbag2 writes and its reader needs"
-                )
-            spans = _spans(stream, reader, summary)
-            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        except (McapError, struct.error, KeyError, EOFError) as error:
-            raise BagError(f"{path}: damaged MCAP file: {type(error).__name__}: {error}") from None
-    return _McapFile(path, header.profile, summary, spans, metadata)
-
-
-def _compression(files: Iterable[_McapFile]) -> str:
-    kinds = sorted({c.compression for f in files for c in f.summary.chunk_indexes} - {""})
+def _compression(files: Iterable[IndexedFile]) -> str:
+    kinds = sorted(set().union(*(f.compressions for f in files)) - {""})
     return ", ".join(f"{kind} (chunk)" for kind in kinds) if kinds else "none"
 
 
@@ -234,21 +129,6 @@ def _yaml(path: Path, text: str) -> Any:
         return yaml.safe_load(text)
     except yaml.YAMLError as error:
         raise BagError(f"{path}: not valid YAML: {error}") from None
-
-
-def _storage(meta_path: Path) -> tuple[str, int | None, str, str]:
-    """Storage id, version, compression format and mode: what ``BagMetadata`` leaves out."""
-    document = _yaml(meta_path, meta_path.read_text(errors="replace"))
-    meta = document.get("rosbag2_bagfile_information") if isinstance(document, Mapping) else None
-    if not isinstance(meta, Mapping):
-        raise BagError(f"{meta_path}: no 'rosbag2_bagfile_information'; not rosbag2 metadata")
-    version = meta.get("version")
-    return (
-        str(meta.get("storage_identifier", "")),
-        int(version) if version is not None else None,
-        str(meta.get("compression_format") or ""),
-        str(meta.get("compression_mode") or "").lower(),
-    )
 
 
 def _from_directory(bag: Path) -> BagInfo:
@@ -262,17 +142,16 @@ def _from_directory(bag: Path) -> BagInfo:
             else "; it holds no .mcap file either"
         )
         raise BagError(f"{bag}: no {METADATA_FILE}, so not a finished rosbag2 bag{hint}")
-    storage, version, fmt, mode = _storage(meta_path)
+    meta = BagMetadata.read(bag)
+    storage = meta.storage_identifier
     if storage != "mcap":
         raise BagError(f"{meta_path}: storage {storage!r}; only 'mcap' bags are read here")
-    meta = BagMetadata.read(bag)
-    paths = [bag / f.path for f in meta.files]
-    mcaps = [_open_mcap(p) for p in paths] if mode != "file" else []
+    fmt, mode = meta.compression_format, meta.compression_mode
+    mcaps = [read_indexed(bag / f.path) for f in meta.files] if mode != "file" else []
     spans: dict[str, tuple[int, int]] = {}
     for mcap in mcaps:
         for topic, (low, high) in mcap.spans.items():
-            old = spans.get(topic, (low, high))
-            spans[topic] = (min(low, old[0]), max(high, old[1]))
+            merge_spans(spans, topic, (low, high))
     files = [
         FileSummary(bag / f.path, (bag / f.path).stat().st_size, f.message_count)
         for f in meta.files
@@ -298,7 +177,7 @@ def _from_directory(bag: Path) -> BagInfo:
     return BagInfo(
         path=bag,
         storage=storage,
-        version=version,
+        version=meta.version,
         ros_distro=meta.ros_distro,
         start_ns=meta.start_ns,
         end_ns=meta.end_ns,
@@ -311,10 +190,10 @@ def _from_directory(bag: Path) -> BagInfo:
 
 
 def _from_file(path: Path) -> BagInfo:
-    mcap = _open_mcap(path)
+    mcap = read_indexed(path)
     summary = mcap.summary
     stats = summary.statistics
-    assert stats is not None  # _open_mcap refuses a file without statistics
+    assert stats is not None  # read_indexed refuses a file without statistics
     embedded: dict[str, Any] = {}
     text = mcap.metadata.get("rosbag2", {}).get("serialized_metadata")
     if text:

@@ -21,6 +21,7 @@ import zstandard
 from softarm_common.errors import SoftarmError
 
 MAGIC = b"\x89MCAP0\r\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
 
 OP_HEADER = 0x01
 OP_FOOTER = 0x02
@@ -40,6 +41,20 @@ _CHUNK = struct.Struct("<QQQI")
 
 class BagError(SoftarmError):
     """A bag cannot be read, written or recovered; the message names the file."""
+
+
+def start_problem(head: bytes) -> str | None:
+    """Why a file that starts with ``head`` (16 bytes or more) is no MCAP file, or None."""
+    if not head:
+        return "the file is empty (0 bytes), not an MCAP bag file"
+    if head.startswith(SQLITE_MAGIC):
+        return (
+            "a SQLite3 (.db3) rosbag2 file; only MCAP storage is read here "
+            "(convert it with 'ros2 bag convert' on a ROS install)"
+        )
+    if not head.startswith(MAGIC):
+        return f"not an MCAP file (it starts with {head[:8]!r}, not the MCAP magic)"
+    return None
 
 
 @dataclass(frozen=True)
@@ -74,6 +89,8 @@ class McapScan:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     complete: bool = False
     problem: str = ""
+    #: The file is no MCAP file at all (``start_problem``), so nothing in it can be read.
+    not_mcap: bool = False
     chunks: int = 0
     #: Only messages of these topics are yielded (None: all); others are not even copied.
     topics: frozenset[str] | None = None
@@ -85,15 +102,14 @@ class McapScan:
             data = self.path.read_bytes()
         except OSError as error:
             raise BagError(f"cannot read {self.path}: {error.strerror}") from error
-        if not data:
-            self.problem = "the file is empty"
+        problem = start_problem(data[: len(SQLITE_MAGIC)])
+        if problem is not None:
+            self.problem = problem
+            self.not_mcap = True
             return
         yield from self._walk(memoryview(data))
 
     def _walk(self, data: memoryview) -> Iterator[tuple[int, int, int, int, bytes]]:
-        if bytes(data[:8]) != MAGIC:
-            self.problem = "it does not start with the MCAP magic (not an MCAP file)"
-            return
         end = len(data)
         pos = 8
         try:

@@ -64,6 +64,11 @@ class BagMetadata:
     files: list[FileInfo] = field(default_factory=list)
     custom_data: dict[str, str] = field(default_factory=dict)
     ros_distro: str = "jazzy"
+    #: What the file says of its storage (a bag we write: mcap, version 9, uncompressed).
+    storage_identifier: str = "mcap"
+    version: int | None = VERSION
+    compression_format: str = ""
+    compression_mode: str = ""
 
     @property
     def message_count(self) -> int:
@@ -86,8 +91,8 @@ class BagMetadata:
         """Return the ``rosbag2_bagfile_information`` mapping."""
         return {
             "rosbag2_bagfile_information": {
-                "version": VERSION,
-                "storage_identifier": "mcap",
+                "version": self.version,
+                "storage_identifier": self.storage_identifier,
                 "duration": {"nanoseconds": self.end_ns - self.start_ns},
                 "starting_time": {"nanoseconds_since_epoch": self.start_ns},
                 "message_count": self.message_count,
@@ -104,8 +109,8 @@ class BagMetadata:
                     }
                     for t in self.topics.values()
                 ],
-                "compression_format": "",
-                "compression_mode": "",
+                "compression_format": self.compression_format,
+                "compression_mode": self.compression_mode,
                 "relative_file_paths": [f.path for f in self.files],
                 "files": [
                     {
@@ -176,6 +181,10 @@ class BagMetadata:
                 files=files,
                 custom_data={str(k): str(v) for k, v in (info.get("custom_data") or {}).items()},
                 ros_distro=str(info.get("ros_distro", "")),
+                storage_identifier=str(info.get("storage_identifier", "")),
+                version=int(info["version"]) if info.get("version") is not None else None,
+                compression_format=str(info.get("compression_format") or ""),
+                compression_mode=str(info.get("compression_mode") or "").lower(),
             )
         except OSError as error:
             raise BagError(f"cannot read {path}: {error.strerror}") from error

@@ -84,8 +84,8 @@ def check_scan(scan: McapScan, strict: bool) -> None:
     """Raise or warn for a scan that did not reach a complete end."""
     if scan.complete:
         return
-    if "magic" in scan.problem or scan.problem == "the file is empty":
-        raise BagError(f"{scan.path} is not a readable MCAP file: {scan.problem}")
+    if scan.not_mcap:
+        raise BagError(f"{scan.path}: {scan.problem}")
     text = f"{scan.path} is truncated ({scan.problem}); read its {scan.chunks} whole chunks"
     if strict:
         raise TruncatedBagError(text + "; run bag_recover on the bag")

@@ -61,11 +61,11 @@ def recover(path: str | Path) -> RecoveryReport:
     for file in bag_files(bag):
         scan = McapScan(file)
         messages = list(scan.messages())
-        if "magic" in scan.problem or scan.problem == "the file is empty":
+        if scan.not_mcap:
             if file.stat().st_size <= 8 + 9:
                 file.unlink()  # opened, killed before its header was out: nothing to keep
                 continue
-            raise BagError(f"{file} is not an MCAP file ({scan.problem}): cannot recover it")
+            raise BagError(f"{file}: {scan.problem}: cannot recover it")
         if not scan.complete:
             _rewrite(file, scan, messages)
             report.rewritten[file.name] = scan.problem

@@ -170,3 +170,20 @@ def test_a_split_zstd_bag_of_our_writer_lists_every_file(tmp_path: Path) -> None
     text = format_info(info)
     assert "Files:             split_0.mcap\n                   split_1.mcap\n" in text
     assert "keep_last(7)" in text and "Lost: 1" in text
+
+
+def test_a_file_without_message_indexes_is_scanned_for_its_spans(tmp_path: Path) -> None:
+    from mcap.writer import IndexType
+
+    path = tmp_path / "plain.mcap"
+    with path.open("wb") as stream:
+        writer = McapWriter(stream, index_types=IndexType.NONE)
+        writer.start(profile="ros2", library="test")
+        schema = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        channel = writer.register_channel("/tick", "cdr", schema, {"offered_qos_profiles": ""})
+        for t, raw in periodic("/tick", 10, 11):
+            writer.add_message(channel, log_time=t, data=raw, publish_time=t)
+        writer.finish()
+    info = read_info(path)
+    assert info.topic("/tick").rate_hz(info.duration_ns) == pytest.approx(10.0)
+    assert info.topic("/tick").count == 11
