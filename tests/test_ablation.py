@@ -44,7 +44,9 @@ class Vent(MemorylessModel):
 
 def test_tracking_error_is_distance_from_target_to_the_tip(workspace) -> None:
     config = ArmConfig.default()
-    run = evaluate.track(Vent(250.0), workspace, config, "circle", arm_seed=2, n_steps=8)
+    run = evaluate.track_trajectory(
+        Vent(250.0), workspace, config, "circle", arm_seed=2, n_steps=8
+    )
     assert run.target_m.shape == (8, 3) and len(run.time_s) == 8
     assert np.allclose(np.diff(run.time_s), 3.0)  # one command per 3 s of arm time
     rest = SimulatedArm(config, seed=2).tip_position_m[0]
@@ -68,8 +70,8 @@ def test_constant_curvature_baseline_fits_and_inverts(frames, workspace) -> None
     assert u.shape == (6,) and (u >= 0).all() and (u <= 250).all()
     assert np.linalg.norm(cc.tip(u[None])[0] - target) < 2e-3  # its own model reached
     config = ArmConfig.default()
-    cc_run = evaluate.track(cc, workspace, config, "star", arm_seed=2, n_steps=10)
-    vent_run = evaluate.track(vent, workspace, config, "star", arm_seed=2, n_steps=10)
+    cc_run = evaluate.track_trajectory(cc, workspace, config, "star", arm_seed=2, n_steps=10)
+    vent_run = evaluate.track_trajectory(vent, workspace, config, "star", arm_seed=2, n_steps=10)
     assert cc_run.errors_mm.mean() < 0.7 * vent_run.errors_mm.mean()
 
 

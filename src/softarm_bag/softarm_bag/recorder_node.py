@@ -6,7 +6,7 @@ The callback only queues the bytes as they came with the receive time on the nod
 clock (sim time under ``use_sim_time``) and the publisher's source time; a writer
 thread writes them (``softarm_bag.recording``). SIGINT or SIGTERM: every
 received message is written and the bag is finished. The arm configuration
-(``arm_config_file``) goes into ``custom_data`` as ``softarm_arm_config``, so a
+(``arm_config``) goes into ``custom_data`` as ``softarm_arm_config``, so a
 dataset made from the bag knows which arm it describes.
 """
 
@@ -30,7 +30,7 @@ from softarm_bag import (
     TopicInfo,
     message_definition,
 )
-from softarm_bag.recording import RecordingSession
+from softarm_bag.recording import Recording
 from softarm_common.arm import ArmConfig
 from softarm_common.cli import EXIT_ERROR
 from softarm_common.errors import ConfigError, SoftarmError
@@ -103,7 +103,7 @@ class Recorder(Node):
         )
         arm_file = declare(
             self,
-            "arm_config_file",
+            "arm_config",
             "",
             "arm configuration recorded into the bag (empty: the packaged default; "
             "'none': record none)",
@@ -129,7 +129,7 @@ class Recorder(Node):
             )
         except BagError as error:
             raise ConfigError(str(error)) from error
-        self.session = RecordingSession(writer, flush_s)
+        self.recording = Recording(writer, flush_s)
         self._recorded: dict[str, Subscription] = {}
         self._skipped: set[str] = set()
         self._publisher_counts: dict[str, int] = {}
@@ -184,7 +184,7 @@ class Recorder(Node):
         # What `softarm topic echo` subscribes with, but with the recorder's deep queue.
         matching = subscription_qos(parse_offered_qos(offered, topic))
         qos = to_rclpy(dataclasses.replace(matching, depth=self._depth))
-        self.session.add_topic(TopicInfo(topic, msgtype, offered))
+        self.recording.add_topic(TopicInfo(topic, msgtype, offered))
         self._publisher_counts[topic] = len(publishers)
         self._recorded[topic] = self.create_subscription(
             cls, topic, self._callback(topic), qos, raw=True
@@ -196,10 +196,10 @@ class Recorder(Node):
         self.get_logger().warning(f"not recording {topic}: {why}")
 
     def _callback(self, topic: str) -> Any:
-        session, clock, publishers = self.session, self.get_clock(), self._publisher_counts
+        recording, clock, publishers = self.recording, self.get_clock(), self._publisher_counts
 
         def on_message(data: bytes, info: dict[str, int]) -> None:
-            session.push(
+            recording.push(
                 topic,
                 data,
                 clock.now().nanoseconds,
@@ -211,24 +211,24 @@ class Recorder(Node):
         return on_message
 
     def _publish_diagnostics(self) -> None:
-        session = self.session
-        if session.error is not None and not self._failed:
+        recording = self.recording
+        if recording.error is not None and not self._failed:
             self._failed = True
             self.exit_code = 1
-            self.get_logger().error(f"recording stopped: {session.error}")
+            self.get_logger().error(f"recording stopped: {recording.error}")
         values: dict[str, object] = {
             "bag": self.path,
-            "files": len(session.writer.files),
-            "queued": session.queued,
-            "written": session.written,
+            "files": len(recording.writer.files),
+            "queued": recording.queued,
+            "written": recording.written,
         }
-        for topic, stats in session.stats.items():
+        for topic, stats in recording.stats.items():
             values[f"{topic} messages"] = stats.messages
             values[f"{topic} lost"] = stats.losses.lost
             values[f"{topic} bytes"] = stats.bytes
-        lost = sum(session.lost.values())
-        if session.error is not None:
-            level, message = ERROR, f"recording stopped: {session.error}"
+        lost = sum(recording.lost.values())
+        if recording.error is not None:
+            level, message = ERROR, f"recording stopped: {recording.error}"
         elif lost:
             level, message = WARN, f"recording; {lost} messages lost upstream"
         else:
@@ -247,12 +247,12 @@ class Recorder(Node):
         """Write every received message and finish the bag."""
         self._drain_subscriptions()
         try:
-            metadata = self.session.close()
+            metadata = self.recording.close()
         except SoftarmError as error:
             self.get_logger().error(f"the bag is incomplete: {error}; run bag_recover on it")
             self.exit_code = EXIT_ERROR
             return
-        lost = sum(self.session.lost.values())
+        lost = sum(self.recording.lost.values())
         self.get_logger().info(
             f"bag {self.path} finished: {metadata.message_count} messages in "
             f"{len(metadata.files)} files, {lost} lost upstream"

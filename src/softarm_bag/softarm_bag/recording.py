@@ -1,6 +1,6 @@
 """The recorder's logic without ROS: queueing, the writer thread, loss counting.
 
-The subscription callback only calls ``RecordingSession.push`` (an append to a
+The subscription callback only calls ``Recording.push`` (an append to a
 deque); a writer thread drains the deque into a ``BagWriter``, closes the open chunk
 every ``flush_s`` seconds and stops at ``close()`` only once every queued message
 is written. Losses are counted per topic from gaps in the publishers'
@@ -61,7 +61,7 @@ class TopicStats:
     losses: LossCounter = field(default_factory=LossCounter)
 
 
-class RecordingSession:
+class Recording:
     """A bag being recorded: ``push`` from callbacks, a thread writing, ``close`` to finish."""
 
     def __init__(self, writer: BagWriter, flush_s: float = 1.0) -> None:

@@ -75,7 +75,7 @@ def test_runtime_does_not_import_torch(model_path: Path) -> None:
         "import sys, numpy as np\n"
         "from softarm_ik.control import runtime\n"
         f"m = runtime.load({str(model_path)!r})\n"
-        "s = runtime.Session(m); s.prime(np.full(6, 80.0))\n"
+        "s = runtime.ControllerSession(m); s.prime(np.full(6, 80.0))\n"
         "u = s.command(np.asarray(m.workspace['center_m']))\n"
         "s.push(u, None); s.jacobian(u)\n"
         "assert u.shape == (6,)\n"
@@ -116,7 +116,7 @@ def test_jacobian_matches_finite_differences_of_forward(model_path: Path) -> Non
 
 def test_session_history_and_predicted_fallback(model_path: Path) -> None:
     model = runtime.load(model_path)
-    session = runtime.Session(model)
+    session = runtime.ControllerSession(model)
     with pytest.raises(ConfigError, match="not primed"):
         session.command(np.zeros(3))
     session.prime(np.full(6, 50.0), np.array([0.0, 0.0, 0.29]))

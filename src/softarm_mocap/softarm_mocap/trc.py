@@ -51,7 +51,7 @@ class TrcData:
 
 
 @dataclass
-class BodyTrack:
+class BodyPoses:
     """One rigid body's fitted world poses; ``valid`` False where the frame was skipped."""
 
     name: str
@@ -157,12 +157,12 @@ def fit_bodies(
     layouts: dict[str, dict[str, list[float]]] | None = None,
     up_axis: str = "z",
     max_residual_m: float = 0.005,
-) -> dict[str, BodyTrack]:
+) -> dict[str, BodyPoses]:
     """Fit each body's world pose (Z-up) in every frame where all its markers are seen."""
     positions = data.positions
     if up_axis == "y":
         positions = Y_UP_TO_Z_UP.transform(positions)
-    tracks = {}
+    poses = {}
     for name, markers in bodies.items():
         unknown = [m for m in markers if m not in data.markers]
         if unknown:
@@ -181,7 +181,7 @@ def fit_bodies(
         else:
             raise ConfigError(f"{data.path}: body {name!r} never has all of {markers} seen")
         n = len(data.frames)
-        track = BodyTrack(
+        body_poses = BodyPoses(
             name,
             markers,
             layout,
@@ -191,19 +191,19 @@ def fit_bodies(
         )
         for i in range(n):
             if not complete[i]:
-                track.missing += 1
+                body_poses.missing += 1
                 continue
             pose, rms = fit_rigid(layout, observed[i])
             if rms > max_residual_m:
-                track.bad_fit += 1
+                body_poses.bad_fit += 1
                 continue
-            track.positions[i], track.orientations[i], track.valid[i] = (
+            body_poses.positions[i], body_poses.orientations[i], body_poses.valid[i] = (
                 pose.position,
                 pose.orientation,
                 True,
             )
-        tracks[name] = track
-    return tracks
+        poses[name] = body_poses
+    return poses
 
 
 def _layout(body: str, markers: list[str], layout: dict[str, list[float]]) -> np.ndarray:
@@ -216,7 +216,7 @@ def _layout(body: str, markers: list[str], layout: dict[str, list[float]]) -> np
 def write_bag(
     path: str | Path,
     times_s: np.ndarray,
-    tracks: dict[str, BodyTrack],
+    poses: dict[str, BodyPoses],
     *,
     tip: str = "",
     base: str = "",
@@ -243,21 +243,21 @@ def write_bag(
         return bytes(store.serialize_cdr(msg, POSE_TYPE))
 
     writer = BagWriter(path)
-    topics = {name: f"/softarm/bodies/{topic_token(name)}" for name in tracks}
+    topics = {name: f"/softarm/bodies/{topic_token(name)}" for name in poses}
     tip_topic = "/softarm/tip_pose" if tip and base else None
     for topic in [*topics.values(), *([tip_topic] if tip_topic else [])]:
         writer.add_topic(TopicInfo(topic, POSE_TYPE, [_QOS]))
     try:
         for i, t in enumerate(times_s):
             stamp = round((start_time_s + float(t)) * 1e9)
-            for name, track in tracks.items():
-                if track.valid[i]:
-                    pose = Pose(track.positions[i], track.orientations[i])
+            for name, body_poses in poses.items():
+                if body_poses.valid[i]:
+                    pose = Pose(body_poses.positions[i], body_poses.orientations[i])
                     writer.write(topics[name], message(pose, "world", stamp), stamp, stamp)
-            if tip_topic is not None and tracks[tip].valid[i] and tracks[base].valid[i]:
+            if tip_topic is not None and poses[tip].valid[i] and poses[base].valid[i]:
                 pose = tip_in_base(
-                    Pose(tracks[base].positions[i], tracks[base].orientations[i]),
-                    Pose(tracks[tip].positions[i], tracks[tip].orientations[i]),
+                    Pose(poses[base].positions[i], poses[base].orientations[i]),
+                    Pose(poses[tip].positions[i], poses[tip].orientations[i]),
                 )
                 writer.write(tip_topic, message(pose, "softarm_base", stamp), stamp, stamp)
     finally:
@@ -308,14 +308,14 @@ def convert(
             raise ConfigError(f"{role} body {name!r} is not one of the bodies {list(bodies)}")
     if bool(tip) != bool(base):
         raise ConfigError("tip_pose needs both a tip and a base body (or neither)")
-    tracks = fit_bodies(data, bodies, layouts, up_axis, max_residual_m)
+    poses = fit_bodies(data, bodies, layouts, up_axis, max_residual_m)
     written = write_bag(
-        bag_path, data.times_s, tracks, tip=tip, base=base, start_time_s=start_time_s
+        bag_path, data.times_s, poses, tip=tip, base=base, start_time_s=start_time_s
     )
     skipped = {}
-    for name, track in tracks.items():
-        skipped[f"{name}.missing_markers"] = track.missing
-        skipped[f"{name}.bad_fit"] = track.bad_fit
+    for name, body_poses in poses.items():
+        skipped[f"{name}.missing_markers"] = body_poses.missing
+        skipped[f"{name}.bad_fit"] = body_poses.bad_fit
     return ImportSummary(len(data.frames), written, skipped)
 
 

@@ -107,17 +107,17 @@ def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
             wait_for_subscribers=args.wait_for_subscribers,
         )
         return play(options, ros_args)
-    from softarm_common.ros.command import Session  # noqa: PLC0415 (rclpy only when needed)
+    from softarm_common.ros.command import CommandNode  # noqa: PLC0415 (rclpy only when needed)
     from softarm_tools import topic  # noqa: PLC0415 (rclpy only when needed)
 
-    with Session("_softarm_topic", ros_args) as session:
+    with CommandNode("_softarm_topic", ros_args) as ros:
         if args.command == "list":
-            return topic.list_topics(session, args.spin_time)
+            return topic.list_topics(ros, args.spin_time)
         if args.command == "echo":
             count = 1 if args.once else args.count
-            return topic.echo(session, args.topic, args.type, count=count, timeout_s=args.timeout)
+            return topic.echo(ros, args.topic, args.type, count=count, timeout_s=args.timeout)
         return topic.hz(
-            session,
+            ros,
             args.topic,
             args.type,
             window=args.window,

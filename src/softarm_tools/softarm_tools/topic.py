@@ -15,7 +15,7 @@ from typing import Any, TextIO
 from softarm_common.errors import SoftarmError
 from softarm_common.msgtypes import message_class
 from softarm_common.qos import parse_offered_qos, subscription_qos
-from softarm_common.ros.command import Session
+from softarm_common.ros.command import CommandNode
 from softarm_common.ros.qos import offered_qos, to_rclpy
 from softarm_tools.rate import RateWindow
 from softarm_tools.yamlfmt import message_to_yaml
@@ -34,24 +34,24 @@ class TopicError(SoftarmError):
     """A topic cannot be echoed or measured (no publisher, ambiguous type)."""
 
 
-def list_topics(session: Session, spin_time_s: float, out: TextIO = sys.stdout) -> int:
+def list_topics(ros: CommandNode, spin_time_s: float, out: TextIO = sys.stdout) -> int:
     """Print every discovered topic with its types.
 
     There is no discovery daemon here, so the graph is watched until it has not
     changed for ``_SETTLE_S`` after at least ``_MIN_DISCOVERY_S``, or
     ``spin_time_s`` has passed.
     """
-    node = session.node
+    node = ros.node
     began = time.monotonic()
     seen = node.get_topic_names_and_types()
     changed = began
-    while not session.stop.is_set():
+    while not ros.stop.is_set():
         now = time.monotonic()
         if now - began >= spin_time_s:
             break
         if now - began >= _MIN_DISCOVERY_S and now - changed >= _SETTLE_S:
             break
-        session.spin(0.05)
+        ros.spin(0.05)
         current = node.get_topic_names_and_types()
         if current != seen:
             seen, changed = current, time.monotonic()
@@ -61,7 +61,7 @@ def list_topics(session: Session, spin_time_s: float, out: TextIO = sys.stdout) 
 
 
 def _discover(
-    session: Session, topic: str, type_name: str | None, timeout_s: float
+    ros: CommandNode, topic: str, type_name: str | None, timeout_s: float
 ) -> tuple[str, Any]:
     """The topic's type and a QoS every current publisher matches.
 
@@ -69,12 +69,12 @@ def _discover(
     learn the type from; with it, only a moment for discovery, and with no
     publisher yet it subscribes best effort and volatile, which match any.
     """
-    node = session.node
+    node = ros.node
     wait_s = min(timeout_s, _TYPED_WAIT_S) if type_name else timeout_s
     deadline = time.monotonic() + wait_s
     infos = node.get_publishers_info_by_topic(topic)
-    while not infos and time.monotonic() < deadline and not session.stop.is_set():
-        session.spin(0.05)
+    while not infos and time.monotonic() < deadline and not ros.stop.is_set():
+        ros.spin(0.05)
         infos = node.get_publishers_info_by_topic(topic)
     if not infos and type_name is None:
         raise TopicError(
@@ -91,7 +91,7 @@ def _discover(
 
 
 def _subscribe(
-    session: Session,
+    ros: CommandNode,
     topic: str,
     type_name: str | None,
     timeout_s: float,
@@ -100,14 +100,14 @@ def _subscribe(
     raw: bool = False,
 ) -> None:
     """Subscribe ``callback`` to ``topic`` with its type and a QoS its publishers match."""
-    topic = session.node.resolve_topic_name(topic)
-    type_name, qos = _discover(session, topic, type_name, timeout_s)
+    topic = ros.node.resolve_topic_name(topic)
+    type_name, qos = _discover(ros, topic, type_name, timeout_s)
     cls = message_class(type_name, topic=topic)
-    session.node.create_subscription(cls, topic, callback, qos, raw=raw)
+    ros.node.create_subscription(cls, topic, callback, qos, raw=raw)
 
 
 def echo(
-    session: Session,
+    ros: CommandNode,
     topic: str,
     type_name: str | None,
     *,
@@ -126,14 +126,14 @@ def echo(
         out.flush()
         printed += 1
 
-    _subscribe(session, topic, type_name, timeout_s, on_message)
-    while not session.stop.is_set() and (count is None or printed < count):
-        session.spin(0.1)
+    _subscribe(ros, topic, type_name, timeout_s, on_message)
+    while not ros.stop.is_set() and (count is None or printed < count):
+        ros.spin(0.1)
     return 0
 
 
 def hz(
-    session: Session,
+    ros: CommandNode,
     topic: str,
     type_name: str | None,
     *,
@@ -145,12 +145,12 @@ def hz(
     """Print the rate of ``topic`` once a second (``reports`` times or forever)."""
     rates = RateWindow(window)
     _subscribe(
-        session, topic, type_name, timeout_s, lambda _raw: rates.add(time.monotonic()), raw=True
+        ros, topic, type_name, timeout_s, lambda _raw: rates.add(time.monotonic()), raw=True
     )
     printed = 0
     next_report = time.monotonic() + 1.0
-    while not session.stop.is_set() and (reports is None or printed < reports):
-        session.spin(max(0.0, next_report - time.monotonic()))
+    while not ros.stop.is_set() and (reports is None or printed < reports):
+        ros.spin(max(0.0, next_report - time.monotonic()))
         if time.monotonic() < next_report:
             continue
         next_report += 1.0

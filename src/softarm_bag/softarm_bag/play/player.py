@@ -32,7 +32,7 @@ from softarm_bag.play.schedule import (
 )
 from softarm_common.msgtypes import message_class
 from softarm_common.ros import to_stamp
-from softarm_common.ros.command import Session
+from softarm_common.ros.command import CommandNode
 from softarm_common.ros.gate import SubscriberGate
 from softarm_common.ros.qos import to_rclpy
 
@@ -71,10 +71,10 @@ def recorded_messages(
 
 
 class Player:
-    """Plays one bag on a session's node; ``run`` returns the exit code."""
+    """Plays one bag on a CommandNode's node; ``run`` returns the exit code."""
 
-    def __init__(self, session: Session, options: PlayOptions, out: TextIO = sys.stdout) -> None:
-        self._session = session
+    def __init__(self, ros: CommandNode, options: PlayOptions, out: TextIO = sys.stdout) -> None:
+        self._ros = ros
         self._options = options
         self._out = out
         self.published = 0
@@ -86,9 +86,9 @@ class Player:
         print(text, file=self._out, flush=True)
 
     def run(self) -> int:
-        """Play the bag (every pass, with ``loop``) until it ends or the session stops."""
+        """Play the bag (every pass, with ``loop``) until it ends or is stopped."""
         options = self._options
-        node = self._session.node
+        node = self._ros.node
         rate = check_rate(options.rate)
         if options.clock_hz is not None:
             check_clock_hz(options.clock_hz)
@@ -119,7 +119,7 @@ class Player:
         if options.wait_for_subscribers and not self._wait_for_subscribers():
             return 0
         if options.delay_s > 0:
-            self._session.stop.wait(options.delay_s)
+            self._ros.stop.wait(options.delay_s)
         began = time.monotonic()
         with Keyboard() as keyboard:
             if keyboard.enabled:
@@ -132,7 +132,7 @@ class Player:
                     break
                 clock.restart(start_ns, time.monotonic())
         self._finish()
-        stopped = " (stopped)" if self._session.stop.is_set() else ""
+        stopped = " (stopped)" if self._ros.stop.is_set() else ""
         self._say(f"Played {self.published} messages in {time.monotonic() - began:.3f} s{stopped}")
         return 0
 
@@ -153,7 +153,7 @@ class Player:
 
     def _wait(self, clock: PlaybackClock, keyboard: Keyboard, stamp: int) -> bool:
         """Wait until the message stamped ``stamp`` is due; False if stopped meanwhile."""
-        stop = self._session.stop
+        stop = self._ros.stop
         ticker = self._ticker
         while not stop.is_set():
             now = time.monotonic()
@@ -187,13 +187,13 @@ class Player:
         publishers = [*self._publishers.values()]
         if self._clock_pub is not None:
             publishers.append(self._clock_pub)
-        gate = SubscriberGate(self._session.node, {p.topic_name: 1 for p in publishers})
+        gate = SubscriberGate(self._ros.node, {p.topic_name: 1 for p in publishers})
         if gate.missing():
             self._say(f"Waiting for subscribers on {', '.join(gate.missing())}")
-        while not self._session.stop.is_set():
+        while not self._ros.stop.is_set():
             if gate.check():
                 return True
-            self._session.stop.wait(0.02)
+            self._ros.stop.wait(0.02)
         return False
 
     def _finish(self) -> None:
@@ -207,5 +207,5 @@ class Player:
 
 def play(options: PlayOptions, ros_args: list[str]) -> int:
     """Run ``softarm bag play`` with ``options``; return the exit code."""
-    with Session("softarm_player", ros_args) as session:
-        return Player(session, options).run()
+    with CommandNode("softarm_player", ros_args) as ros:
+        return Player(ros, options).run()

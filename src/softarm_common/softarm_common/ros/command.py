@@ -1,7 +1,7 @@
-"""The thin ROS side the subcommands share: a session (rclpy up, one node, clean stop).
+"""The thin ROS side the subcommands share: ``CommandNode`` (rclpy up, one node, clean stop).
 
-SIGINT and SIGTERM only set ``Session.stop``: the command's loop sees it, ends,
-and the session then destroys the node and shuts rclpy down, so Ctrl-C never
+SIGINT and SIGTERM only set ``CommandNode.stop``: the command's loop sees it, ends,
+and ``CommandNode`` then destroys the node and shuts rclpy down, so Ctrl-C never
 leaves a traceback or a half-written line.
 """
 
@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 
-class Session:
+class CommandNode:
     """rclpy initialised with one node; ``stop`` is set by SIGINT/SIGTERM."""
 
     def __init__(self, name: str, ros_args: Sequence[str] = ()) -> None:
@@ -29,7 +29,7 @@ class Session:
         self.stop = threading.Event()
         self._previous: dict[int, object] = {}
 
-    def __enter__(self) -> Session:
+    def __enter__(self) -> CommandNode:
         rclpy.init(args=self._ros_args, signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node(self._name)
         self.executor = SingleThreadedExecutor()

@@ -25,7 +25,7 @@ import numpy as np
 
 from softarm_common.channels import N_CHANNELS, PRESSURE_CEILING_KPA
 from softarm_common.errors import ConfigError
-from softarm_ik.control.runtime import DualModel, Session
+from softarm_ik.control.runtime import ControllerSession, DualModel
 from softarm_ik.control.trajectories import Workspace
 
 
@@ -75,7 +75,7 @@ class InverseController:
     def reset(self, pressure_kpa: np.ndarray | None = None) -> None:
         """Start from rest: the arm held at ``pressure_kpa`` (vented by default)."""
         rest = np.zeros(N_CHANNELS) if pressure_kpa is None else np.asarray(pressure_kpa, float)
-        self.session = Session(self.model)
+        self.session = ControllerSession(self.model)
         self.session.prime(rest)
         self._predicted = self.session.position_history_m[-1]
         self._bias = np.zeros(3)

@@ -2,7 +2,7 @@
 
     model = runtime.load("models/arm.npz")
     model.check_arm(arm)           # refuse a model of another arm
-    session = runtime.Session(model)
+    session = runtime.ControllerSession(model)
     session.prime(rest_kpa, rest_position_m)     # fill the history window
     for target in targets:
         command = session.command(target)        # G: pressures for the next 3-s step
@@ -223,7 +223,7 @@ def load(path: str | Path) -> DualModel:
         raise ConfigError(f"{path}: model file lacks {error}") from error
 
 
-class Session:
+class ControllerSession:
     """The history window of one run of the arm, and the commands G gives from it.
 
     ``prime`` fills the window with one state (e.g. the rest pressures and position);

@@ -36,7 +36,7 @@ from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking
 from softarm_sim import SimulatedArm
 
 
-def track(
+def track_trajectory(
     model: Any,
     workspace: Workspace,
     arm_config: ArmConfig,
@@ -98,8 +98,10 @@ def evaluate(
     trajectories: Sequence[str] = TRAJECTORY_NAMES,
     **options: Any,
 ) -> list[TrackingRun]:
-    """``track`` each trajectory with the same options."""
-    return [track(model, workspace, arm_config, name, **options) for name in trajectories]
+    """``track_trajectory`` each trajectory with the same options."""
+    return [
+        track_trajectory(model, workspace, arm_config, name, **options) for name in trajectories
+    ]
 
 
 def format_summary(summary: dict[str, Any]) -> str:

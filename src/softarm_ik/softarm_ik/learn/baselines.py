@@ -11,7 +11,7 @@
 - ``MlpModel``: a memoryless multilayer perceptron pair, target -> pressures (inverse,
   trained on the recorded commands) and pressures -> tip (forward, for predictions).
 
-Both expose what ``softarm_ik.control.runtime.Session`` and
+Both expose what ``softarm_ik.control.runtime.ControllerSession`` and
 ``softarm_ik.control.controller`` use of a
 ``DualModel`` (``window``, ``max_pressure_kpa``, ``forward``, ``inverse``,
 ``jacobian``), so the evaluation drives all methods through the same controller.
