@@ -28,7 +28,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from softarm_bag import typestore
 from softarm_bag.play.player import Player, PlayOptions
-from softarm_common.ros.command import Session
+from softarm_common.ros.command import CommandNode
 from softarm_msgs.msg import PressureCommand
 
 TOPIC = "/softarm/pressure_command"
@@ -51,19 +51,19 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bench"
         raw = make_bag(bag, count)
-        with Session("bench_bag_play") as session:
+        with CommandNode("bench_bag_play") as ros:
             player_rates, bare_rates = [], []
             for _ in range(3):
-                player = Player(session, PlayOptions(bag=bag, rate=1e9), out=io.StringIO())
+                player = Player(ros, PlayOptions(bag=bag, rate=1e9), out=io.StringIO())
                 start = time.perf_counter()
                 player.run()
                 player_rates.append(player.published / (time.perf_counter() - start))
-                publisher = session.node.create_publisher(PressureCommand, "/bench_bare", 10)
+                publisher = ros.node.create_publisher(PressureCommand, "/bench_bare", 10)
                 start = time.perf_counter()
                 for _ in range(count):
                     publisher.publish(raw)
                 bare_rates.append(count / (time.perf_counter() - start))
-                session.node.destroy_publisher(publisher)
+                ros.node.destroy_publisher(publisher)
     play, bare = statistics.median(player_rates), statistics.median(bare_rates)
     print(f"messages: {count} x {len(raw)} B, median of 3 runs")
     print(f"bag play (read + schedule + publish raw): {play:,.0f} msg/s")

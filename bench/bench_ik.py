@@ -4,7 +4,7 @@
    size), loss set f+c, default epochs and early stopping, one thread. Baseline in the
    same run: simulating that campaign (``from_simulation``).
 2. Latency of one inverse step (G for one target, from a 3-step history): the numpy
-   runtime (``Session.command``) beside torch (``InverseModel`` under ``no_grad``, one
+   runtime (``ControllerSession.command``) beside torch (``InverseModel`` under ``no_grad``, one
    thread, float32), same model, same inputs; median and 99th percentile.
 3. Resident memory (RSS) of a fresh process that loads the model with the runtime and
    runs a step, beside one that also imports torch and loads the torch networks.
@@ -32,7 +32,7 @@ RSS_RUNTIME = """
 import numpy as np, psutil
 from softarm_ik.control import runtime
 model = runtime.load({path!r})
-session = runtime.Session(model)
+session = runtime.ControllerSession(model)
 session.prime(np.full(6, 80.0))
 session.command(np.asarray(model.workspace["center_m"]))
 print(psutil.Process().memory_info().rss)
@@ -86,7 +86,7 @@ def main() -> None:
         model = runtime.load(path)
         _, inverse, meta = load_networks(path)
         norm = meta["normalization_object"]
-        session = runtime.Session(model)
+        session = runtime.ControllerSession(model)
         session.prime(np.full(6, 80.0))
         target = np.asarray(model.workspace["center_m"])
         numpy_s, torch_s = [], []

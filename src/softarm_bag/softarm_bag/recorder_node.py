@@ -214,7 +214,7 @@ class Recorder(Node):
         recording = self.recording
         if recording.error is not None and not self._failed:
             self._failed = True
-            self.exit_code = 1
+            self.exit_code = EXIT_ERROR
             self.get_logger().error(f"recording stopped: {recording.error}")
         values: dict[str, object] = {
             "bag": self.path,
