@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from hypothesis import given, settings
-from hypothesis import strategies as st
+from rotations import axis_angle, quaternions, same_rotation, vectors
 
 from softarm_common.errors import ConfigError
 from softarm_common.geometry import quat_rotate
@@ -20,21 +20,6 @@ from softarm_mocap.frames import (
     tip_in_base,
 )
 from softarm_mocap.stamping import ServerClockOffset
-
-quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
-    lambda q: np.linalg.norm(q) > 0.1
-)
-vectors = st.lists(st.floats(-10, 10), min_size=3, max_size=3)
-
-
-def axis_angle(axis: tuple[float, float, float], degrees: float) -> np.ndarray:
-    half = math.radians(degrees) / 2
-    unit = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    return np.array([*(unit * math.sin(half)), math.cos(half)])
-
-
-def same_rotation(a: np.ndarray, b: np.ndarray) -> bool:
-    return abs(abs(float(np.dot(a, b))) - 1.0) < 1e-9
 
 
 @settings(max_examples=40, deadline=None)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from hypothesis import given, settings
-from hypothesis import strategies as st
+from rotations import quaternions, same_rotation, vectors
 
 from softarm_common.geometry import (
     compose,
@@ -17,15 +17,6 @@ from softarm_common.geometry import (
     quat_rotate,
     quat_to_matrix,
 )
-
-quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
-    lambda q: np.linalg.norm(q) > 0.1
-)
-vectors = st.lists(st.floats(-10, 10), min_size=3, max_size=3)
-
-
-def same_rotation(a: np.ndarray, b: np.ndarray) -> bool:
-    return abs(abs(float(np.dot(a, b))) - 1.0) < 1e-9
 
 
 def test_rotation_vectors_agree_with_rodrigues() -> None:
