@@ -1,4 +1,6 @@
-"""rosbag2's ``metadata.yaml`` (version 9) and the QoS profiles it records.
+"""rosbag2's ``metadata.yaml`` (version 9).
+
+The offered QoS profiles it records are ``softarm_common.qos``'s (``qos_profile``).
 
 ``BagMetadata`` is what ``metadata.yaml`` says about a bag: files, topics with
 counts, times and ``custom_data``. It is built by the writer as it goes (and
@@ -20,49 +22,9 @@ from softarm_bag.mcapscan import BagError
 VERSION = 9
 METADATA_FILE = "metadata.yaml"
 
-#: rmw's infinite duration as rosbag2 Jazzy writes it (INT64_MAX nanoseconds).
-INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
-
 
 class BagWriteError(BagError, OSError):
     """Writing a bag failed (full disk, unwritable path); the message names the file."""
-
-
-def qos_profile(
-    *,
-    history: str = "keep_last",
-    depth: int = 10,
-    reliability: str = "reliable",
-    durability: str = "volatile",
-    liveliness: str = "automatic",
-    deadline_ns: int | None = None,
-    lifespan_ns: int | None = None,
-    liveliness_lease_ns: int | None = None,
-    avoid_ros_namespace_conventions: bool = False,
-) -> dict[str, Any]:
-    """Return one offered QoS profile in metadata v9 form (policy names as strings)."""
-
-    def duration(ns: int | None) -> dict[str, int]:
-        if ns is None:
-            return dict(INFINITE_DURATION)
-        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-    return {
-        "history": history,
-        "depth": int(depth),
-        "reliability": reliability,
-        "durability": durability,
-        "deadline": duration(deadline_ns),
-        "lifespan": duration(lifespan_ns),
-        "liveliness": liveliness,
-        "liveliness_lease_duration": duration(liveliness_lease_ns),
-        "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),
-    }
-
-
-def dump_qos(profiles: list[dict[str, Any]]) -> str:
-    """Return profiles as the YAML string an MCAP channel's ``offered_qos_profiles`` holds."""
-    return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).strip()
 
 
 @dataclass
@@ -102,6 +64,11 @@ class BagMetadata:
     files: list[FileInfo] = field(default_factory=list)
     custom_data: dict[str, str] = field(default_factory=dict)
     ros_distro: str = "jazzy"
+    #: What the file says of its storage (a bag we write: mcap, version 9, uncompressed).
+    storage_identifier: str = "mcap"
+    version: int | None = VERSION
+    compression_format: str = ""
+    compression_mode: str = ""
 
     @property
     def message_count(self) -> int:
@@ -124,8 +91,8 @@ class BagMetadata:
         """Return the ``rosbag2_bagfile_information`` mapping."""
         return {
             "rosbag2_bagfile_information": {
-                "version": VERSION,
-                "storage_identifier": "mcap",
+                "version": self.version,
+                "storage_identifier": self.storage_identifier,
                 "duration": {"nanoseconds": self.end_ns - self.start_ns},
                 "starting_time": {"nanoseconds_since_epoch": self.start_ns},
                 "message_count": self.message_count,
@@ -142,8 +109,8 @@ class BagMetadata:
                     }
                     for t in self.topics.values()
                 ],
-                "compression_format": "",
-                "compression_mode": "",
+                "compression_format": self.compression_format,
+                "compression_mode": self.compression_mode,
                 "relative_file_paths": [f.path for f in self.files],
                 "files": [
                     {
@@ -214,6 +181,10 @@ class BagMetadata:
                 files=files,
                 custom_data={str(k): str(v) for k, v in (info.get("custom_data") or {}).items()},
                 ros_distro=str(info.get("ros_distro", "")),
+                storage_identifier=str(info.get("storage_identifier", "")),
+                version=int(info["version"]) if info.get("version") is not None else None,
+                compression_format=str(info.get("compression_format") or ""),
+                compression_mode=str(info.get("compression_mode") or "").lower(),
             )
         except OSError as error:
             raise BagError(f"cannot read {path}: {error.strerror}") from error

@@ -20,11 +20,11 @@ from softarm_bag import (
     TopicInfo,
     TruncatedBagError,
     TruncatedBagWarning,
-    qos_profile,
     read_messages,
     recover,
 )
 from softarm_bag.recover import main as recover_main
+from softarm_common.qos import qos_profile
 
 PC = "softarm_msgs/msg/PressureCommand"
 
@@ -34,7 +34,8 @@ def crashed_bag(path, flushed: int, extra: int) -> list[bytes]:
     script = textwrap.dedent(
         f"""
         import os
-        from softarm_bag import BagWriter, TopicInfo, qos_profile
+        from softarm_bag import BagWriter, TopicInfo
+        from softarm_common.qos import qos_profile
         writer = BagWriter({str(path)!r}, custom_data={{"softarm_arm_config": "{{}}"}})
         writer.add_topic(TopicInfo("/x", {PC!r}, [qos_profile(depth=7)]))
         for i in range({flushed + extra}):
@@ -110,6 +111,6 @@ def test_recover_refuses_what_is_no_mcap_file_naming_it(tmp_path, capsys) -> Non
     (bag / "bag_0.mcap").write_bytes(b"this is not an mcap file at all, it is text")
     with pytest.raises(BagError, match=r"bag_0\.mcap"):
         recover(bag)
-    assert recover_main([str(bag)]) == 1
+    assert recover_main([str(bag)]) == 2
     assert "bag_0.mcap" in capsys.readouterr().err
     os.remove(bag / "bag_0.mcap")

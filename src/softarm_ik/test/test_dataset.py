@@ -97,7 +97,8 @@ def _header(store, ns: int):
 
 def synthetic_bag(path, frames: int = 6, arm: dict | None = None, pose_type: str | None = None):
     """Commands every 3 s; valve states and poses at 1 s steps; frame 2 has no pose."""
-    from softarm_bag import BagWriter, TopicInfo, qos_profile
+    from softarm_bag import BagWriter, TopicInfo
+    from softarm_common.qos import qos_profile
 
     store = _store()
     t = store.types
@@ -232,7 +233,7 @@ def test_bad_bags_are_errors_naming_the_file_and_the_problem(tmp_path, capsys) -
     synthetic_bag(tmp_path / "other", arm={"fingerprint": "beef"})
     with pytest.raises(DatasetError, match="different arms"):
         from_bags([tmp_path / "ok", tmp_path / "other"])
-    assert main([str(tmp_path / "cut"), "-o", str(tmp_path / "x")]) == 1
+    assert main([str(tmp_path / "cut"), "-o", str(tmp_path / "x")]) == 2
     assert "cut_0.mcap" in capsys.readouterr().err
 
 

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 import torch
 
+from softarm_common.arm import ArmConfig
 from softarm_ik.control import runtime
 from softarm_ik.data.dataset import Dataset, DatasetError, from_simulation
 from softarm_ik.data.windows import frames_from_datasets, window_targets
 from softarm_ik.learn.models import state_arrays
-from softarm_ik.learn.train import TrainConfig, arm_for, main, train
+from softarm_ik.learn.train import TrainConfig, main, train
 
 torch.set_num_threads(1)
 QUIET = {"log": lambda _: None}
@@ -26,7 +27,7 @@ def campaign() -> Dataset:
 
 @pytest.fixture(scope="module")
 def arm() -> dict:
-    return arm_for(None)
+    return ArmConfig.default().record()
 
 
 def _weights(trained) -> dict[str, np.ndarray]:
@@ -64,7 +65,7 @@ def test_windows_never_cross_episodes_invalid_frames_or_the_split(campaign) -> N
     data.valid[50] = False
     data.tip_position_m[50] = np.nan  # a mocap dropout
     data.episode[120:] = 1
-    frames = frames_from_datasets([data], ["d"], fingerprint=None, val_fraction=0.2, split="time")
+    frames = frames_from_datasets([data], ["d"], arm=None, val_fraction=0.2, split="time")
     assert frames.train[:160].all() and not frames.train[160:].any()  # one contiguous block
     for train_part in (True, False):
         targets = window_targets(frames, 3, 2, train=train_part)
@@ -82,7 +83,7 @@ def test_windows_never_cross_episodes_invalid_frames_or_the_split(campaign) -> N
 def test_split_by_episode_keeps_whole_episodes(campaign) -> None:
     data = campaign.select(np.arange(300))
     data.episode[:] = np.repeat(np.arange(6), 50)
-    frames = frames_from_datasets([data], ["d"], fingerprint=None, val_fraction=0.15)
+    frames = frames_from_datasets([data], ["d"], arm=None, val_fraction=0.15)
     assert "episode" in frames.split
     assert not frames.train[250:].any() and frames.train[:250].all()
 
@@ -121,7 +122,8 @@ def test_command_line_writes_one_model_file_and_a_plot(campaign, tmp_path: Path,
 
 def _write_bag(path: Path, data: Dataset, arm_config: dict) -> None:
     """A recorder-like bag of a campaign: command at t, valve state and tip pose at t + 3 s."""
-    from softarm_bag import BagWriter, TopicInfo, qos_profile, typestore
+    from softarm_bag import BagWriter, TopicInfo, typestore
+    from softarm_common.qos import qos_profile
 
     store = typestore()
     t = store.types

@@ -18,25 +18,17 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import yaml
-from rosbags.interfaces import (
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
-from rosbags.typesys import Stores, get_typestore
 
+from softarm_bag import BagWriter, TopicInfo, typestore
+from softarm_common.cli import command_main
 from softarm_common.errors import ConfigError
+from softarm_common.qos import qos_profile
 from softarm_mocap.bodies import topic_token
 from softarm_mocap.frames import Y_UP_TO_Z_UP, Pose, fit_rigid, tip_in_base
 
@@ -59,7 +51,7 @@ class TrcData:
 
 
 @dataclass
-class BodyTrack:
+class BodyPoses:
     """One rigid body's fitted world poses; ``valid`` False where the frame was skipped."""
 
     name: str
@@ -165,12 +157,12 @@ def fit_bodies(
     layouts: dict[str, dict[str, list[float]]] | None = None,
     up_axis: str = "z",
     max_residual_m: float = 0.005,
-) -> dict[str, BodyTrack]:
+) -> dict[str, BodyPoses]:
     """Fit each body's world pose (Z-up) in every frame where all its markers are seen."""
     positions = data.positions
     if up_axis == "y":
         positions = Y_UP_TO_Z_UP.transform(positions)
-    tracks = {}
+    poses = {}
     for name, markers in bodies.items():
         unknown = [m for m in markers if m not in data.markers]
         if unknown:
@@ -189,7 +181,7 @@ def fit_bodies(
         else:
             raise ConfigError(f"{data.path}: body {name!r} never has all of {markers} seen")
         n = len(data.frames)
-        track = BodyTrack(
+        body_poses = BodyPoses(
             name,
             markers,
             layout,
@@ -199,19 +191,19 @@ def fit_bodies(
         )
         for i in range(n):
             if not complete[i]:
-                track.missing += 1
+                body_poses.missing += 1
                 continue
             pose, rms = fit_rigid(layout, observed[i])
             if rms > max_residual_m:
-                track.bad_fit += 1
+                body_poses.bad_fit += 1
                 continue
-            track.positions[i], track.orientations[i], track.valid[i] = (
+            body_poses.positions[i], body_poses.orientations[i], body_poses.valid[i] = (
                 pose.position,
                 pose.orientation,
                 True,
             )
-        tracks[name] = track
-    return tracks
+        poses[name] = body_poses
+    return poses
 
 
 def _layout(body: str, markers: list[str], layout: dict[str, list[float]]) -> np.ndarray:
@@ -224,14 +216,14 @@ def _layout(body: str, markers: list[str], layout: dict[str, list[float]]) -> np
 def write_bag(
     path: str | Path,
     times_s: np.ndarray,
-    tracks: dict[str, BodyTrack],
+    poses: dict[str, BodyPoses],
     *,
     tip: str = "",
     base: str = "",
     start_time_s: float = 0.0,
 ) -> dict[str, int]:
     """Write the poses into a new rosbag2 (version 9, MCAP) at ``path``; return counts."""
-    store = get_typestore(Stores.ROS2_JAZZY)
+    store = typestore(POSE_TYPE)
     pose_stamped = store.types[POSE_TYPE]
     header_t = store.types["std_msgs/msg/Header"]
     time_t = store.types["builtin_interfaces/msg/Time"]
@@ -250,50 +242,31 @@ def write_bag(
         )
         return bytes(store.serialize_cdr(msg, POSE_TYPE))
 
-    counts: dict[str, int] = {}
-    with Writer(Path(path), version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        connections = {
-            name: writer.add_connection(
-                f"/softarm/bodies/{topic_token(name)}",
-                POSE_TYPE,
-                typestore=store,
-                offered_qos_profiles=[_QOS],
-            )
-            for name in tracks
-        }
-        tip_connection = None
-        if tip and base:
-            tip_connection = writer.add_connection(
-                "/softarm/tip_pose", POSE_TYPE, typestore=store, offered_qos_profiles=[_QOS]
-            )
+    writer = BagWriter(path)
+    topics = {name: f"/softarm/bodies/{topic_token(name)}" for name in poses}
+    tip_topic = "/softarm/tip_pose" if tip and base else None
+    for topic in [*topics.values(), *([tip_topic] if tip_topic else [])]:
+        writer.add_topic(TopicInfo(topic, POSE_TYPE, [_QOS]))
+    try:
         for i, t in enumerate(times_s):
             stamp = round((start_time_s + float(t)) * 1e9)
-            for name, track in tracks.items():
-                if track.valid[i]:
-                    pose = Pose(track.positions[i], track.orientations[i])
-                    writer.write(connections[name], stamp, message(pose, "world", stamp))
-                    counts[connections[name].topic] = counts.get(connections[name].topic, 0) + 1
-            if tip_connection is not None and tracks[tip].valid[i] and tracks[base].valid[i]:
+            for name, body_poses in poses.items():
+                if body_poses.valid[i]:
+                    pose = Pose(body_poses.positions[i], body_poses.orientations[i])
+                    writer.write(topics[name], message(pose, "world", stamp), stamp, stamp)
+            if tip_topic is not None and poses[tip].valid[i] and poses[base].valid[i]:
                 pose = tip_in_base(
-                    Pose(tracks[base].positions[i], tracks[base].orientations[i]),
-                    Pose(tracks[tip].positions[i], tracks[tip].orientations[i]),
+                    Pose(poses[base].positions[i], poses[base].orientations[i]),
+                    Pose(poses[tip].positions[i], poses[tip].orientations[i]),
                 )
-                writer.write(tip_connection, stamp, message(pose, "softarm_base", stamp))
-                counts[tip_connection.topic] = counts.get(tip_connection.topic, 0) + 1
-    return counts
+                writer.write(tip_topic, message(pose, "softarm_base", stamp), stamp, stamp)
+    finally:
+        metadata = writer.close()
+    return {topic: count for topic, count in metadata.counts.items() if count}
 
 
-_QOS = Qos(
-    QosHistory.KEEP_LAST,
-    5,
-    QosReliability.BEST_EFFORT,
-    QosDurability.VOLATILE,
-    QosTime(0, 0),
-    QosTime(0, 0),
-    QosLiveliness.AUTOMATIC,
-    QosTime(0, 0),
-    False,
-)
+#: What mocap_node offers for poses: best effort, shallow.
+_QOS = qos_profile(depth=5, reliability="best_effort")
 
 
 def _parse_body(text: str) -> tuple[str, list[str]]:
@@ -335,17 +308,18 @@ def convert(
             raise ConfigError(f"{role} body {name!r} is not one of the bodies {list(bodies)}")
     if bool(tip) != bool(base):
         raise ConfigError("tip_pose needs both a tip and a base body (or neither)")
-    tracks = fit_bodies(data, bodies, layouts, up_axis, max_residual_m)
+    poses = fit_bodies(data, bodies, layouts, up_axis, max_residual_m)
     written = write_bag(
-        bag_path, data.times_s, tracks, tip=tip, base=base, start_time_s=start_time_s
+        bag_path, data.times_s, poses, tip=tip, base=base, start_time_s=start_time_s
     )
     skipped = {}
-    for name, track in tracks.items():
-        skipped[f"{name}.missing_markers"] = track.missing
-        skipped[f"{name}.bad_fit"] = track.bad_fit
+    for name, body_poses in poses.items():
+        skipped[f"{name}.missing_markers"] = body_poses.missing
+        skipped[f"{name}.bad_fit"] = body_poses.bad_fit
     return ImportSummary(len(data.frames), written, skipped)
 
 
+@command_main("trc_to_bag")
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``trc_to_bag``."""
     parser = argparse.ArgumentParser(prog="trc_to_bag", description=__doc__.split("\n\n")[0])
@@ -367,21 +341,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--max-residual-mm", type=float, default=5.0, help="skip fits worse than this RMS"
     )
     args = parser.parse_args(argv)
-    try:
-        summary = convert(
-            args.trc,
-            args.bag,
-            dict(args.body),
-            tip=args.tip,
-            base=args.base,
-            layouts=load_layouts(args.layout) if args.layout else None,
-            up_axis=args.up_axis,
-            start_time_s=args.start_time_s,
-            max_residual_m=args.max_residual_mm * 1e-3,
-        )
-    except (ConfigError, WriterError) as error:
-        print(f"trc_to_bag: {error}", file=sys.stderr)
-        return 2
+    summary = convert(
+        args.trc,
+        args.bag,
+        dict(args.body),
+        tip=args.tip,
+        base=args.base,
+        layouts=load_layouts(args.layout) if args.layout else None,
+        up_axis=args.up_axis,
+        start_time_s=args.start_time_s,
+        max_residual_m=args.max_residual_mm * 1e-3,
+    )
     print(f"{summary.frames} frames -> {args.bag}")
     for topic, count in summary.written.items():
         print(f"  {topic}: {count} poses")

@@ -18,6 +18,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 
 #: ``softarm valves``' verbs (kept here: the parser must not import rclpy).
@@ -188,21 +189,21 @@ def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
         return play(options, ros_args)
     if args.group == "mocap":
         return _mocap_check(args)
-    from softarm_common.ros.command import Session  # noqa: PLC0415 (rclpy only when needed)
+    from softarm_common.ros.command import CommandNode  # noqa: PLC0415 (rclpy only when needed)
 
     if args.group in ("service", "param", "node", "valves"):
-        with Session(f"_softarm_{args.group}", ros_args) as session:
-            return _run_operator(session, args)
+        with CommandNode(f"_softarm_{args.group}", ros_args) as ros:
+            return _run_operator(ros, args)
     from softarm_tools import topic  # noqa: PLC0415 (rclpy only when needed)
 
-    with Session("_softarm_topic", ros_args) as session:
+    with CommandNode("_softarm_topic", ros_args) as ros:
         if args.command == "list":
-            return topic.list_topics(session, args.spin_time)
+            return topic.list_topics(ros, args.spin_time)
         if args.command == "echo":
             count = 1 if args.once else args.count
-            return topic.echo(session, args.topic, args.type, count=count, timeout_s=args.timeout)
+            return topic.echo(ros, args.topic, args.type, count=count, timeout_s=args.timeout)
         return topic.hz(
-            session,
+            ros,
             args.topic,
             args.type,
             window=args.window,
@@ -223,25 +224,25 @@ def _mocap_check(args: argparse.Namespace) -> int:
     return check(args.host, args.port, args.seconds, frame=frame, base=args.base, tip=args.tip)
 
 
-def _run_operator(session: object, args: argparse.Namespace) -> int:
+def _run_operator(ros: object, args: argparse.Namespace) -> int:
     """The ROS verbs of ``service``, ``param``, ``node`` and ``valves``."""
     from softarm_tools import graph, param, service, valves  # noqa: PLC0415 (rclpy)
 
     if args.group == "service" and args.command == "call":
-        return service.call_command(session, args.name, args.type, args.values, args.timeout)
+        return service.call_command(ros, args.name, args.type, args.values, args.timeout)
     if args.group == "service":
-        return service.list_services(session, args.spin_time, args.show_types)
+        return service.list_services(ros, args.spin_time, args.show_types)
     if args.group == "node":
-        return graph.list_nodes(session, args.spin_time)
+        return graph.list_nodes(ros, args.spin_time)
     if args.group == "valves":
-        return valves.run(session, args.command, args.namespace, args.timeout)
+        return valves.run(ros, args.command, args.namespace, args.timeout)
     if args.command == "list":
-        return param.list_parameters(session, args.node, args.timeout)
+        return param.list_parameters(ros, args.node, args.timeout)
     if args.command == "get":
-        return param.get_parameter(session, args.node, args.name, args.timeout)
+        return param.get_parameter(ros, args.node, args.name, args.timeout)
     if args.command == "set":
-        return param.set_parameter(session, args.node, args.name, args.value, args.timeout)
-    return param.describe_parameter(session, args.node, args.name, args.timeout)
+        return param.set_parameter(ros, args.node, args.name, args.value, args.timeout)
+    return param.describe_parameter(ros, args.node, args.name, args.timeout)
 
 
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
@@ -253,14 +254,9 @@ def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     return argv, []
 
 
+@command_main("softarm")
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``softarm`` subcommand; return its exit code (2 for a usage or input error)."""
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(own)
-    try:
-        return _run(args, ros_args)
-    except SoftarmError as error:
-        print(f"softarm: error: {error}", file=sys.stderr, flush=True)
-        return 2
-    except BrokenPipeError:
-        return 0
+    return _run(args, ros_args)

@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from typing import TextIO, TypeVar
 
-from softarm_common.ros.command import Session
+from softarm_common.ros.command import CommandNode
 
 T = TypeVar("T")
 
@@ -24,32 +24,32 @@ SETTLE_S = 1.0
 MIN_DISCOVERY_S = 3.5
 
 
-def settled(session: Session, query: Callable[[], T], spin_time_s: float) -> T:
+def settled(ros: CommandNode, query: Callable[[], T], spin_time_s: float) -> T:
     """``query()``'s answer once the graph has settled (or ``spin_time_s`` has passed)."""
     began = time.monotonic()
     seen = query()
     changed = began
-    while not session.stop.is_set():
+    while not ros.stop.is_set():
         now = time.monotonic()
         if now - began >= spin_time_s:
             break
         if now - began >= MIN_DISCOVERY_S and now - changed >= SETTLE_S:
             break
-        session.spin(0.05)
+        ros.spin(0.05)
         current = query()
         if current != seen:
             seen, changed = current, time.monotonic()
     return seen
 
 
-def node_names(session: Session) -> list[str]:
+def node_names(ros: CommandNode) -> list[str]:
     """Fully qualified names of the nodes discovered now, this command's own left out."""
-    own = session.node.get_fully_qualified_name()
-    return sorted(n for n in set(session.node.get_fully_qualified_node_names()) if n != own)
+    own = ros.node.get_fully_qualified_name()
+    return sorted(n for n in set(ros.node.get_fully_qualified_node_names()) if n != own)
 
 
-def list_nodes(session: Session, spin_time_s: float, out: TextIO = sys.stdout) -> int:
+def list_nodes(ros: CommandNode, spin_time_s: float, out: TextIO = sys.stdout) -> int:
     """Print the fully qualified name of every node on the graph, one per line."""
-    for name in settled(session, lambda: node_names(session), spin_time_s):
+    for name in settled(ros, lambda: node_names(ros), spin_time_s):
         print(name, file=out)
     return 0

@@ -20,7 +20,7 @@ from rcl_interfaces.srv import (
 )
 
 from softarm_common.errors import SoftarmError
-from softarm_common.ros.command import Session
+from softarm_common.ros.command import CommandNode
 from softarm_tools.paramvalue import (
     ParameterValueError,
     format_describe,
@@ -43,10 +43,10 @@ def node_name(node: str) -> str:
 
 
 def _call(
-    session: Session, node: str, srv_type: type, service: str, request: Any, *, timeout_s: float
+    ros: CommandNode, node: str, srv_type: type, service: str, request: Any, *, timeout_s: float
 ) -> Any:
     try:
-        return call(session, srv_type, f"{node}/{service}", request, timeout_s)
+        return call(ros, srv_type, f"{node}/{service}", request, timeout_s)
     except ServiceError as error:
         raise ParameterError(
             f"node {node}: no parameter service answered ({error}); "
@@ -54,9 +54,9 @@ def _call(
         ) from None
 
 
-def _descriptor(session: Session, node: str, name: str, timeout_s: float) -> ParameterDescriptor:
+def _descriptor(ros: CommandNode, node: str, name: str, timeout_s: float) -> ParameterDescriptor:
     response = _call(
-        session,
+        ros,
         node,
         DescribeParameters,
         "describe_parameters",
@@ -71,12 +71,12 @@ def _descriptor(session: Session, node: str, name: str, timeout_s: float) -> Par
 
 
 def list_parameters(
-    session: Session, node: str, timeout_s: float, out: TextIO = sys.stdout
+    ros: CommandNode, node: str, timeout_s: float, out: TextIO = sys.stdout
 ) -> int:
     """Print the names of the node's parameters, sorted, one per line."""
     node = node_name(node)
     response = _call(
-        session,
+        ros,
         node,
         ListParameters,
         "list_parameters",
@@ -89,12 +89,12 @@ def list_parameters(
 
 
 def get_parameter(
-    session: Session, node: str, name: str, timeout_s: float, out: TextIO = sys.stdout
+    ros: CommandNode, node: str, name: str, timeout_s: float, out: TextIO = sys.stdout
 ) -> int:
     """Print one parameter's value as ``ros2 param get`` does (``Double value is: 1.0``)."""
     node = node_name(node)
     response = _call(
-        session,
+        ros,
         node,
         GetParameters,
         "get_parameters",
@@ -110,7 +110,7 @@ def get_parameter(
 
 
 def set_parameter(
-    session: Session,
+    ros: CommandNode,
     node: str,
     name: str,
     value_text: str,
@@ -120,14 +120,14 @@ def set_parameter(
 ) -> int:
     """Set one parameter, the value read as YAML and made the parameter's declared type."""
     node = node_name(node)
-    descriptor = _descriptor(session, node, name, timeout_s)
+    descriptor = _descriptor(ros, node, name, timeout_s)
     expected = None if descriptor.dynamic_typing else descriptor.type
     try:
         value = parameter_value(value_text, expected)
     except ParameterValueError as error:
         raise ParameterError(f"{node} {name}: {error}") from None
     request = SetParameters.Request(parameters=[Parameter(name=name, value=value)])
-    response = _call(session, node, SetParameters, "set_parameters", request, timeout_s=timeout_s)
+    response = _call(ros, node, SetParameters, "set_parameters", request, timeout_s=timeout_s)
     result = response.results[0] if response.results else None
     if result is None or not result.successful:
         reason = result.reason if result is not None else "no result returned"
@@ -137,10 +137,10 @@ def set_parameter(
 
 
 def describe_parameter(
-    session: Session, node: str, name: str, timeout_s: float, out: TextIO = sys.stdout
+    ros: CommandNode, node: str, name: str, timeout_s: float, out: TextIO = sys.stdout
 ) -> int:
     """Print a parameter's type, description and constraints (range, read-only)."""
     node = node_name(node)
-    out.write(format_describe(_descriptor(session, node, name, timeout_s)))
+    out.write(format_describe(_descriptor(ros, node, name, timeout_s)))
     out.flush()
     return 0

@@ -18,7 +18,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from softarm_common.errors import SoftarmError
 from softarm_common.ros import STATE_QOS
-from softarm_common.ros.command import Session
+from softarm_common.ros.command import CommandNode
 from softarm_msgs.msg import ValveState
 from softarm_tools.service import CallInterruptedError, call
 from softarm_tools.valvefmt import format_answer, format_valve_state
@@ -34,14 +34,14 @@ class ValveCommandError(SoftarmError):
 class _States:
     """The ``valve_state`` messages received, newest last."""
 
-    def __init__(self, session: Session, topic: str) -> None:
+    def __init__(self, ros: CommandNode, topic: str) -> None:
         self.messages: list[Any] = []
         self.topic = topic
-        session.node.create_subscription(ValveState, topic, self.messages.append, STATE_QOS)
+        ros.node.create_subscription(ValveState, topic, self.messages.append, STATE_QOS)
 
     def wait_new(
         self,
-        session: Session,
+        ros: CommandNode,
         after: int,
         timeout_s: float,
         wanted: Callable[[Any], bool] = lambda _m: True,
@@ -53,7 +53,7 @@ class _States:
         will do; None when no message at all arrived in ``timeout_s``.
         """
         began = time.monotonic()
-        while not session.stop.is_set():
+        while not ros.stop.is_set():
             fresh = self.messages[after:]
             hits = [m for m in fresh if wanted(m)]
             if hits:
@@ -63,7 +63,7 @@ class _States:
                 return fresh[-1]
             if waited >= timeout_s:
                 return None
-            session.spin(0.02)
+            ros.spin(0.02)
         raise CallInterruptedError(f"{self.topic}: interrupted while waiting for valve_state")
 
 
@@ -82,12 +82,12 @@ def _join(namespace: str, name: str) -> str:
 
 
 def run(
-    session: Session, verb: str, namespace: str, timeout_s: float, out: TextIO = sys.stdout
+    ros: CommandNode, verb: str, namespace: str, timeout_s: float, out: TextIO = sys.stdout
 ) -> int:
     """Do ``verb`` on the bridge in ``namespace``; print its answer and the valves' state."""
-    states = _States(session, _join(namespace, "valve_state"))
+    states = _States(ros, _join(namespace, "valve_state"))
     if verb == "status":
-        state = states.wait_new(session, 0, timeout_s)
+        state = states.wait_new(ros, 0, timeout_s)
         if state is None:
             raise ValveCommandError(
                 f"no valve_state on {states.topic} in {timeout_s:g} s: is valve_bridge "
@@ -103,7 +103,7 @@ def run(
         request = SetBool.Request(data=verb == "enable")
     name = _join(namespace, service)
     try:
-        response = call(session, srv_type, name, request, timeout_s)
+        response = call(ros, srv_type, name, request, timeout_s)
     except CallInterruptedError:
         raise
     except SoftarmError as error:
@@ -114,7 +114,7 @@ def run(
     after = len(states.messages)
     print(format_answer(verb, response.success, response.message), file=out, flush=True)
     effect = _shows_effect(verb, response.success)
-    state = states.wait_new(session, after, timeout_s, effect, patience_s=_EFFECT_WAIT_S)
+    state = states.wait_new(ros, after, timeout_s, effect, patience_s=_EFFECT_WAIT_S)
     if state is None:
         print(f"(no valve_state on {states.topic} within {timeout_s:g} s)", file=out)
     else:

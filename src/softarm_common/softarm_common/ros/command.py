@@ -1,7 +1,7 @@
-"""The thin ROS side the subcommands share: a session (rclpy up, one node, clean stop).
+"""The thin ROS side the subcommands share: ``CommandNode`` (rclpy up, one node, clean stop).
 
-SIGINT and SIGTERM only set ``Session.stop``: the command's loop sees it, ends,
-and the session then destroys the node and shuts rclpy down, so Ctrl-C never
+SIGINT and SIGTERM only set ``CommandNode.stop``: the command's loop sees it, ends,
+and ``CommandNode`` then destroys the node and shuts rclpy down, so Ctrl-C never
 leaves a traceback or a half-written line.
 """
 
@@ -15,54 +15,12 @@ from collections.abc import Sequence
 from types import FrameType, TracebackType
 
 import rclpy
-from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    LivelinessPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-)
 from rclpy.signals import SignalHandlerOptions
 
-from softarm_common.qos import QosSpec
 
-_HISTORY = {"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_ALL}
-_RELIABILITY = {
-    "reliable": ReliabilityPolicy.RELIABLE,
-    "best_effort": ReliabilityPolicy.BEST_EFFORT,
-}
-_DURABILITY = {
-    "volatile": DurabilityPolicy.VOLATILE,
-    "transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
-}
-_LIVELINESS = {
-    "automatic": LivelinessPolicy.AUTOMATIC,
-    "manual_by_topic": LivelinessPolicy.MANUAL_BY_TOPIC,
-}
-
-
-def to_rclpy(spec: QosSpec) -> QoSProfile:
-    """The rclpy profile of ``spec`` (unknown or system-default policies: the ROS default)."""
-    profile = QoSProfile(
-        history=_HISTORY.get(spec.history, HistoryPolicy.KEEP_LAST),
-        depth=max(1, spec.depth),
-        reliability=_RELIABILITY.get(spec.reliability, ReliabilityPolicy.RELIABLE),
-        durability=_DURABILITY.get(spec.durability, DurabilityPolicy.VOLATILE),
-        liveliness=_LIVELINESS.get(spec.liveliness, LivelinessPolicy.AUTOMATIC),
-    )
-    if spec.deadline_ns is not None:
-        profile.deadline = Duration(nanoseconds=spec.deadline_ns)
-    if spec.lifespan_ns is not None:
-        profile.lifespan = Duration(nanoseconds=spec.lifespan_ns)
-    if spec.liveliness_lease_ns is not None:
-        profile.liveliness_lease_duration = Duration(nanoseconds=spec.liveliness_lease_ns)
-    return profile
-
-
-class Session:
+class CommandNode:
     """rclpy initialised with one node; ``stop`` is set by SIGINT/SIGTERM."""
 
     def __init__(self, name: str, ros_args: Sequence[str] = ()) -> None:
@@ -71,7 +29,7 @@ class Session:
         self.stop = threading.Event()
         self._previous: dict[int, object] = {}
 
-    def __enter__(self) -> Session:
+    def __enter__(self) -> CommandNode:
         rclpy.init(args=self._ros_args, signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node(self._name)
         self.executor = SingleThreadedExecutor()

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import struct
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -38,8 +37,9 @@ from softarm_bag import (
     bag_topics,
     read_messages,
 )
-from softarm_common.arm import ArmConfig
+from softarm_common.arm import ArmConfig, check_same_arm
 from softarm_common.channels import N_CHANNELS
+from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 from softarm_ik.data.campaign import simulate_campaign
 
@@ -162,10 +162,12 @@ class Dataset:
         """Join datasets of one arm; episodes are renumbered so none merge."""
         if not datasets:
             raise DatasetError("concat needs at least one dataset")
-        prints = {d.fingerprint for d in datasets}
-        if len(prints) > 1:
-            raise DatasetError(
-                f"cannot concat datasets of different arms (fingerprints {sorted(prints)})"
+        for dataset in datasets[1:]:
+            check_same_arm(
+                datasets[0].arm_config,
+                dataset.arm_config,
+                "cannot concat datasets of different arms (fingerprints {expected} and {actual})",
+                error=DatasetError,
             )
         episodes = []
         offset = 0
@@ -279,7 +281,7 @@ def from_bags(
     prints = {part.arm_config.get("fingerprint", "") for part in parts} - {""}
     given = None
     if arm_config is not None:
-        given = {**arm_config.to_dict(), "fingerprint": arm_config.fingerprint()}
+        given = arm_config.record()
         prints.add(given["fingerprint"])
     if len(prints) > 1:
         raise DatasetError(
@@ -430,6 +432,7 @@ def last_in_frames(
     return out
 
 
+@command_main("softarm_dataset")
 def main(argv: list[str] | None = None) -> int:
     """Console script ``softarm_dataset BAG... -o FILE``: bags into a training dataset."""
     parser = argparse.ArgumentParser(
@@ -442,15 +445,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--period-s", type=float, default=None, help="frame period, s")
     parser.add_argument("--arm-config", type=Path, default=None, help="arm YAML for bags without")
     args = parser.parse_args(argv)
-    try:
-        arm = ArmConfig.load(args.arm_config) if args.arm_config else None
-        dataset = from_bags(
-            args.bags, namespace=args.namespace, period_s=args.period_s, arm_config=arm
-        )
-        path = dataset.save(args.output)
-    except SoftarmError as error:
-        print(f"[ERROR] {error}", file=sys.stderr)
-        return 1
+    arm = ArmConfig.load(args.arm_config) if args.arm_config else None
+    dataset = from_bags(
+        args.bags, namespace=args.namespace, period_s=args.period_s, arm_config=arm
+    )
+    path = dataset.save(args.output)
     print(f"wrote {path}")
     print(dataset.summary())
     return 0

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
@@ -26,7 +25,7 @@ import numpy as np
 import torch
 
 from softarm_common.arm import ArmConfig
-from softarm_common.errors import SoftarmError
+from softarm_common.cli import command_main
 from softarm_ik.control.runtime import DualModel
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES, Workspace
 from softarm_ik.data.campaign import MODES, CollectionConfig
@@ -35,7 +34,13 @@ from softarm_ik.data.windows import frames_from_datasets
 from softarm_ik.evaluation.evaluate import evaluate, summarize
 from softarm_ik.learn.baselines import ConstantCurvatureModel, MlpModel
 from softarm_ik.learn.losses import LOSS_SETS
-from softarm_ik.learn.train import TrainConfig, arm_dict, to_arrays_meta, train
+from softarm_ik.learn.train import (
+    TrainConfig,
+    add_config_arguments,
+    config_options,
+    to_arrays_meta,
+    train,
+)
 
 CC = "constant curvature"
 MLP = "memoryless MLP"
@@ -58,7 +63,7 @@ def run_ablation(
 ) -> dict[str, Any]:
     """Train and track every method; return the per-seed summaries and the setup."""
     arm_config = arm_config or ArmConfig.default()
-    arm = arm_dict(arm_config)
+    arm = arm_config.record()
     options = dict(train_options or {})
     base = TrainConfig(**options)
     collection = CollectionConfig(
@@ -66,7 +71,7 @@ def run_ablation(
     )
     dataset = from_simulation(arm_config, n_frames, seed=data_seed, collection=collection)
     frames = frames_from_datasets(
-        [dataset], ["simulation"], fingerprint=arm["fingerprint"], val_fraction=base.val_fraction
+        [dataset], ["simulation"], arm=arm, val_fraction=base.val_fraction
     )
     workspace = Workspace.from_positions(frames.p_m[frames.usable & frames.train])
     track = {
@@ -169,6 +174,7 @@ def format_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+@command_main("softarm_ablation")
 def main(argv: Sequence[str] | None = None) -> int:
     """``softarm_ablation``: Table I (and baselines) on one simulated campaign."""
     parser = argparse.ArgumentParser(prog="softarm_ablation", description=__doc__.split("\n")[0])
@@ -187,35 +193,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         default="duplicate",
         help="how the campaign expands its 3-D draws to six channels (softarm_ik.data.campaign)",
     )
-    parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
-    parser.add_argument("--patience", type=int, default=TrainConfig.patience)
-    parser.add_argument("--consistency-weight", type=float, default=TrainConfig.consistency_weight)
-    parser.add_argument("--rollout", type=int, default=TrainConfig.rollout)
-    parser.add_argument("--consistency-updates-forward", action="store_true")
+    add_config_arguments(parser, exclude=("losses", "seed"))  # each run sets both
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    try:
-        report = run_ablation(
-            n_frames=args.frames,
-            seeds=args.seeds,
-            data_seed=args.data_seed,
-            trajectories=args.trajectories,
-            n_steps=args.steps,
-            fill=args.fill,
-            closed_loop=args.closed_loop,
-            collection_mode=args.collection_mode,
-            train_options={
-                "epochs": args.epochs,
-                "patience": args.patience,
-                "consistency_weight": args.consistency_weight,
-                "rollout": args.rollout,
-                "consistency_updates_forward": args.consistency_updates_forward,
-            },
-        )
-    except SoftarmError as error:
-        print(f"softarm_ablation: error: {error}", file=sys.stderr)
-        return 2
+    report = run_ablation(
+        n_frames=args.frames,
+        seeds=args.seeds,
+        data_seed=args.data_seed,
+        trajectories=args.trajectories,
+        n_steps=args.steps,
+        fill=args.fill,
+        closed_loop=args.closed_loop,
+        collection_mode=args.collection_mode,
+        train_options=config_options(args),
+    )
     table = format_table(report)
     Path(args.output).write_text(table + "\n")
     if args.json:

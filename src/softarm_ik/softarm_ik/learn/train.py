@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import argparse
 import copy
-import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +25,7 @@ import torch
 
 import softarm_ik.data.dataset as dataset_io
 from softarm_common.arm import ArmConfig
-from softarm_common.errors import SoftarmError
+from softarm_common.cli import command_main
 from softarm_ik.control.modelfile import (
     Normalization,
     normalization_from_meta,
@@ -160,7 +159,7 @@ def train(
     frames: Frames = frames_from_datasets(
         datasets,
         names,
-        fingerprint=arm_config["fingerprint"],
+        arm=arm_config,
         val_fraction=config.val_fraction,
         split=config.split,
     )
@@ -367,20 +366,15 @@ def load_inputs(
     return datasets, names
 
 
-def arm_dict(arm_config: ArmConfig) -> dict[str, Any]:
-    """An arm configuration as the dict models record: its parameters and fingerprint."""
-    return {**arm_config.to_dict(), "fingerprint": arm_config.fingerprint()}
+def add_config_arguments(parser: argparse.ArgumentParser, exclude: Iterable[str] = ()) -> None:
+    """The one definition of the training options: one per TrainConfig field.
 
-
-def arm_for(path: str | None) -> dict[str, Any]:
-    """The arm of a configuration file as ``arm_dict`` (None: the packaged default)."""
-    return arm_dict(ArmConfig.load(path))
-
-
-def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """Command-line options for every TrainConfig field (shared with the ablation)."""
-    defaults = TrainConfig()
-    for name, value in asdict(defaults).items():
+    ``softarm_train`` takes them all; ``softarm_ablation`` all but those it sets
+    itself (``exclude``: the loss set and the seed).
+    """
+    for name, value in asdict(TrainConfig()).items():
+        if name in exclude:
+            continue
         flag = "--" + name.replace("_", "-")
         if isinstance(value, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=value)
@@ -388,12 +382,17 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             parser.add_argument(flag, type=type(value), default=value, metavar=name.upper())
 
 
+def config_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The TrainConfig fields that ``add_config_arguments`` gave ``args``, by name."""
+    return {name: getattr(args, name) for name in asdict(TrainConfig()) if hasattr(args, name)}
+
+
 def config_from_arguments(args: argparse.Namespace, **override: Any) -> TrainConfig:
     """A TrainConfig from parsed arguments (with ``override`` applied)."""
-    values = {name: getattr(args, name) for name in asdict(TrainConfig())}
-    return TrainConfig(**{**values, **override})
+    return TrainConfig(**{**config_options(args), **override})
 
 
+@command_main("softarm_train")
 def main(argv: Sequence[str] | None = None) -> int:
     """``softarm_train``: train F and G on datasets or bags, write the model file."""
     parser = argparse.ArgumentParser(prog="softarm_train", description=__doc__.split("\n")[0])
@@ -405,24 +404,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_config_arguments(parser)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    try:
-        config = config_from_arguments(args)
-        arm_config = ArmConfig.load(args.arm_config)
-        datasets, names = load_inputs(args.inputs, arm_config)
-        trained = train(
-            datasets,
-            names,
-            config,
-            arm_dict(arm_config),
-            log=(lambda _: None) if args.quiet else print,
-        )
-        path = save(trained, args.output)
-        png = plot_history(
-            trained.history, path.with_suffix(".png"), f"{path.name}: {config.losses}"
-        )
-    except SoftarmError as error:
-        print(f"softarm_train: error: {error}", file=sys.stderr)
-        return 2
+    config = config_from_arguments(args)
+    arm_config = ArmConfig.load(args.arm_config)
+    datasets, names = load_inputs(args.inputs, arm_config)
+    trained = train(
+        datasets,
+        names,
+        config,
+        arm_config.record(),
+        log=(lambda _: None) if args.quiet else print,
+    )
+    path = save(trained, args.output)
+    png = plot_history(trained.history, path.with_suffix(".png"), f"{path.name}: {config.losses}")
     val = trained.metrics["validation"]
     print(
         f"wrote {path} and {png}: best epoch {trained.metrics['best_epoch']}, validation "
