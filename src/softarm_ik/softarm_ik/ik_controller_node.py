@@ -85,9 +85,33 @@ class IkController(Node):
         bias_gain = declare(
             self,
             "bias_gain",
-            0.4,
-            "closed loop: low-pass gain of the model-error estimate",
+            1.0,
+            "closed loop: gain of the model-error estimate (1: the last measurement's error)",
             lo=0.01,
+            hi=1.0,
+        )
+        refine_iterations = declare(
+            self,
+            "refine_iterations",
+            5,
+            "closed loop: Gauss-Newton iterations through F from the last command",
+            lo=1,
+            hi=50,
+        )
+        refine_damping = declare(
+            self,
+            "refine_damping",
+            0.03,
+            "closed loop: Gauss-Newton damping, relative to F's largest sensitivity",
+            lo=0.0,
+            hi=10.0,
+        )
+        null_space_gain = declare(
+            self,
+            "null_space_gain",
+            0.1,
+            "closed loop: pull toward G's answer in pressures that do not move the tip",
+            lo=0.0,
             hi=1.0,
         )
         stale_s = declare(
@@ -130,6 +154,9 @@ class IkController(Node):
             max_pressure_kpa=min(max_kpa, self.model.max_pressure_kpa),
             closed_loop=closed_loop,
             bias_gain=bias_gain,
+            refine_damping=refine_damping,
+            refine_iterations=refine_iterations,
+            null_space_gain=null_space_gain,
         )
         plan = Plan.build(
             trajectory,

@@ -94,3 +94,56 @@ def test_commands_never_exceed_the_limit_and_nan_holds_the_last_command() -> Non
 def test_limits_are_checked() -> None:
     with pytest.raises(ConfigError, match="max_pressure_kpa"):
         InverseController(LinearModel(), workspace(), max_pressure_kpa=300)
+
+
+class PlayPlant:
+    """The linear arm behind a play (backlash) of ``width_kpa`` per actuator: hysteresis.
+
+    Each actuator's effective pressure follows the command only once the command has
+    moved ``width_kpa / 2`` past it, so loading and unloading take different pressures
+    to the same tip: what a memoryless model cannot know and the closed loop must fix.
+    """
+
+    def __init__(self, width_kpa: float) -> None:
+        self.half = width_kpa / 2
+        self.effective = np.full(6, 125.0)
+
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        self.effective = np.clip(self.effective, u - self.half, u + self.half)
+        return A @ self.effective + C_TRUE
+
+
+def track_plant(controller: InverseController, targets: np.ndarray, plant_) -> np.ndarray:
+    errors, measured = [], None
+    for target in targets:
+        step = controller.step(target, measured)
+        measured = plant_(step.pressure_kpa)
+        errors.append(np.linalg.norm(measured - step.target_m))
+    return np.array(errors)
+
+
+def test_closed_loop_tracks_a_hysteretic_plant_and_never_does_worse() -> None:
+    space = workspace()
+    angles = np.linspace(0, 4 * np.pi, 60)  # two laps: every actuator reverses
+    targets = space.map_path(np.column_stack([np.cos(angles), np.sin(angles)]), fill=0.5)
+    offset = np.array([0.004, -0.003, 0.002])
+    open_loop = track_plant(InverseController(LinearModel(offset), space), targets, PlayPlant(40))
+    closed = InverseController(LinearModel(offset), space, closed_loop=True)
+    closed_loop = track_plant(closed, targets, PlayPlant(40))
+    assert open_loop[10:].mean() > 4e-3  # the play costs the open loop millimetres
+    assert closed_loop[10:].mean() < 0.35 * open_loop[10:].mean()
+    assert closed_loop[5:].max() <= open_loop[5:].max()
+
+
+def test_closed_loop_solves_from_the_last_command_not_from_g() -> None:
+    """With F exact up to an offset, one closed-loop step lands on the next target."""
+    space = workspace()
+    targets = space.map_path(np.array([[0.0, 0.0], [0.2, 0.1]]), fill=0.4)
+    offset = np.array([0.006, 0.0, -0.004])
+    controller = InverseController(
+        LinearModel(offset), space, closed_loop=True, refine_iterations=10, refine_damping=1e-6
+    )
+    first = controller.step(targets[0])
+    second = controller.step(targets[1], plant(first.pressure_kpa))
+    assert np.linalg.norm(plant(second.pressure_kpa) - targets[1]) < 1e-4
+    assert np.allclose(controller.bias_m, -offset, atol=1e-6)

@@ -6,12 +6,15 @@ and the position history, which in open loop is the forward model's own predicti
 where its past commands took the tip.
 
 Closed loop (beyond the paper): the measured tip position replaces the prediction in
-the history, and the gap between what was measured and what F predicted for the last
-command, ``bias``, is tracked with a low-pass filter. It stands for what the models get
-wrong about this arm now (gain variation, the hysteresis branch, sag): the step aims G
-at ``target - bias`` and then refines G's answer with one damped Gauss-Newton step
-through F's sensitivity of position to pressure, so that ``F(u) + bias`` lands on the
-target. Without a fresh measurement the step falls back to open loop.
+the history, and the gap between what was measured and what F says holding the last
+command gives, ``bias``, stands for what the models get wrong about this arm now (gain
+variation, the hysteresis branch, sag). The step then solves ``F(u) + bias = target``
+by a few damped Gauss-Newton iterations through F's sensitivity of position to
+pressure, starting from the last command: there, and only there, the bias was
+measured, so the solution moves away from it only as far as the target moved. G's
+answer for ``target - bias`` is the reference the iterations are drawn to in the
+pressures that do not move the tip (six channels, three coordinates). Without a fresh
+measurement the step falls back to open loop.
 
 Safety: every command is clipped to ``[0, max_pressure_kpa]``; a non-finite output of
 either model holds the last safe command and says so.
@@ -55,8 +58,10 @@ class InverseController:
         *,
         max_pressure_kpa: float = PRESSURE_CEILING_KPA,
         closed_loop: bool = False,
-        bias_gain: float = 0.4,
-        refine_damping: float = 0.5,
+        bias_gain: float = 1.0,
+        refine_damping: float = 0.03,
+        refine_iterations: int = 5,
+        null_space_gain: float = 0.1,
     ) -> None:
         if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
             raise ConfigError(
@@ -64,12 +69,18 @@ class InverseController:
             )
         if not 0.0 < bias_gain <= 1.0:
             raise ConfigError(f"bias_gain must be in (0, 1], got {bias_gain}")
+        if not 1 <= refine_iterations <= 50:
+            raise ConfigError(f"refine_iterations must be in 1..50, got {refine_iterations}")
+        if not 0.0 <= null_space_gain <= 1.0:
+            raise ConfigError(f"null_space_gain must be in [0, 1], got {null_space_gain}")
         self.model = model
         self.workspace = workspace
         self.max_pressure_kpa = float(max_pressure_kpa)
         self.closed_loop = closed_loop
         self.bias_gain = bias_gain
         self.refine_damping = refine_damping
+        self.refine_iterations = refine_iterations
+        self.null_space_gain = null_space_gain
         self.reset()
 
     def reset(self, pressure_kpa: np.ndarray | None = None) -> None:
@@ -77,7 +88,6 @@ class InverseController:
         rest = np.zeros(N_CHANNELS) if pressure_kpa is None else np.asarray(pressure_kpa, float)
         self.session = ControllerSession(self.model)
         self.session.prime(rest)
-        self._predicted = self.session.position_history_m[-1]
         self._bias = np.zeros(3)
         self._pending: np.ndarray | None = None
         self.last_command_kpa = rest.copy()
@@ -99,14 +109,15 @@ class InverseController:
         )
         if self._pending is not None:
             self.session.push(self._pending, measured_m if use_measurement else None)
-        if use_measurement:
-            measured = np.asarray(measured_m, dtype=float)
-            self._bias += self.bias_gain * (measured - self._predicted - self._bias)
-        aim = target - self._bias if use_measurement else target
         try:
+            if use_measurement:
+                held = self.session.predict(self.last_command_kpa)
+                observed = np.asarray(measured_m, dtype=float) - held
+                self._bias += self.bias_gain * (observed - self._bias)
+            aim = target - self._bias if use_measurement else target
             command = self.session.command(aim)
             if use_measurement:
-                command = self._refine(command, aim)
+                command = self._solve(aim, reference=command)
             command = np.clip(command, 0.0, self.max_pressure_kpa)
             predicted = self.session.predict(command)
             failed = not (np.isfinite(command).all() and np.isfinite(predicted).all())
@@ -117,28 +128,36 @@ class InverseController:
             return ControlStep(
                 self.last_command_kpa.copy(),
                 target,
-                self._predicted + self._bias,
+                np.full(3, np.nan),
                 use_measurement,
                 not inside,
                 error="the model returned a non-finite value: holding the last safe command",
             )
         self._pending = command
-        self._predicted = predicted
         self.last_command_kpa = command
         shown = predicted + self._bias if use_measurement else predicted
         return ControlStep(command.copy(), target, shown, use_measurement, not inside)
 
-    def _refine(self, command: np.ndarray, aim: np.ndarray) -> np.ndarray:
-        """One damped Gauss-Newton step on ``F(history, u) = aim`` from G's ``u``.
+    def _solve(self, aim: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Damped Gauss-Newton on ``F(history, u) = aim``, from the last command.
 
         The damping matters: F is learned, and where it is flat an undamped step asks
         for large pressure jumps that throw the actuators onto another hysteresis
-        branch. On the simulated arm an undamped step more than doubled the open-loop
-        error; damping 0.1 to 1 (relative to F's largest sensitivity) halved it.
+        branch. Each iteration also pulls ``u`` toward G's ``reference`` within the
+        pressures F says do not move the tip, so that the redundant channels follow
+        the inverse model rather than drift.
         """
-        jacobian = self.session.jacobian(command)
-        scale = max(float(np.abs(jacobian).max()), 1e-12)
-        damping = self.refine_damping * scale**2 * N_CHANNELS
-        residual = aim - self.session.predict(command)
-        delta = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping * np.eye(3), residual)
-        return np.clip(command + delta, 0.0, self.max_pressure_kpa)
+        command = self.last_command_kpa.copy()
+        for _ in range(self.refine_iterations):
+            jacobian = self.session.jacobian(command)
+            scale = max(float(np.abs(jacobian).max()), 1e-12)
+            damping = self.refine_damping * scale**2 * N_CHANNELS
+            gram = jacobian @ jacobian.T + damping * np.eye(3)
+            pseudo_inverse = jacobian.T @ np.linalg.inv(gram)
+            residual = aim - self.session.predict(command)
+            null_space = np.eye(N_CHANNELS) - pseudo_inverse @ jacobian
+            delta = pseudo_inverse @ residual + self.null_space_gain * null_space @ (
+                reference - command
+            )
+            command = np.clip(command + delta, 0.0, self.max_pressure_kpa)
+        return command
