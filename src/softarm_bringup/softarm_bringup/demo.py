@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -22,6 +23,7 @@ import torch
 
 from softarm_bringup.supervisor import Supervisor, load_config
 from softarm_bringup.track import TrackingJob, results_table, run_job
+from softarm_common.arm import ArmConfig
 from softarm_common.cli import command_main
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES
 from softarm_ik.data.dataset import from_bags
@@ -113,6 +115,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     stages.begin("5/5 results")
     report = write_report(out, args, summaries, trained.metrics, stages)
+    print(
+        f"trained on simulated arm seed {args.seed}, tracked on simulated arm seed "
+        f"{args.seed + 1} (same design, another instance)"
+    )
     print(results_table(summaries + overall(summaries)))
     print(
         f"\npaper (open loop, four trajectories): mean {PAPER['tracking'][0]} mm, "
@@ -124,16 +130,27 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def overall(summaries: Sequence[dict]) -> list[dict]:
-    """One row per mode over all trajectories (mean of the per-trajectory figures)."""
+    """One row per mode over every scored step of all trajectories pooled.
+
+    The pooled mean and standard deviation are those of all scored errors together,
+    computed exactly from each run's count, mean and (population) standard deviation.
+    """
     rows = []
     for mode in ("open", "closed"):
         mine = [s for s in summaries if s["mode"] == mode]
+        scored = [s["steps"] - s["missing"] for s in mine]
+        total = sum(scored)
+        mean = sum(n * s["mean_mm"] for n, s in zip(scored, mine, strict=True)) / total
+        square = sum(
+            n * (s["std_mm"] ** 2 + s["mean_mm"] ** 2) for n, s in zip(scored, mine, strict=True)
+        )
         rows.append(
             {
                 "trajectory": "**all four**",
                 "mode": mode,
                 "steps": sum(s["steps"] for s in mine),
-                **{k: sum(s[k] for s in mine) / len(mine) for k in ("mean_mm", "std_mm")},
+                "mean_mm": mean,
+                "std_mm": math.sqrt(max(square / total - mean**2, 0.0)),
                 "max_mm": max(s["max_mm"] for s in mine),
             }
         )
@@ -145,12 +162,16 @@ def write_report(
 ) -> Path:
     """The markdown report: what ran, the table beside the paper, the figures."""
     mean, std, peak = PAPER["tracking"]
+    fingerprint = ArmConfig.default().fingerprint()
     lines = [
         "# softarm demo report",
         "",
-        f"Simulated arm, seed {args.seed}; campaign of {args.frames} frames (the paper: "
-        f"13,000) recorded through ROS in lock-step simulated time; F and G trained with "
-        f"f+c; {args.steps} commands per trajectory, one every 3 s.",
+        f"Trained on the campaign of simulated arm seed {args.seed} (design fingerprint "
+        f"{fingerprint}); tracked on simulated arm seed {args.seed + 1}, another instance of "
+        f"the same design (its actuator gains and noise differ), not the one trained on. "
+        f"Campaign of {args.frames} frames (the paper: 13,000) recorded through ROS in "
+        f"lock-step simulated time; F and G trained with f+c; {args.steps} commands per "
+        f"trajectory, one every 3 s. The 'all four' rows pool every scored step.",
         "",
         "## Tracking error",
         "",
