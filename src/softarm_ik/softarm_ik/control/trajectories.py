@@ -25,8 +25,10 @@ TRAJECTORY_NAMES: tuple[str, ...] = ("circle", "u_shape", "figure8", "star")
 
 #: Label of the steps that bring the arm from rest to a path's start (not scored).
 LEAD_IN = "lead_in"
-#: How many such steps a run makes before the path, by default.
-LEAD_IN_STEPS = 2
+#: How many such steps a run makes before the path, by default. From rest the first
+#: command is open loop and the closed loop needs a few more to settle on the start;
+#: with 2, the first scored step was often a run's worst (offline: 15 mm of 14.6 max).
+LEAD_IN_STEPS = 4
 
 #: Fewer tip positions than this cannot define a workspace.
 MIN_WORKSPACE_POINTS = 20
