@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from softarm_common.channels import PRESSURE_CEILING_KPA
 from softarm_common.errors import CommandRejectedError, ConfigError
-from softarm_driver.valves.registers import RegisterMap
+from softarm_driver.valves.registers import RegisterMap, ScaleError
 
 MAP = RegisterMap()
 
@@ -55,10 +55,16 @@ def test_measured_counts_round_trip_and_no_reading_is_nan() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"counts_per_kpa": 1000.0}, "does not fit"),
+        ({"counts_per_kpa": 1000.0, "full_scale_counts": 50000, "full_scale_kpa": 50.0}, "fit"),
         ({"counts_per_kpa": 0.0}, "positive"),
         ({"unit_id": 300}, "unit_id"),
+        ({"unit_id": 0}, "broadcast"),
         ({"setpoint_address": 65533}, "room for 6"),
+        # 100 counts/kPa against a board whose 65535 counts are 250 kPa: "250 kPa" is 95 kPa.
+        ({"full_scale_counts": 65535}, "disagrees with the board's full scale"),
+        # 262 counts/kPa against a board at 100: "250 kPa" would be 655 kPa on the board.
+        ({"counts_per_kpa": 262.0}, "disagrees with the board's full scale"),
+        ({"full_scale_counts": 25000, "register_bits": 12}, "12-bit"),
     ],
 )
 def test_maps_that_cannot_hold_the_range_are_refused(kwargs: dict, match: str) -> None:
@@ -76,8 +82,43 @@ def test_maps_that_cannot_hold_the_range_are_refused(kwargs: dict, match: str) -
 def test_no_value_ever_converts_above_the_limit(
     values: list[float], limit: float, counts_per_kpa: float
 ) -> None:
-    mapping = RegisterMap(counts_per_kpa=counts_per_kpa)
+    full_scale = round(PRESSURE_CEILING_KPA * counts_per_kpa)
+    mapping = RegisterMap(counts_per_kpa=counts_per_kpa, full_scale_counts=full_scale)
     counts = mapping.kpa_to_counts(values, limit_kpa=limit)
     top = math.floor(min(limit, PRESSURE_CEILING_KPA) * counts_per_kpa)
     assert all(isinstance(c, int) and 0 <= c <= top for c in counts)
     assert all(c / counts_per_kpa <= min(limit, PRESSURE_CEILING_KPA) for c in counts)
+    # And on the board's own scale, which may differ from ours by up to one count.
+    assert all(mapping.board_kpa(counts) <= min(limit, PRESSURE_CEILING_KPA))
+    assert mapping.check_counts(counts, limit) == counts
+
+
+def test_a_scale_that_agrees_within_a_count_still_never_exceeds_the_limit_on_the_board() -> None:
+    # 100.003 counts/kPa against 25000 counts = 250 kPa: 0.75 count apart at full scale.
+    mapping = RegisterMap(counts_per_kpa=100.003)
+    top = mapping.limit_counts(250.0)
+    assert top == 25000 and mapping.board_kpa([top])[0] <= 250.0
+    assert mapping.limit_counts(120.0) == 12000  # the board's 12000 is exactly 120 kPa
+
+
+def test_check_counts_refuses_anything_above_the_limit_on_either_scale() -> None:
+    assert MAP.check_counts([0, 1, 12000, 0, 0, 0], 120.0) == [0, 1, 12000, 0, 0, 0]
+    with pytest.raises(ScaleError, match="channel 2: 12001 counts is 120.010 kPa"):
+        MAP.check_counts([0, 1, 12001, 0, 0, 0], 120.0)
+    with pytest.raises(ScaleError, match="above the 250.0 kPa"):
+        MAP.check_counts([65535] * 6, 900.0)
+    with pytest.raises(ScaleError, match="not an integer"):
+        MAP.check_counts([1.5, 0, 0, 0, 0, 0], 250.0)
+    with pytest.raises(ScaleError, match="6 setpoint counts"):
+        MAP.check_counts([0] * 5, 250.0)
+    with pytest.raises(ScaleError):
+        MAP.check_counts([-1, 0, 0, 0, 0, 0], 250.0)
+
+
+def test_a_board_with_a_smaller_full_scale_caps_every_count_at_it() -> None:
+    small = RegisterMap(counts_per_kpa=100.0, full_scale_counts=20000, full_scale_kpa=200.0)
+    assert small.limit_counts(250.0) == 20000
+    assert small.kpa_to_counts([250.0] * 6, 250.0) == [20000] * 6
+    twelve_bit = RegisterMap(counts_per_kpa=16.0, full_scale_counts=4000, register_bits=12)
+    assert twelve_bit.kpa_to_counts([250.0] * 6, 250.0) == [4000] * 6
+    assert twelve_bit.register_max == 4095

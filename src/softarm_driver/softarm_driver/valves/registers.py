@@ -3,13 +3,19 @@
 A board holds one setpoint per channel in consecutive holding registers, one
 measured pressure per channel in consecutive input registers, and one coil that
 enables the valves (0 vents every channel in hardware). Values are unsigned
-16-bit counts of ``1 / counts_per_kpa`` kPa (0.01 kPa by default). The count
-``no_reading`` (0xFFFF) in an input register means the channel has no sensor
-reading; it becomes NaN.
+counts of ``1 / counts_per_kpa`` kPa (0.01 kPa by default) in registers of
+``register_bits`` bits. The count ``no_reading`` (0xFFFF) in an input register
+means the channel has no sensor reading; it becomes NaN.
+
+The board's own scale is part of the map: ``full_scale_counts`` counts are
+``full_scale_kpa`` kPa on the board. A map whose ``counts_per_kpa`` disagrees
+with that full scale by more than one count at full scale is refused, so that
+"250 kPa" in the bridge's units can never be 655 kPa on the board.
 
 The conversion to counts is the last gate before a valve: it clips to
-``[0, limit_kpa]`` and never yields a count above the limit's count, whatever
-the caller passes.
+``[0, limit_kpa]``, never yields a count above the limit's count on either
+scale, and ``check_counts`` re-checks every value about to be written, in
+counts and in the board's kPa.
 """
 
 from __future__ import annotations
@@ -25,14 +31,26 @@ from softarm_common.errors import CommandRejectedError, ConfigError
 
 #: Largest value of one Modbus register.
 REGISTER_MAX = 0xFFFF
+#: Modbus unit id 0 is broadcast: every board obeys and none answers.
+BROADCAST_UNIT_ID = 0
+#: Highest unit id a Modbus device may have.
+UNIT_ID_MAX = 247
+#: How far ``counts_per_kpa`` may be from the full scale's ratio: one count at full scale.
+SCALE_TOLERANCE_COUNTS = 1.0
+
+
+class ScaleError(CommandRejectedError):
+    """A value about to be written lies above the limit on the board's own scale."""
 
 
 @dataclass(frozen=True)
 class RegisterMap:
-    """Where a valve board keeps setpoints, measurements and the enable coil.
+    """Where a valve board keeps setpoints, measurements and the enable coil, and its scale.
 
-    Raises ``ConfigError`` when the map cannot hold the pressure range: the
-    ceiling's count must fit below ``no_reading``.
+    Raises ``ConfigError`` when the map cannot hold the pressure range (the
+    ceiling's count must fit below ``no_reading`` and in ``register_bits``),
+    when ``counts_per_kpa`` disagrees with the board's full scale, or when
+    ``unit_id`` is the broadcast address 0.
     """
 
     #: Modbus unit (device) id of the board.
@@ -47,10 +65,21 @@ class RegisterMap:
     counts_per_kpa: float = 100.0
     #: Input-register count meaning "no reading" (published as NaN).
     no_reading: int = REGISTER_MAX
+    #: The board's full scale: ``full_scale_counts`` counts are ``full_scale_kpa`` kPa.
+    full_scale_counts: int = 25000
+    full_scale_kpa: float = 250.0
+    #: Bits of a setpoint or measurement register the board uses (16: all of it).
+    register_bits: int = 16
 
     def __post_init__(self) -> None:
-        if not 0 <= self.unit_id <= 247:
-            raise ConfigError(f"register map: unit_id {self.unit_id} is not in 0..247")
+        if self.unit_id == BROADCAST_UNIT_ID:
+            raise ConfigError(
+                "register map: unit_id 0 is the Modbus broadcast address: every board on the "
+                "bus would obey and none answers, so no write could be read back; set unit_id "
+                f"to the board's own id (1..{UNIT_ID_MAX})"
+            )
+        if not 1 <= self.unit_id <= UNIT_ID_MAX:
+            raise ConfigError(f"register map: unit_id {self.unit_id} is not in 1..{UNIT_ID_MAX}")
         for name in ("setpoint_address", "measured_address", "enable_coil"):
             value = getattr(self, name)
             if not 0 <= value <= REGISTER_MAX - (N_CHANNELS - 1):
@@ -61,20 +90,87 @@ class RegisterMap:
             )
         if not 0 <= self.no_reading <= REGISTER_MAX:
             raise ConfigError(f"register map: no_reading {self.no_reading} is not 16-bit")
+        if not 1 <= self.register_bits <= 16:
+            raise ConfigError(f"register map: register_bits {self.register_bits} is not 1..16")
+        if not (math.isfinite(self.full_scale_kpa) and self.full_scale_kpa > 0):
+            raise ConfigError(
+                f"register map: full_scale_kpa must be positive, got {self.full_scale_kpa}"
+            )
+        if not 1 <= self.full_scale_counts <= self.register_max:
+            raise ConfigError(
+                f"register map: full_scale_counts {self.full_scale_counts} does not fit in "
+                f"{self.register_bits}-bit registers (1..{self.register_max})"
+            )
+        expected = self.counts_per_kpa * self.full_scale_kpa
+        if abs(expected - self.full_scale_counts) > SCALE_TOLERANCE_COUNTS:
+            raise ConfigError(
+                f"register map: counts_per_kpa={self.counts_per_kpa} disagrees with the "
+                f"board's full scale ({self.full_scale_counts} counts = {self.full_scale_kpa} "
+                f"kPa, i.e. {self.board_counts_per_kpa:.6g} counts/kPa): at full scale the two "
+                f"differ by {abs(expected - self.full_scale_counts):.1f} counts. Set "
+                "counts_per_kpa, full_scale_counts and full_scale_kpa from the board's manual"
+            )
         ceiling = math.floor(PRESSURE_CEILING_KPA * self.counts_per_kpa)
-        if ceiling >= min(self.no_reading, REGISTER_MAX + 1):
+        if ceiling >= min(self.no_reading, self.register_max + 1):
             raise ConfigError(
                 f"register map: {PRESSURE_CEILING_KPA} kPa at counts_per_kpa="
                 f"{self.counts_per_kpa} is {ceiling} counts, which does not fit below "
-                f"no_reading={self.no_reading}; lower counts_per_kpa"
+                f"no_reading={self.no_reading} in {self.register_bits}-bit registers; "
+                "lower counts_per_kpa"
             )
 
+    @property
+    def register_max(self) -> int:
+        """Largest count a ``register_bits``-bit register holds."""
+        return (1 << self.register_bits) - 1
+
+    @property
+    def board_counts_per_kpa(self) -> float:
+        """Counts per kPa as the board sees them: its full scale's ratio."""
+        return self.full_scale_counts / self.full_scale_kpa
+
+    def board_kpa(self, counts: Sequence[int] | np.ndarray) -> np.ndarray:
+        """Return what ``counts`` are on the board's own scale, kPa."""
+        return np.asarray(counts, dtype=float) * (self.full_scale_kpa / self.full_scale_counts)
+
     def limit_counts(self, limit_kpa: float) -> int:
-        """Return the largest count allowed under ``limit_kpa`` (itself capped at the ceiling)."""
+        """Return the largest count allowed under ``limit_kpa`` (itself capped at the ceiling).
+
+        Below the limit on both scales: the bridge's (``counts_per_kpa``) and the
+        board's (``full_scale_counts / full_scale_kpa``).
+        """
         limit = min(float(limit_kpa), PRESSURE_CEILING_KPA)
         if not limit >= 0:
             raise ConfigError(f"pressure limit must be 0..{PRESSURE_CEILING_KPA} kPa, got {limit}")
-        return math.floor(limit * self.counts_per_kpa)
+        ours = math.floor(limit * self.counts_per_kpa)
+        board = math.floor(limit * self.full_scale_counts / self.full_scale_kpa)
+        while board > 0 and self.board_kpa([board])[0] > limit:  # floating-point edge
+            board -= 1
+        return min(ours, board, self.full_scale_counts)
+
+    def check_counts(self, counts: Sequence[int], limit_kpa: float) -> list[int]:
+        """Return ``counts`` if every one may be written under ``limit_kpa``; else raise.
+
+        The last look before a write, independent of how the counts were made:
+        each must be an integer in ``0..limit_counts(limit_kpa)``, within the
+        board's full scale, and at most ``limit_kpa`` on the board's own scale.
+        Raises ``ScaleError`` naming the channel otherwise.
+        """
+        limit = min(float(limit_kpa), PRESSURE_CEILING_KPA)
+        top = self.limit_counts(limit)
+        values = list(counts)
+        if len(values) != N_CHANNELS:
+            raise ScaleError(f"expected {N_CHANNELS} setpoint counts, got {len(values)}")
+        for channel, count in enumerate(values):
+            if isinstance(count, bool) or not isinstance(count, int):
+                raise ScaleError(f"channel {channel}: count {count!r} is not an integer")
+            board_kpa = float(self.board_kpa([count])[0])
+            if not 0 <= count <= top or board_kpa > limit:
+                raise ScaleError(
+                    f"channel {channel}: {count} counts is {board_kpa:.3f} kPa on the board's "
+                    f"scale, above the {limit} kPa limit ({top} counts); not written"
+                )
+        return values
 
     def kpa_to_counts(self, kpa: Sequence[float] | np.ndarray, limit_kpa: float) -> list[int]:
         """Return six register counts for ``kpa``, clipped to ``[0, limit_kpa]``.
@@ -91,7 +187,7 @@ class RegisterMap:
             raise CommandRejectedError(f"setpoint is NaN: {values.tolist()}")
         top = self.limit_counts(limit_kpa)
         counts = np.rint(np.clip(values, 0.0, top / self.counts_per_kpa) * self.counts_per_kpa)
-        return [min(int(c), top) for c in counts]
+        return [max(0, min(int(c), top)) for c in counts]
 
     def counts_to_kpa(self, counts: Sequence[int]) -> np.ndarray:
         """Return the pressures of six input-register counts; NaN for ``no_reading``."""
@@ -111,7 +207,7 @@ class RegisterMap:
         values = np.asarray(kpa, dtype=float)
         if values.shape != (N_CHANNELS,):
             raise CommandRejectedError(f"expected {N_CHANNELS} readings, got shape {values.shape}")
-        top = min(self.no_reading, REGISTER_MAX + 1) - 1
+        top = min(self.no_reading, self.register_max + 1) - 1
         counts = np.rint(np.clip(np.nan_to_num(values, nan=0.0) * self.counts_per_kpa, 0, top))
         return [
             self.no_reading if math.isnan(v) else int(c)
