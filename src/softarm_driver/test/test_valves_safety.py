@@ -123,19 +123,64 @@ def test_no_watchdog_before_the_first_command_after_enable() -> None:
     assert machine.step(100.0).status is Status.OK
 
 
-def test_vent_request_resumes_on_the_next_command_disable_needs_enable() -> None:
+def test_a_vent_request_latches_until_enable_a_command_never_overrides_it() -> None:
     machine = enabled_machine()
     machine.command([10.0] * 6, now_s=0.0)
     machine.vent()
     assert machine.step(0.1).status is Status.VENTED_COMMAND
-    machine.command([11.0] * 6, now_s=0.2)
+    assert machine.command([11.0] * 6, now_s=0.2)  # valid and counted, not applied
     out = machine.step(0.3)
-    assert out.status is Status.OK and out.setpoint_kpa.tolist() == [11.0] * 6
+    assert out.status is Status.VENTED_COMMAND and not out.enabled
+    assert out.setpoint_kpa.tolist() == [0.0] * 6 and "call enable" in out.detail
+    machine.enable(0.4)
+    assert machine.step(0.5).setpoint_kpa.tolist() == [0.0] * 6  # enable applies nothing old
+    machine.command([12.0] * 6, now_s=0.6)
+    assert machine.step(0.7).setpoint_kpa.tolist() == [12.0] * 6
     machine.disable()
-    machine.command([12.0] * 6, now_s=0.4)
-    out = machine.step(0.5)
+    machine.command([12.0] * 6, now_s=0.8)
+    out = machine.step(0.9)
     assert out.status is Status.VENTED_COMMAND and not out.enabled
     assert out.setpoint_kpa.tolist() == [0.0] * 6
+
+
+def test_a_forward_step_of_the_arm_clock_does_not_skip_the_slew_limit() -> None:
+    # steady: the monotonic clock; arm: the node's clock, jumping 100 s forward.
+    machine = SafetyMachine(SafetyConfig(slew_rate_kpa_per_s=100.0, command_timeout_s=1000.0))
+    machine.enable(0.0)
+    machine.step(0.0, arm_s=50.0)
+    machine.command([200.0] * 6, now_s=0.0, arm_s=50.0)
+    out = machine.step(0.1, arm_s=150.0)
+    assert out.status is Status.OK
+    np.testing.assert_allclose(out.setpoint_kpa, [10.0] * 6)  # 0.1 s of steady time
+    # And the steady clock moving while the arm clock holds does not either.
+    np.testing.assert_allclose(machine.step(0.5, arm_s=150.0).setpoint_kpa, [10.0] * 6)
+    np.testing.assert_allclose(machine.step(0.6, arm_s=150.1).setpoint_kpa, [20.0] * 6)
+
+
+def test_with_two_clocks_the_watchdog_trips_when_either_says_so() -> None:
+    config = SafetyConfig(slew_rate_kpa_per_s=1e6, command_timeout_s=1.0)
+    arm_held = enabled_machine(config)
+    arm_held.command([30.0] * 6, now_s=0.0, arm_s=10.0)
+    assert arm_held.step(0.9, arm_s=10.0).status is Status.OK
+    out = arm_held.step(1.01, arm_s=10.0)  # wall time passed, arm time held
+    assert out.status is Status.VENTED_WATCHDOG and "no valid command for 1.010 s" in out.detail
+    lock_step = enabled_machine(config)
+    lock_step.command([30.0] * 6, now_s=0.0, arm_s=10.0)
+    out = lock_step.step(0.05, arm_s=11.5)  # arm time ran ahead of the wall
+    assert out.status is Status.VENTED_WATCHDOG and "of arm time" in out.detail
+    back = enabled_machine(config)
+    back.command([30.0] * 6, now_s=0.0, arm_s=10.0)
+    back.step(0.01, arm_s=10.0)
+    assert "arm clock went back" in back.step(0.02, arm_s=9.0).detail
+
+
+def test_callers_rejections_are_counted_by_reason() -> None:
+    machine = enabled_machine()
+    assert not machine.reject("stale_stamp", "stamp 5 s old")
+    assert machine.rejected["stale_stamp"] == 1 and machine.last_rejection.startswith("stale")
+    assert machine.counters()["rejected_stale_stamp"] == 1
+    with pytest.raises(ValueError, match="unknown rejection reason"):
+        machine.reject("because", "no")
 
 
 @pytest.mark.parametrize("status", [Status.DEVICE_ERROR, Status.ESTOP])

@@ -1,8 +1,13 @@
 """What pressure may reach the actuators: the valve bridge's safety state machine.
 
 Pure and clocked from outside: every call takes ``now_s`` (seconds on whatever
-clock the caller runs, simulated or wall), so the same rules hold in simulated
-time and in unit tests. The arm is worn by a person; the rules are:
+clock the caller runs: the valve bridge passes a steady clock, the simulator its
+simulated clock), and optionally ``arm_s``, a second clock (the bridge passes
+the node's simulated clock when the arm is simulated). With two clocks the
+watchdog trips when either says the command is too old, and the slew limit
+allows the smaller of the two elapsed times, so a step of either clock can
+neither skip the slew limit nor hold the watchdog. The arm is worn by a
+person; the rules are:
 
 - every setpoint lies in ``[0, max_pressure_kpa]``, and ``max_pressure_kpa``
   itself is never above ``PRESSURE_CEILING_KPA`` (250 kPa);
@@ -14,8 +19,8 @@ time and in unit tests. The arm is worn by a person; the rules are:
   disables: valves stay vented until re-enabled and a new command arrives;
 - a device fault vents (DEVICE_ERROR) and disables until re-enabled; so does
   an emergency stop (ESTOP);
-- the vent request vents (VENTED_COMMAND) until the next valid command;
-  disabling vents until re-enabled;
+- the vent request vents (VENTED_COMMAND) and latches until re-enabled, as
+  disabling does: a command never overrides a vent;
 - enabling never re-applies an old command: it vents until a command arrives.
 """
 
@@ -51,8 +56,17 @@ _SEVERITY = {
     Status.ESTOP: 4,
 }
 
-#: Why a command can be rejected, as counted in ``SafetyMachine.rejected``.
-REJECT_REASONS = ("wrong_length", "non_finite", "not_numbers", "unknown_frame")
+#: Why a command can be rejected, as counted in ``SafetyMachine.rejected``: the first
+#: four by ``command``, the rest by a caller that checks stamps and clocks first.
+REJECT_REASONS = (
+    "wrong_length",
+    "non_finite",
+    "not_numbers",
+    "unknown_frame",
+    "stale_stamp",
+    "future_stamp",
+    "clock_not_started",
+)
 
 
 @dataclass(frozen=True)
@@ -103,7 +117,9 @@ class SafetyMachine:
         self._vent: tuple[Status, str] | None = None
         self._target: np.ndarray | None = None
         self._last_command_s: float | None = None
+        self._last_command_arm_s: float | None = None
         self._last_step_s: float | None = None
+        self._last_step_arm_s: float | None = None
         self._enabled_s: float | None = None
         self._applied = np.zeros(N_CHANNELS)
         #: Rejected commands by reason (see ``REJECT_REASONS``).
@@ -118,28 +134,45 @@ class SafetyMachine:
 
     # ----- inputs
     def command(
-        self, values: Sequence[float] | np.ndarray, now_s: float, frame_id: str = ""
+        self,
+        values: Sequence[float] | np.ndarray,
+        now_s: float,
+        frame_id: str = "",
+        arm_s: float | None = None,
     ) -> bool:
-        """Take a pressure command; return False (and count why) when it is rejected."""
+        """Take a pressure command; return False (and count why) when it is rejected.
+
+        A valid command feeds the watchdog (at ``now_s`` and, if given, ``arm_s``)
+        and becomes the target; while vented it is remembered but not applied.
+        """
         if frame_id not in self.config.frame_ids:
-            return self._reject(
+            return self.reject(
                 "unknown_frame",
                 f"frame {frame_id!r} is not one of {list(self.config.frame_ids)}",
             )
         try:
             pressures = check_pressure_kpa(values)
         except (TypeError, ValueError) as error:
-            return self._reject(_reason(values, error), str(error))
+            return self.reject(_reason(values, error), str(error))
         limited = np.clip(pressures, 0.0, self.config.max_pressure_kpa)
         self.accepted += 1
         self.clipped += int(not np.array_equal(limited, pressures))
-        if self._vent is not None and self._vent[0] is Status.VENTED_COMMAND and self._enabled:
-            self._vent = None
+        if self._vent is not None:
+            return True  # valid, counted, but a latched vent is never overridden
         self._target = limited
         self._last_command_s = float(now_s)
+        self._last_command_arm_s = None if arm_s is None else float(arm_s)
         return True
 
-    def enable(self, now_s: float) -> None:
+    def reject(self, reason: str, message: str) -> bool:
+        """Count a command rejected for ``reason`` (one of ``REJECT_REASONS``); return False."""
+        if reason not in REJECT_REASONS:
+            raise ValueError(f"unknown rejection reason {reason!r}: use one of {REJECT_REASONS}")
+        self.rejected[reason] += 1
+        self.last_rejection = f"{reason}: {message}"
+        return False
+
+    def enable(self, now_s: float, arm_s: float | None = None) -> None:
         """Enable the valves; they stay vented until the next valid command."""
         if self._enabled and self._vent is None:
             return
@@ -148,14 +181,16 @@ class SafetyMachine:
         self._vent = None
         self._target = None
         self._last_command_s = None
+        self._last_command_arm_s = None
+        del arm_s  # enabling starts no clock: the watchdog runs from the first command
 
     def disable(self, detail: str = "disabled on request") -> None:
         """Vent and disable: valves stay vented until re-enabled."""
         self._latch(Status.VENTED_COMMAND, detail, disable=True)
 
-    def vent(self, detail: str = "vented on request") -> None:
-        """Vent every channel until the next valid command."""
-        self._latch(Status.VENTED_COMMAND, detail, disable=False)
+    def vent(self, detail: str = "vented on request: call enable to resume") -> None:
+        """Vent every channel and latch: only ``enable`` resumes, never a command."""
+        self._latch(Status.VENTED_COMMAND, detail, disable=True)
 
     def estop(self, detail: str) -> None:
         """Emergency stop: vent and disable until re-enabled."""
@@ -176,8 +211,8 @@ class SafetyMachine:
         """The current status (as of the last ``step``)."""
         return self._vent[0] if self._vent is not None else self._idle_status()
 
-    def step(self, now_s: float) -> SafetyOutput:
-        """Advance to ``now_s`` and return the setpoints to apply."""
+    def step(self, now_s: float, arm_s: float | None = None) -> SafetyOutput:
+        """Advance to ``now_s`` (and ``arm_s`` on the second clock); return what to apply."""
         now_s = float(now_s)
         last, self._last_step_s = self._last_step_s, now_s
         if last is not None and now_s < last:
@@ -187,17 +222,32 @@ class SafetyMachine:
                 disable=True,
             )
         dt = 0.0 if last is None else max(0.0, now_s - last)
-        following = self._vent is None and self._enabled and self._target is not None
-        if following and self._last_command_s is not None:
-            age = now_s - self._last_command_s
-            if age > self.config.command_timeout_s:
+        if arm_s is not None:
+            arm_s = float(arm_s)
+            last_arm, self._last_step_arm_s = self._last_step_arm_s, arm_s
+            if last_arm is not None and arm_s < last_arm:
                 self._latch(
                     Status.VENTED_WATCHDOG,
-                    f"no valid command for {age:.3f} s "
-                    f"(command_timeout_s={self.config.command_timeout_s})",
+                    f"arm clock went back from {last_arm:.3f} s to {arm_s:.3f} s",
                     disable=True,
                 )
-                following = False
+            if last_arm is not None:
+                dt = min(dt, max(0.0, arm_s - last_arm))
+        following = self._vent is None and self._enabled and self._target is not None
+        if following and self._last_command_s is not None:
+            ages = [("", now_s - self._last_command_s)]
+            if arm_s is not None and self._last_command_arm_s is not None:
+                ages.append((" of arm time", arm_s - self._last_command_arm_s))
+            for clock, age in ages:
+                if age > self.config.command_timeout_s:
+                    self._latch(
+                        Status.VENTED_WATCHDOG,
+                        f"watchdog: no valid command for {age:.3f} s{clock} "
+                        f"(command_timeout_s={self.config.command_timeout_s})",
+                        disable=True,
+                    )
+                    following = False
+                    break
         if following and self._target is not None:
             step = self.config.slew_rate_kpa_per_s * dt
             self._applied = self._applied + np.clip(self._target - self._applied, -step, step)
@@ -223,11 +273,6 @@ class SafetyMachine:
         return out
 
     # ----- internals
-    def _reject(self, reason: str, message: str) -> bool:
-        self.rejected[reason] += 1
-        self.last_rejection = f"{reason}: {message}"
-        return False
-
     def _latch(self, status: Status, detail: str, *, disable: bool) -> None:
         self.vents[status.name] += 1
         if disable:
