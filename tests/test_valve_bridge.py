@@ -15,6 +15,8 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from pymodbus.client import ModbusTcpClient
 from pymodbus.constants import ExcCodes
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
@@ -100,15 +102,17 @@ def test_commands_reach_the_registers_scaled_and_limited_and_feedback_returns(
     bridge = start_bridge(launch, board.port, io, start_enabled=True, max_pressure_kpa=200.0)
     probe.wait_for_subscribers(io["command"])
     connected(io)
-    board.set_measured_kpa([1.5, math.nan, 0.0, 199.99, 12.34, 250.0])
+    # Sensors that agree with the command (within pressure_tolerance_kpa); one has none.
+    board.set_measured_kpa([9.5, math.nan, 0.0, 199.99, 190.34, 0.25])
     io["command"].publish(command([10.0, 20.5, 0.0, 199.99, 300.0, -5.0]))
     wait_until(lambda: board.setpoint_counts() == [1000, 2050, 0, 19999, 20000, 0], 10)
     assert board.enabled()
-    state = io["state"].wait(lambda m: m.commanded_kpa[4] == 200.0 and m.measured_kpa[0] == 1.5)
+    state = io["state"].wait(lambda m: m.commanded_kpa[4] == 200.0 and m.measured_kpa[0] == 9.5)
     assert state.status == ValveState.OK and state.enabled
     assert list(state.commanded_kpa) == pytest.approx([10.0, 20.5, 0.0, 199.99, 200.0, 0.0])
     assert math.isnan(state.measured_kpa[1])
-    assert list(state.measured_kpa[2:]) == pytest.approx([0.0, 199.99, 12.34, 250.0])
+    assert list(state.measured_kpa[2:]) == pytest.approx([0.0, 199.99, 190.34, 0.25])
+    board.set_measured_kpa([math.nan] * 6)  # no sensors from here on: nothing to disagree
 
     # Garbage is rejected and counted, the last valid command stays in the registers.
     writes = board.write_count
@@ -121,11 +125,16 @@ def test_commands_reach_the_registers_scaled_and_limited_and_feedback_returns(
     assert board.setpoint_counts() == [1000, 2050, 0, 19999, 20000, 0]
     assert "rejected pressure_command" in bridge.log()
 
-    # The vent service zeroes everything; the next command resumes.
+    # The vent service zeroes everything and latches: a command does not resume, enable does.
     reply = probe.call(Trigger, f"{NS}/vent", Trigger.Request())
-    assert reply.success
+    assert reply.success and "latched" in reply.message
     wait_until(lambda: board.setpoint_counts() == [0] * 6 and not board.enabled(), 10)
     io["state"].wait(lambda m: m.status == ValveState.VENTED_COMMAND and not m.enabled)
+    io["command"].publish(command([5.0] * 6, frame=""))
+    time.sleep(0.3)
+    assert board.setpoint_counts() == [0] * 6 and not board.enabled()
+    assert "VENTED_COMMAND (vented): vented on request" in bridge.log()
+    assert probe.call(SetBool, f"{NS}/enable", SetBool.Request(data=True)).success
     io["command"].publish(command([5.0] * 6, frame=""))
     wait_until(lambda: board.setpoint_counts() == [500] * 6 and board.enabled(), 10)
 
@@ -149,13 +158,13 @@ def stamp_ns(message) -> int:
 
 
 def test_watchdog_vents_on_time_in_simulated_time(launch, probe: Probe, io, board) -> None:
-    start_bridge(
-        launch, board.port, io, use_sim_time=True, start_enabled=True, command_timeout_s=1.0
+    bridge = start_bridge(
+        launch, board.port, io, use_sim_time=True, start_enabled=True, command_timeout_s=3.0
     )
     clock_pub = io["clock"]
     probe.wait_for_subscribers(clock_pub)
     probe.wait_for_subscribers(io["command"])
-    period_ns = 20_000_000  # one valve_state period at 50 Hz
+    period_ns = 100_000_000  # arm time runs faster than the wall here
 
     def advance_to(t_ns: int) -> ValveState:
         """Publish /clock = t_ns and wait for the bridge's valve_state of that instant."""
@@ -170,31 +179,81 @@ def test_watchdog_vents_on_time_in_simulated_time(launch, probe: Probe, io, boar
         ),
         30,
     )
-    io["command"].publish(command([30.0] * 6))
+    io["command"].publish(command([30.0] * 6, stamp_ns=now_ns))
     # Taken at the held instant; with no simulated time passing, the slew limit holds it.
     diagnostics_value(io, "accepted", lambda v: v == "1")
     assert board.setpoint_counts() == [0] * 6
     commanded_ns = now_ns
-    for t_ns in range(commanded_ns + period_ns, commanded_ns + 500_000_000, period_ns):
-        assert advance_to(t_ns).status == ValveState.OK
-    assert board.setpoint_counts() == [3000] * 6
-    # Simulated time held for longer than the timeout: wall time does not count.
-    time.sleep(1.2)
-    for t_ns in range(commanded_ns + 500_000_000, commanded_ns + 1_000_000_000, period_ns):
+    for t_ns in range(commanded_ns + period_ns, commanded_ns + 3_000_000_000, period_ns):
         state = advance_to(t_ns)
         assert state.status == ValveState.OK, (t_ns - commanded_ns, state.detail)
     assert board.enabled() and board.setpoint_counts() == [3000] * 6
-    # One period past the timeout, the bridge has vented.
-    vented = advance_to(commanded_ns + 1_000_000_000 + period_ns)
+    # Past the timeout in arm time (far less wall time has passed): vented.
+    vented = advance_to(commanded_ns + 3_000_000_000 + period_ns)
     assert vented.status == ValveState.VENTED_WATCHDOG
     assert not vented.enabled and list(vented.commanded_kpa) == [0.0] * 6
-    assert "command_timeout_s=1.0" in vented.detail
+    assert "of arm time (command_timeout_s=3.0)" in vented.detail
     wait_until(lambda: board.setpoint_counts() == [0] * 6 and not board.enabled(), 10)
+    assert "VENTED_WATCHDOG (vented): watchdog: no valid command" in bridge.log()
     # A new command alone does not resume: re-enable first.
-    io["command"].publish(command([30.0] * 6))
-    advance_to(commanded_ns + 1_100_000_000)
+    io["command"].publish(command([30.0] * 6, stamp_ns=commanded_ns + 3_100_000_000))
+    advance_to(commanded_ns + 3_200_000_000)
     time.sleep(0.3)
     assert board.setpoint_counts() == [0] * 6 and not board.enabled()
+
+    # Arm time held, wall time passing: the steady-clock watchdog trips all the same.
+    assert probe.call(SetBool, f"{NS}/enable", SetBool.Request(data=True)).success
+    held_ns = commanded_ns + 3_300_000_000
+    advance_to(held_ns)
+    io["command"].publish(command([20.0] * 6, stamp_ns=held_ns))
+    advance_to(held_ns + period_ns)
+    wait_until(lambda: board.setpoint_counts() == [2000] * 6, 10)
+    io["state"].clear()
+    held = io["state"].wait(lambda m: m.status == ValveState.VENTED_WATCHDOG, timeout=10)
+    assert "of arm time" not in held.detail and "command_timeout_s=3.0" in held.detail
+    assert stamp_ns(held) == held_ns + period_ns
+
+
+def test_use_sim_time_cannot_change_under_a_running_bridge(launch, probe: Probe, io, board):
+    start_bridge(launch, board.port, io, start_enabled=True)
+    connected(io)
+    request = SetParameters.Request(
+        parameters=[Parameter("use_sim_time", Parameter.Type.BOOL, True).to_parameter_msg()]
+    )
+    reply = probe.call(SetParameters, f"{NS}/valve_bridge/set_parameters", request)
+    assert not reply.results[0].successful
+    assert "cannot change under a running valve bridge" in reply.results[0].reason
+    io["command"].publish(command([12.0] * 6))
+    wait_until(lambda: board.setpoint_counts() == [1200] * 6, 10)
+
+
+def test_before_the_clock_starts_a_simulated_bridge_neither_enables_nor_takes_commands(
+    launch, probe: Probe, io, board
+) -> None:
+    start_bridge(launch, board.port, io, use_sim_time=True, start_enabled=True)
+    probe.wait_for_subscribers(io["command"])
+    waiting = io["state"].wait(lambda m: "waiting for /clock" in m.detail, timeout=30)
+    assert not waiting.enabled
+    io["command"].publish(command([50.0] * 6))
+    assert diagnostics_value(io, "rejected_clock_not_started", lambda v: v != "0") == "1"
+    refused = probe.call(SetBool, f"{NS}/enable", SetBool.Request(data=True))
+    assert not refused.success and "/clock has not started" in refused.message
+    assert board.setpoint_counts() == [0] * 6 and not board.enabled()
+    # The clock starts: start_enabled takes effect, and only a command from now on counts.
+    clock_pub = io["clock"]
+    probe.wait_for_subscribers(clock_pub)
+    started = io["state"]
+    wait_until(
+        lambda: (
+            any(m.enabled for m in started.messages) or advance_to_quiet(clock_pub, 5_000_000_000)
+        ),
+        30,
+    )
+    assert board.setpoint_counts() == [0] * 6
+    io["command"].publish(command([50.0] * 6, stamp_ns=5_000_000_000))
+    for k in range(1, 20):
+        advance_to_quiet(clock_pub, 5_000_000_000 + k * 50_000_000)
+    wait_until(lambda: board.setpoint_counts() == [5000] * 6 and board.enabled(), 10)
 
 
 def advance_to_quiet(clock_pub, t_ns: int) -> bool:

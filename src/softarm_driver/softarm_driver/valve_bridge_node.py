@@ -1,34 +1,42 @@
 """valve_bridge: ``pressure_command`` in, six proportional valves over Modbus out.
 
-A thin node around ``softarm_driver.valves``: the safety state machine decides
-what may be applied (on the node's clock, so simulated time works), a
-worker-thread link writes it to the board and reads the sensors back, and the
-node publishes ``valve_state`` at ``rate_hz`` and ``/diagnostics`` once a
-second (on the steady clock, so health shows even while simulated time is
-held). Services: ``enable`` (std_srvs/SetBool) and ``vent`` (std_srvs/Trigger).
-On shutdown the valves are vented (coil off, setpoints zero) before the process
-exits.
+A thin node around ``softarm_driver.valves``: ``BridgeCore`` decides what may be
+applied (the safety state machine on a steady clock, plus the node's clock
+under ``use_sim_time``; command stamps; link liveness; the board's readings),
+a worker-thread link writes it to the board and reads the sensors back, and
+the node publishes ``valve_state`` at ``rate_hz`` and ``/diagnostics`` once a
+second, both on the steady clock, so health shows even while simulated time
+is held. Services: ``enable`` (std_srvs/SetBool) and ``vent`` (std_srvs/Trigger,
+latched until ``enable``). ``use_sim_time`` cannot change while the bridge
+runs. On shutdown the valves are vented (coil off, setpoints zero, read back)
+before the process exits. The rules, faults and what the operator sees are in
+docs/valves-safety.md.
 """
 
 from __future__ import annotations
 
-import time
+import logging
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
 from softarm_common.channels import N_CHANNELS
 from softarm_common.ros import COMMAND_QOS, STATE_QOS, Diagnostics, declare, run_node
-from softarm_driver.valve_params import declare_register_map, declare_safety_config
+from softarm_driver.valve_params import (
+    declare_bridge_config,
+    declare_register_map,
+    declare_safety_config,
+)
+from softarm_driver.valves.bridge import BridgeCore
 from softarm_driver.valves.link import TRANSPORTS, LinkConfig, ModbusValves, ValveLink
 from softarm_driver.valves.safety import SafetyMachine, Status
 from softarm_msgs.msg import PressureCommand, ValveState
 
-#: How old a sensor reading may be before valve_state reports NaN, in periods.
-_STALE_PERIODS = 5
 _DIAGNOSTICS_PERIOD_S = 1.0
 _FINAL_STATE_WAIT_S = 1.0
 #: Diagnostic level per status, as the integers ``Diagnostics.publish`` takes
@@ -95,15 +103,26 @@ class ValveBridge(Node):
         )
         registers = declare_register_map(self)
         safety = declare_safety_config(self)
+        self._simulated = bool(self.get_parameter("use_sim_time").value)
+        bridge = declare_bridge_config(self, simulated=self._simulated)
         start_enabled = declare(
             self, "start_enabled", False, "Enable at start (on hardware a person enables)"
         )
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._period_s = link.period_s
-        self._safety = SafetyMachine(safety, enabled=False)
-        self._link = ValveLink(ModbusValves(link, registers), safety.max_pressure_kpa).start()
-        self._seen_faults = 0
-        self._seen_drops = 0
         self._where = link.where()
+        valves = ModbusValves(link, registers)
+        self._link = ValveLink(valves, safety.max_pressure_kpa).start()
+        self._core = BridgeCore(
+            SafetyMachine(safety, enabled=False),
+            self._link,
+            bridge,
+            where=self._where,
+            node_clock_s=self._now,
+            log=self._log,
+            # Enabled at the first connection (and clock), not before: nothing is decided blind.
+            start_enabled=start_enabled,
+        )
         self._state_pub = self.create_publisher(ValveState, "valve_state", STATE_QOS)
         self._diagnostics = Diagnostics(self, hardware_id=self._where)
         self.create_subscription(
@@ -111,66 +130,65 @@ class ValveBridge(Node):
         )
         self.create_service(SetBool, "enable", self._on_enable)
         self.create_service(Trigger, "vent", self._on_vent)
-        self.create_timer(self._period_s, self._on_tick)
-        self.create_timer(
-            _DIAGNOSTICS_PERIOD_S,
-            self._on_diagnostics,
-            clock=Clock(clock_type=ClockType.STEADY_TIME),
-        )
-        # Enabled at the first connection, not before: nothing is decided blind.
-        self._enable_on_connect = start_enabled
-        self._output = self._safety.step(self._now())
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # Both on the steady clock: a held or absent simulated clock cannot stop the watchdog.
+        self.create_timer(self._period_s, self._on_tick, clock=steady)
+        self.create_timer(_DIAGNOSTICS_PERIOD_S, self._on_diagnostics, clock=steady)
         self.get_logger().info(
             f"valve bridge to {self._where}, unit {registers.unit_id}, max "
-            f"{safety.max_pressure_kpa} kPa, slew {safety.slew_rate_kpa_per_s} kPa/s, "
-            f"watchdog {safety.command_timeout_s} s, "
+            f"{safety.max_pressure_kpa} kPa, board full scale {registers.full_scale_counts} "
+            f"counts = {registers.full_scale_kpa} kPa ({registers.register_bits}-bit), slew "
+            f"{safety.slew_rate_kpa_per_s} kPa/s, watchdog {safety.command_timeout_s} s "
+            f"({'steady and simulated clocks' if self._simulated else 'steady clock'}), "
+            f"commands at most {bridge.max_command_age_s} s old, "
             f"{'enabled once connected' if start_enabled else 'disabled until enable'}"
         )
 
     # ----- callbacks
     def _on_command(self, msg: PressureCommand) -> None:
-        now = self._now()
-        if not self._safety.command(list(msg.pressure_kpa), now, msg.header.frame_id):
+        stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if not self._core.command(list(msg.pressure_kpa), stamp_s, msg.header.frame_id):
             self.get_logger().warning(
-                f"rejected pressure_command: {self._safety.last_rejection} "
-                f"(rejected so far: {dict(self._safety.rejected)})",
+                f"rejected pressure_command: {self._core.safety.last_rejection} "
+                f"(rejected so far: {dict(self._core.safety.rejected)})",
                 throttle_duration_sec=1.0,
             )
-            return
-        self._apply(now)
 
     def _on_tick(self) -> None:
-        self._apply(self._now())
+        self._core.tick()
         self._publish_state()
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        now = self._now()
         if request.data:
-            self._handle_link_events()
-            if not self._link.connected:
-                response.success = False
-                response.message = f"not enabled: board not connected ({self._link.last_error})"
-                return response
-            self._safety.enable(now)
-            response.message = "enabled: valves follow the next command"
+            response.success, response.message = self._core.enable()
         else:
-            self._safety.disable("disabled on request")
-            response.message = "disabled: vented"
-        response.success = True
-        self.get_logger().info(response.message)
-        self._apply(now)
+            response.success, response.message = True, self._core.disable()
+        if not response.success:
+            self.get_logger().warning(response.message)
+        self._publish_state()
         return response
 
     def _on_vent(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._safety.vent("vented on request")
-        self._apply(self._now())
+        response.message = self._core.vent()
         response.success = True
-        response.message = "vented: valves follow the next command"
-        self.get_logger().info(response.message)
+        self._publish_state()
         return response
 
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == "use_sim_time" and bool(parameter.value) != self._simulated:
+                return SetParametersResult(
+                    successful=False,
+                    reason=(
+                        "use_sim_time cannot change under a running valve bridge (the "
+                        "watchdog's clock would change mid-run): restart the bridge with it"
+                    ),
+                )
+        return SetParametersResult(successful=True)
+
     def _on_diagnostics(self) -> None:
-        output = self._output
+        core = self._core
+        output = core.output
         values: dict[str, object] = {
             "status": output.status.name,
             "enabled": output.enabled,
@@ -178,73 +196,48 @@ class ValveBridge(Node):
             "link_cycles": self._link.cycles,
             "reconnects": self._link.reconnects,
             "last_error": self._link.last_error,
-            "last_rejection": self._safety.last_rejection,
+            "last_rejection": core.safety.last_rejection,
         }
-        values.update(self._safety.counters())
-        self._diagnostics.publish(_LEVELS[output.status], output.detail, values)
+        values.update(core.counters())
+        values.update(core.safety.counters())
+        self._diagnostics.publish(_LEVELS[output.status], core.detail(), values)
 
     # ----- internals
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _handle_link_events(self) -> None:
-        """Turn what the link saw since the last look into safety events."""
-        generation, drops = self._link.fault_generation, self._link.board_drops
-        connected = self._link.connected
-        if drops != self._seen_drops:
-            self._safety.estop(f"board cleared its enable coil ({self._where})")
-            self.get_logger().error("ESTOP: the board cleared its enable coil; vented")
-        elif generation != self._seen_faults:
-            self._safety.device_fault(self._link.last_error)
-            self.get_logger().error(f"DEVICE_ERROR: {self._link.last_error}; vented")
-        elif self._safety.enabled and not connected:
-            self._safety.device_fault(f"board not connected: {self._link.last_error}")
-            self.get_logger().error(f"DEVICE_ERROR: {self._where} not connected; vented")
-        self._seen_faults, self._seen_drops = generation, drops
-        if connected and self._enable_on_connect:
-            self._enable_on_connect = False
-            self._safety.enable(self._now())
-
-    def _apply(self, now: float) -> None:
-        self._handle_link_events()
-        self._output = self._safety.step(now)
-        if not self._link.submit(
-            self._output.setpoint_kpa, self._output.enabled, self._seen_faults
-        ):
-            # A fault arrived while deciding: handle it and submit the vent.
-            self._handle_link_events()
-            self._output = self._safety.step(now)
-            self._link.submit(self._output.setpoint_kpa, self._output.enabled, self._seen_faults)
+    def _log(self, level: int, text: str) -> None:
+        logger = self.get_logger()
+        if level >= logging.ERROR:
+            logger.error(text)
+        elif level >= logging.WARNING:
+            logger.warning(text)
+        else:
+            logger.info(text)
 
     def _publish_state(self) -> None:
-        output = self._output
-        readback = self._link.readback()
-        fresh = (
-            readback is not None
-            and time.monotonic() - readback.monotonic_s < _STALE_PERIODS * self._period_s
-        )
+        output = self._core.output
+        readback = self._core.fresh_readback()
         msg = ValveState()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = "softarm_base"
         msg.commanded_kpa = output.setpoint_kpa.tolist()
         msg.measured_kpa = (
-            readback.measured_kpa.tolist() if fresh and readback else [float("nan")] * N_CHANNELS
+            readback.measured_kpa.tolist() if readback else [float("nan")] * N_CHANNELS
         )
         msg.enabled = output.enabled
         msg.status = int(output.status)
-        msg.detail = output.detail
+        msg.detail = self._core.detail()
         self._state_pub.publish(msg)
 
     def close(self) -> None:
-        """Vent (coil off, setpoints zero) and say so, while ROS still works."""
-        self._safety.disable("vented on shutdown")
-        vented = self._link.stop_and_vent()
-        self._output = self._safety.step(self._now())
+        """Vent (coil off, setpoints zero, read back) and say so, while ROS still works."""
+        vented = self._core.shutdown()
         self._publish_state()
         # Reliable subscribers get the final state before the node goes.
         self._state_pub.wait_for_all_acked(Duration(seconds=_FINAL_STATE_WAIT_S))
         if vented:
-            self.get_logger().info("vented on shutdown: coil off, setpoints zero")
+            self.get_logger().warning("vented on shutdown: coil off, setpoints zero (read back)")
         else:
             self.get_logger().error(
                 f"could not vent on shutdown ({self._link.last_error}): check the board"

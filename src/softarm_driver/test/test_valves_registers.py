@@ -103,9 +103,9 @@ def test_a_scale_that_agrees_within_a_count_still_never_exceeds_the_limit_on_the
 
 def test_check_counts_refuses_anything_above_the_limit_on_either_scale() -> None:
     assert MAP.check_counts([0, 1, 12000, 0, 0, 0], 120.0) == [0, 1, 12000, 0, 0, 0]
-    with pytest.raises(ScaleError, match="channel 2: 12001 counts is 120.010 kPa"):
+    with pytest.raises(ScaleError, match=r"channel 2: 12001 counts is 120\.010 kPa"):
         MAP.check_counts([0, 1, 12001, 0, 0, 0], 120.0)
-    with pytest.raises(ScaleError, match="above the 250.0 kPa"):
+    with pytest.raises(ScaleError, match=r"above the 250\.0 kPa"):
         MAP.check_counts([65535] * 6, 900.0)
     with pytest.raises(ScaleError, match="not an integer"):
         MAP.check_counts([1.5, 0, 0, 0, 0, 0], 250.0)

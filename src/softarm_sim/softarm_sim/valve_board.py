@@ -1,24 +1,35 @@
-"""A valve board on Modbus TCP, in-process: the device end of the register map.
+"""A valve board on Modbus TCP or RTU, in-process: the device end of the register map.
 
-``ValveBoard`` serves the register map of ``RegisterMap`` with pymodbus on
-127.0.0.1, from an asyncio loop on a background thread. Whatever drives it (the
-fake valve board executable, fake_hardware, tests) reads what a client
-commanded with ``setpoints_kpa()`` and ``enabled()`` and provides sensor
-readings with ``set_measured_kpa()``. For tests of the client's fault handling
-it can answer every request with a Modbus exception (``fail_with``), answer
-late (``stall_s``) or drop its enable coil as a board's local e-stop would
-(``drop_enable``).
+``ValveBoard`` serves the register map of ``RegisterMap`` with pymodbus, on
+127.0.0.1 (TCP) or on a serial port (RTU; ``NullModem`` gives a pair of
+pseudo-terminals joined back to back, a serial cable on this machine), from an
+asyncio loop on a background thread. Whatever drives it (the fake valve board
+executable, fake_hardware, tests) reads what a client commanded with
+``setpoints_kpa()`` (on the board's own full scale) and ``enabled()`` and
+provides sensor readings with ``set_measured_kpa()``; ``write_history()`` is
+every setpoint write, in counts. For tests of the client's fault handling it
+can answer every request with a Modbus exception (``fail_with``), answer late
+(``stall``), answer read-coils with a malformed frame (``malform_coil_reply``),
+stop answering without closing the connection (``mute``) or drop its enable
+coil as a board's local e-stop would (``drop_enable``).
 """
 
 from __future__ import annotations
 
 import asyncio
+import os
+import select
+import termios
 import threading
+import tty
 from collections.abc import Sequence
 
 import numpy as np
 from pymodbus.constants import ExcCodes
-from pymodbus.server import ModbusTcpServer
+from pymodbus.framer import FramerType
+from pymodbus.pdu import ModbusPDU
+from pymodbus.pdu.bit_message import ReadCoilsResponse
+from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
 from softarm_common.channels import N_CHANNELS
@@ -34,22 +45,91 @@ _WRITE_HOLDING = (6, 16)
 _READ_INPUT = 4
 
 _START_TIMEOUT_S = 10.0
+#: Setpoint writes kept by ``write_history`` (the oldest are dropped beyond this).
+_HISTORY_MAX = 1_000_000
+#: Board transports.
+BOARD_TRANSPORTS = ("tcp", "rtu")
 
 
 class BoardError(SoftarmError):
     """The board's server could not start or stop."""
 
 
+class NullModem:
+    """Two pseudo-terminals joined back to back: a serial cable between two local ports.
+
+    A board opens ``board_port``, a client ``client_port``; a relay thread copies
+    bytes both ways, as ``socat pty,raw pty,raw`` would.
+    """
+
+    def __init__(self) -> None:
+        self._fds: list[int] = []
+        self._masters: list[int] = []
+        paths = []
+        for _ in range(2):
+            master, slave = os.openpty()
+            tty.setraw(slave)  # no echo, no line editing: bytes pass as they are
+            self._fds += [master, slave]  # the slave stays open: masters never see EIO
+            self._masters.append(master)
+            paths.append(os.ttyname(slave))
+        self.board_port, self.client_port = paths
+        self._stop_r, self._stop_w = os.pipe()
+        self._thread = threading.Thread(target=self._relay, name="null-modem", daemon=True)
+        self._thread.start()
+
+    def _relay(self) -> None:
+        a, b = self._masters
+        peer = {a: b, b: a}
+        while True:
+            ready, _, _ = select.select([a, b, self._stop_r], [], [])
+            if self._stop_r in ready:
+                return
+            for fd in ready:
+                try:
+                    data = os.read(fd, 4096)
+                except OSError:
+                    continue
+                if data:
+                    os.write(peer[fd], data)
+
+    def close(self) -> None:
+        """Stop relaying and close both pseudo-terminals."""
+        os.write(self._stop_w, b"x")
+        self._thread.join(5)
+        for fd in [*self._fds, self._stop_r, self._stop_w]:
+            os.close(fd)
+
+    def __enter__(self) -> NullModem:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
 class ValveBoard:
-    """A six-channel proportional-valve board served over Modbus TCP on loopback."""
+    """A six-channel proportional-valve board served over Modbus TCP on loopback, or RTU."""
 
     def __init__(
-        self, register_map: RegisterMap | None = None, *, host: str = "127.0.0.1", port: int = 0
+        self,
+        register_map: RegisterMap | None = None,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        transport: str = "tcp",
+        serial_port: str = "",
+        baudrate: int = 115200,
     ) -> None:
-        if not host.startswith("127."):
+        if transport not in BOARD_TRANSPORTS:
+            raise ConfigError(f"transport {transport!r}: use one of {', '.join(BOARD_TRANSPORTS)}")
+        if transport == "tcp" and not host.startswith("127."):
             raise ConfigError(f"ValveBoard binds loopback only, not {host!r}")
+        if transport == "rtu" and not serial_port:
+            raise ConfigError("ValveBoard over rtu needs serial_port (e.g. NullModem.board_port)")
         self.register_map = register_map or RegisterMap()
         self.host = host
+        self.transport = transport
+        self.serial_port = serial_port
+        self.baudrate = baudrate
         self._requested_port = port
         self._port = 0
         self._lock = threading.Lock()
@@ -58,10 +138,13 @@ class ValveBoard:
         self._measured = [self.register_map.no_reading] * N_CHANNELS
         self._coil = False
         self._writes = 0
+        self._history: list[tuple[int, ...]] = []
         self._fault: ExcCodes | None = None
         self._stall_s = 0.0
+        self._malformed = False
+        self._muted = False
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._server: ModbusTcpServer | None = None
+        self._server: ModbusTcpServer | ModbusSerialServer | None = None
         self._thread: threading.Thread | None = None
 
     # ----- what the simulated hardware sees
@@ -70,11 +153,22 @@ class ValveBoard:
         """The TCP port served (the one picked when constructed with port 0)."""
         return self._port
 
+    def where(self) -> str:
+        """The board's address, for messages."""
+        if self.transport == "tcp":
+            return f"Modbus TCP on {self.host}:{self.port}"
+        return f"Modbus RTU on {self.serial_port}"
+
     def setpoints_kpa(self) -> np.ndarray:
-        """The six setpoints a client wrote, in kPa."""
+        """The six setpoints a client wrote, in kPa on the board's own full scale."""
         with self._lock:
             counts = list(self._setpoints)
-        return np.asarray(counts, dtype=float) / self.register_map.counts_per_kpa
+        return self.register_map.board_kpa(counts)
+
+    def write_history(self) -> list[tuple[int, ...]]:
+        """Every setpoint write served (the registers after it), in counts, oldest first."""
+        with self._lock:
+            return list(self._history)
 
     def setpoint_counts(self) -> list[int]:
         """The six setpoint registers as raw counts."""
@@ -123,6 +217,28 @@ class ValveBoard:
         """Clear the enable coil from the board side, as a local e-stop button does."""
         with self._lock:
             self._coil = False
+
+    def malform_coil_reply(self, on: bool = True) -> None:
+        """Answer read-coils with byte count 0 (a malformed frame) while ``on``."""
+        with self._lock:
+            self._malformed = bool(on)
+
+    def mute(self, on: bool = True) -> None:
+        """Stop answering (requests are still served), without closing any connection."""
+        with self._lock:
+            self._muted = bool(on)
+
+    def _trace_pdu(self, sending: bool, pdu: ModbusPDU) -> ModbusPDU:
+        with self._lock:
+            malformed = self._malformed
+        if sending and malformed and isinstance(pdu, ReadCoilsResponse):
+            pdu.bits = []
+        return pdu
+
+    def _trace_packet(self, sending: bool, packet: bytes) -> bytes:
+        with self._lock:
+            muted = self._muted
+        return b"" if sending and muted else packet
 
     # ----- lifecycle
     def start(self) -> ValveBoard:
@@ -182,9 +298,23 @@ class ValveBoard:
             ),
             action=self._action,
         )
-        self._server = ModbusTcpServer(device, address=(self.host, self._requested_port))
+        traces = {"trace_pdu": self._trace_pdu, "trace_packet": self._trace_packet}
+        if self.transport == "tcp":
+            self._server = ModbusTcpServer(
+                device, address=(self.host, self._requested_port), **traces
+            )
+        else:
+            _flush_input(self.serial_port)  # requests sent while no board listened
+            self._server = ModbusSerialServer(
+                device,
+                framer=FramerType.RTU,
+                port=self.serial_port,
+                baudrate=self.baudrate,
+                **traces,
+            )
         await self._server.serve_forever(background=True)
-        self._port = self._server.transport.sockets[0].getsockname()[1]
+        if self.transport == "tcp":
+            self._port = self._server.transport.sockets[0].getsockname()[1]
         ready.set()
         await self._server.serving
 
@@ -211,6 +341,9 @@ class ValveBoard:
                 for i, value in enumerate(set_values):
                     self._setpoints[first + i] = int(value)
                 self._writes += 1
+                self._history.append(tuple(self._setpoints))
+                if len(self._history) > _HISTORY_MAX:
+                    del self._history[: _HISTORY_MAX // 2]
                 self._written.notify_all()
             elif function_code == _READ_HOLDING:
                 offset = m.setpoint_address - start_address
@@ -228,3 +361,12 @@ class ValveBoard:
                     registers[index] | bit if self._coil else registers[index] & ~bit
                 )
         return None
+
+
+def _flush_input(path: str) -> None:
+    """Discard what waits unread on serial port ``path``."""
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    try:
+        termios.tcflush(fd, termios.TCIFLUSH)
+    finally:
+        os.close(fd)

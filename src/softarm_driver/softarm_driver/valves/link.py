@@ -2,13 +2,22 @@
 
 ``ModbusValves`` is the request layer: one synchronous pymodbus client, each
 request bounded by ``io_timeout_s``, every failure (timeout, exception
-response, lost connection) raised as ``DeviceError``. ``ValveLink`` owns it on
-a worker thread, so a slow or dead board never blocks the caller: it writes the
-latest submitted setpoints and enable state, reads the sensors and the enable
-coil back, and on a fault vents what it will write, closes the connection and
-reconnects with exponential backoff. After a fault it keeps writing vent until
-the caller submits an output that has seen the fault (``fault_generation``), so
-an output computed before the fault can never be applied after reconnection.
+response, malformed reply, lost connection) raised as ``DeviceError``.
+``ValveLink`` owns it on a worker thread, so a slow or dead board never blocks
+the caller: it writes the latest submitted setpoints and enable state (each
+count checked against the limit on the board's own scale first), reads the
+sensors and the enable coil back, and while vented reads the setpoints back
+too: a vent the board did not take is a fault. On a fault, and on any other
+exception in the worker (logged with its traceback through ``last_traceback``),
+it vents what it will write, closes the connection and reconnects with
+exponential backoff. After a fault it keeps writing vent until the caller
+submits an output that has seen the fault (``fault_generation``), so an output
+computed before the fault can never be applied after reconnection.
+
+The caller watches the worker with ``alive`` and ``last_cycle_age_s``: a
+worker that died or stopped cycling is a fault the caller declares
+(``declare_fault``), vents through a connection of its own
+(``emergency_vent``) and recovers from (``restart``).
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -26,7 +36,7 @@ from pymodbus.constants import ExcCodes
 from pymodbus.exceptions import ModbusException
 
 from softarm_common.channels import N_CHANNELS
-from softarm_common.errors import ConfigError, SoftarmError
+from softarm_common.errors import CommandRejectedError, ConfigError, SoftarmError
 from softarm_driver.valves.registers import RegisterMap
 
 TRANSPORTS = ("tcp", "rtu")
@@ -110,7 +120,7 @@ class ModbusValves:
         self._client.close()
 
     def write_setpoints(self, counts: list[int]) -> None:
-        """Write the six setpoint registers."""
+        """Write the six setpoint registers (callers check them with ``check_counts`` first)."""
         self._call(
             "writing setpoints", self._client.write_registers, self.map.setpoint_address, counts
         )
@@ -129,8 +139,9 @@ class ModbusValves:
             self.map.measured_address,
             count=N_CHANNELS,
         )
-        if len(reply.registers) != N_CHANNELS:
-            raise DeviceError(f"{self.config.where()}: {len(reply.registers)} measured registers")
+        registers = getattr(reply, "registers", None)
+        if registers is None or len(registers) != N_CHANNELS:
+            raise DeviceError(f"{self.config.where()}: measured pressures: reply {reply}")
         return list(reply.registers)
 
     def read_enable(self) -> bool:
@@ -138,7 +149,40 @@ class ModbusValves:
         reply = self._call(
             "reading the enable coil", self._client.read_coils, self.map.enable_coil, count=1
         )
-        return bool(reply.bits[0])
+        bits = getattr(reply, "bits", None)
+        if not bits:
+            raise DeviceError(
+                f"{self.config.where()}: reading the enable coil: malformed reply with no bits "
+                f"({reply})"
+            )
+        return bool(bits[0])
+
+    def read_setpoints(self) -> list[int]:
+        """Read the six setpoint holding registers back, as counts."""
+        reply = self._call(
+            "reading setpoints back",
+            self._client.read_holding_registers,
+            self.map.setpoint_address,
+            count=N_CHANNELS,
+        )
+        registers = getattr(reply, "registers", None)
+        if registers is None or len(registers) != N_CHANNELS:
+            raise DeviceError(f"{self.config.where()}: reading setpoints back: reply {reply}")
+        return list(registers)
+
+    def vent_and_verify(self) -> None:
+        """Clear the coil, zero the setpoints, read both back; ``DeviceError`` if not cleared."""
+        self.write_enable(False)
+        self.write_setpoints([0] * N_CHANNELS)
+        self.check_vented(self.read_enable(), self.read_setpoints())
+
+    def check_vented(self, coil: bool, setpoints: list[int]) -> None:
+        """Raise ``DeviceError`` unless the coil read back is off and every setpoint zero."""
+        if coil or any(setpoints):
+            raise DeviceError(
+                f"{self.config.where()}: vent not confirmed: the board reads back coil "
+                f"{'on' if coil else 'off'}, setpoints {setpoints}"
+            )
 
     def _call(self, what: str, request: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         try:
@@ -161,11 +205,16 @@ class ModbusValves:
 
 @dataclass(frozen=True)
 class Readback:
-    """What the board last reported, and when (``time.monotonic`` seconds)."""
+    """What the board last reported, and when (``time.monotonic`` seconds).
+
+    ``written_kpa`` is what the cycle wrote, on the board's own scale (zeros
+    while vented): what the measured pressures should approach.
+    """
 
     measured_kpa: np.ndarray
     board_enabled: bool
     monotonic_s: float
+    written_kpa: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -175,6 +224,9 @@ class _Output:
 
 
 _VENT = _Output(np.zeros(N_CHANNELS), False)
+
+#: Requests in the longest cycle (setpoints, coil, measured, coil back, setpoints back).
+REQUESTS_PER_CYCLE = 5
 
 
 class ValveLink:
@@ -194,10 +246,13 @@ class ValveLink:
         self._fault_generation = 0
         self._board_drops = 0
         self._last_error = ""
+        self._last_traceback = ""
         self._readback: Readback | None = None
         self._coil: bool | None = None
+        self._last_cycle_s: float | None = None
         self.cycles = 0
         self.reconnects = 0
+        self.restarts = 0
 
     # ----- caller side (any thread)
     @property
@@ -205,6 +260,30 @@ class ValveLink:
         """True while the last request to the board succeeded."""
         with self._cond:
             return self._connected
+
+    @property
+    def alive(self) -> bool:
+        """True while the worker thread runs (False before ``start`` and after it died)."""
+        thread = self._thread
+        return thread is not None and thread.is_alive()
+
+    @property
+    def period_s(self) -> float:
+        """Longest time between two cycles when nothing new is submitted, s."""
+        return self._config.period_s
+
+    @property
+    def stale_after_s(self) -> float:
+        """How long a healthy, connected link can go without a complete cycle."""
+        return 2.0 * (REQUESTS_PER_CYCLE * self._config.io_timeout_s + self._config.period_s)
+
+    def last_cycle_age_s(self, now_s: float | None = None) -> float | None:
+        """Seconds (``time.monotonic``) since the last complete cycle; None before the first."""
+        with self._cond:
+            last = self._last_cycle_s
+        if last is None:
+            return None
+        return (time.monotonic() if now_s is None else now_s) - last
 
     @property
     def fault_generation(self) -> int:
@@ -223,6 +302,12 @@ class ValveLink:
         """The last fault's message."""
         with self._cond:
             return self._last_error
+
+    @property
+    def last_traceback(self) -> str:
+        """The traceback of the last unexpected exception in the worker ('' if none)."""
+        with self._cond:
+            return self._last_traceback
 
     def readback(self) -> Readback | None:
         """The latest sensor reading and coil state, or None before the first."""
@@ -244,11 +329,53 @@ class ValveLink:
             self._cond.notify_all()
         return True
 
+    def declare_fault(self, message: str) -> None:
+        """Record a fault the caller found (a dead or stuck worker): vent from now on."""
+        with self._cond:
+            self._connected = False
+            self._fault_generation += 1
+            self._last_error = message
+            self._output = _VENT
+            self._pending = True
+            self._coil = None
+            self._readback = None
+            self._cond.notify_all()
+
     def start(self) -> ValveLink:
         """Start the worker thread."""
         self._thread = threading.Thread(target=self._run, name="valve-link", daemon=True)
         self._thread.start()
         return self
+
+    def restart(self) -> bool:
+        """Start a new worker if the last one died; True if one was started."""
+        with self._cond:
+            if self._stop:
+                return False
+        if self.alive:
+            return False
+        self._valves.close()
+        self.restarts += 1
+        self.start()
+        return True
+
+    def emergency_vent(self) -> bool:
+        """Vent through a connection of its own (the worker's may be stuck); True if confirmed.
+
+        Blocks for at most a few ``io_timeout_s``. The failure's message goes to
+        ``last_error``.
+        """
+        valves = ModbusValves(self._config, self._map)
+        try:
+            valves.connect()
+            valves.vent_and_verify()
+        except DeviceError as error:
+            with self._cond:
+                self._last_error = f"emergency vent failed: {error}"
+            return False
+        finally:
+            valves.close()
+        return True
 
     def stop_and_vent(self) -> bool:
         """Stop the worker, clear the coil and zero the setpoints; True if the board took it."""
@@ -258,12 +385,14 @@ class ValveLink:
             self._cond.notify_all()
         if self._thread is not None:
             self._thread.join(self._config.io_timeout_s * 8 + self._config.period_s + 1.0)
+        if self.alive:  # stuck in a request: its connection cannot be trusted
+            return self.emergency_vent()
         try:
             self._valves.connect()
-            self._valves.write_enable(False)
-            self._valves.write_setpoints([0] * N_CHANNELS)
+            self._valves.vent_and_verify()
         except DeviceError as error:
-            self._last_error = str(error)
+            with self._cond:
+                self._last_error = str(error)
             return False
         finally:
             self._valves.close()
@@ -273,24 +402,33 @@ class ValveLink:
     def _run(self) -> None:
         backoff = self._config.reconnect_backoff_min_s
         while True:
-            with self._cond:
-                if self._stop:
-                    return
-                connected = self._connected
-            if not connected:
-                if self._reconnect():
-                    backoff = self._config.reconnect_backoff_min_s
-                else:
-                    with self._cond:
-                        self._cond.wait_for(lambda: self._stop, timeout=backoff)
-                    backoff = min(backoff * 2, self._config.reconnect_backoff_max_s)
+            try:
+                with self._cond:
+                    if self._stop:
+                        return
+                    connected = self._connected
+                if not connected:
+                    if self._reconnect():
+                        backoff = self._config.reconnect_backoff_min_s
+                    else:
+                        with self._cond:
+                            self._cond.wait_for(lambda: self._stop, timeout=backoff)
+                        backoff = min(backoff * 2, self._config.reconnect_backoff_max_s)
                     continue
-            with self._cond:
-                self._cond.wait_for(lambda: self._pending or self._stop, self._config.period_s)
-                if self._stop:
-                    return
-                output, self._pending = self._output, False
-            self._cycle(output)
+                with self._cond:
+                    self._cond.wait_for(lambda: self._pending or self._stop, self._config.period_s)
+                    if self._stop:
+                        return
+                    output, self._pending = self._output, False
+                self._cycle(output)
+            except Exception as error:  # any failure here is a device fault
+                self._fault(
+                    f"{self._config.where()}: link thread: {type(error).__name__}: {error}",
+                    traceback.format_exc(),
+                )
+                with self._cond:
+                    self._cond.wait_for(lambda: self._stop, timeout=backoff)
+                backoff = min(backoff * 2, self._config.reconnect_backoff_max_s)
 
     def _reconnect(self) -> bool:
         try:
@@ -300,35 +438,26 @@ class ValveLink:
                 self._last_error = str(error)
             return False
         with self._cond:
-            self._connected = True
             self._coil = None
-            self.reconnects += 1
             output = self._output
         self._cycle(output)
-        return self.connected
+        with self._cond:
+            if self._connected:
+                self.reconnects += 1
+            return self._connected
 
     def _cycle(self, output: _Output) -> None:
         """One write of ``output`` and one read back; a failure is a fault."""
         try:
-            counts = self._map.kpa_to_counts(output.setpoint_kpa, self._limit_kpa)
-            if not output.enabled:
-                if self._coil is not False:
-                    self._valves.write_enable(False)
-                    self._coil = False
-                self._valves.write_setpoints([0] * N_CHANNELS)
-            else:
-                self._valves.write_setpoints(counts)
-                if self._coil is not True:
-                    self._valves.write_enable(True)
-                    self._coil = True
-            measured = self._map.counts_to_kpa(self._valves.read_measured())
-            board_enabled = self._valves.read_enable()
-        except DeviceError as error:
+            measured, board_enabled, written = self._exchange(output)
+        except (DeviceError, CommandRejectedError) as error:
             self._fault(str(error))
             return
+        now = time.monotonic()
         with self._cond:
             self.cycles += 1
-            self._readback = Readback(measured, board_enabled, time.monotonic())
+            self._last_cycle_s = now
+            self._readback = Readback(measured, board_enabled, now, written)
             if output.enabled and not board_enabled:
                 # The board vented itself (a local e-stop): never set the coil again
                 # on an output decided before the caller has handled this.
@@ -339,13 +468,37 @@ class ValveLink:
                 self._coil = False
             self._connected = True
 
-    def _fault(self, message: str) -> None:
-        self._valves.close()
-        with self._cond:
-            self._connected = False
-            self._fault_generation += 1
-            self._last_error = message
-            self._output = _VENT
-            self._pending = False
-            self._coil = None
-            self._readback = None
+    def _exchange(self, output: _Output) -> tuple[np.ndarray, bool, np.ndarray]:
+        """Write ``output``, read back; return measured kPa, the coil, what was written (kPa)."""
+        if not output.enabled:
+            if self._coil is not False:
+                self._valves.write_enable(False)
+                self._coil = False
+            self._valves.write_setpoints([0] * N_CHANNELS)
+            measured = self._map.counts_to_kpa(self._valves.read_measured())
+            board_enabled = self._valves.read_enable()
+            self._valves.check_vented(board_enabled, self._valves.read_setpoints())
+            return measured, board_enabled, np.zeros(N_CHANNELS)
+        counts = self._map.kpa_to_counts(output.setpoint_kpa, self._limit_kpa)
+        counts = self._map.check_counts(counts, self._limit_kpa)
+        self._valves.write_setpoints(counts)
+        if self._coil is not True:
+            self._valves.write_enable(True)
+            self._coil = True
+        measured = self._map.counts_to_kpa(self._valves.read_measured())
+        board_enabled = self._valves.read_enable()
+        return measured, board_enabled, self._map.board_kpa(counts)
+
+    def _fault(self, message: str, trace: str = "") -> None:
+        try:
+            self._valves.close()
+        finally:
+            with self._cond:
+                self._connected = False
+                self._fault_generation += 1
+                self._last_error = message
+                self._last_traceback = trace
+                self._output = _VENT
+                self._pending = False
+                self._coil = None
+                self._readback = None
