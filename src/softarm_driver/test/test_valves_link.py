@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
+import threading
 import time
 
 import numpy as np
@@ -13,7 +13,7 @@ from harness import wait_until
 from softarm_common.errors import ConfigError
 from softarm_driver.valves.link import DeviceError, LinkConfig, ModbusValves, ValveLink
 from softarm_driver.valves.registers import RegisterMap
-from softarm_sim.valve_board import ValveBoard
+from softarm_sim.valve_board import NullModem, ValveBoard
 
 MAP = RegisterMap()
 
@@ -155,7 +155,168 @@ def test_link_configuration_is_checked() -> None:
         LinkConfig(reconnect_backoff_min_s=5.0, reconnect_backoff_max_s=1.0)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("serial") is not None, reason="pyserial present")
-def test_rtu_without_pyserial_says_what_to_install() -> None:
-    with pytest.raises(ConfigError, match="pyserial"):
-        ModbusValves(LinkConfig(transport="rtu"), MAP)
+class _Throws(ModbusValves):
+    """Raises an unexpected exception (not a DeviceError) from one request, ``times`` times."""
+
+    def __init__(self, config: LinkConfig, times: int) -> None:
+        super().__init__(config, MAP)
+        self.times = times
+
+    def read_measured(self) -> list[int]:
+        if self.times > 0:
+            self.times -= 1
+            raise RuntimeError("injected: decoder bug")
+        return super().read_measured()
+
+
+def test_any_exception_in_the_worker_is_a_fault_with_its_traceback_and_it_recovers(
+    board: ValveBoard,
+) -> None:
+    config = LinkConfig(
+        port=board.port, io_timeout_s=0.1, reconnect_backoff_min_s=0.02, period_s=0.02
+    )
+    valves = _Throws(config, times=0)
+    link = ValveLink(valves, limit_kpa=250.0).start()
+    try:
+        wait_until(lambda: link.connected)
+        link.submit(np.array([40.0] * 6), True, 0)
+        wait_until(board.enabled)
+        valves.times = 3
+        wait_until(lambda: link.fault_generation >= 1, what="fault seen")
+        assert "link thread: RuntimeError: injected: decoder bug" in link.last_error
+        assert "Traceback" in link.last_traceback and "read_measured" in link.last_traceback
+        assert link.alive, "the worker must survive any exception"
+        wait_until(lambda: link.connected and link.fault_generation >= 3, what="reconnected")
+        wait_until(lambda: not board.enabled() and board.setpoint_counts() == [0] * 6)
+    finally:
+        assert link.stop_and_vent()
+
+
+def test_a_malformed_coil_reply_is_a_fault_not_a_dead_thread(board: ValveBoard) -> None:
+    link = make_link(board.port)
+    try:
+        wait_until(lambda: link.connected)
+        link.submit(np.array([100.0] * 6), True, 0)
+        wait_until(lambda: board.enabled() and board.setpoint_counts() == [10000] * 6)
+        board.malform_coil_reply()
+        wait_until(lambda: link.fault_generation >= 1, what="fault seen")
+        assert "malformed reply" in link.last_error and link.alive
+        # The vent is written before the coil is read: the board is vented all the same.
+        wait_until(lambda: not board.enabled() and board.setpoint_counts() == [0] * 6)
+        board.malform_coil_reply(False)
+        wait_until(lambda: link.connected, what="reconnected")
+    finally:
+        assert link.stop_and_vent()
+
+
+def test_a_vent_the_board_did_not_take_is_a_fault(board: ValveBoard) -> None:
+    link = make_link(board.port)
+    try:
+        wait_until(lambda: link.connected)
+        link.submit(np.array([60.0] * 6), True, 0)
+        wait_until(lambda: board.enabled() and board.setpoint_counts() == [6000] * 6)
+        board.freeze_outputs()
+        faults = link.fault_generation
+        link.submit(np.zeros(6), False, faults)
+        wait_until(lambda: link.fault_generation > faults, what="vent not confirmed")
+        assert "vent not confirmed: the board reads back coil on" in link.last_error
+        board.freeze_outputs(False)
+        wait_until(lambda: link.connected and not board.enabled(), what="vented")
+    finally:
+        assert link.stop_and_vent()
+    assert board.setpoint_counts() == [0] * 6
+
+
+def test_every_count_is_checked_on_the_boards_scale_before_it_is_written(
+    board: ValveBoard,
+) -> None:
+    # A link whose conversion has gone wrong: the check before the write stops it.
+    class _BadMap(RegisterMap):
+        def kpa_to_counts(self, kpa, limit_kpa):
+            return [30000] * 6
+
+    config = LinkConfig(port=board.port, io_timeout_s=0.1, period_s=0.02)
+    link = ValveLink(ModbusValves(config, _BadMap()), limit_kpa=250.0).start()
+    try:
+        wait_until(lambda: link.connected)
+        link.submit(np.array([10.0] * 6), True, 0)
+        wait_until(lambda: link.fault_generation >= 1, what="refused")
+        assert "above the 250.0 kPa limit" in link.last_error
+        assert 30000 not in [c for write in board.write_history() for c in write]
+    finally:
+        link.stop_and_vent()
+
+
+class _Blocks(ModbusValves):
+    """A request that never returns while ``block`` is set (a wedged driver)."""
+
+    def __init__(self, config: LinkConfig) -> None:
+        super().__init__(config, MAP)
+        self.block = threading.Event()
+        self.release = threading.Event()
+
+    def read_measured(self) -> list[int]:
+        if self.block.is_set():
+            self.release.wait(30)
+        return super().read_measured()
+
+
+def test_a_stuck_worker_is_seen_and_the_board_vented_through_a_connection_of_its_own(
+    board: ValveBoard,
+) -> None:
+    config = LinkConfig(port=board.port, io_timeout_s=0.05, period_s=0.02)
+    valves = _Blocks(config)
+    link = ValveLink(valves, limit_kpa=250.0).start()
+    try:
+        wait_until(lambda: link.connected)
+        link.submit(np.array([30.0] * 6), True, 0)
+        wait_until(board.enabled)
+        valves.block.set()
+        wait_until(lambda: link.last_cycle_age_s() > link.stale_after_s, what="stale")
+        assert link.connected and link.alive  # from its own view, nothing is wrong
+        link.declare_fault("stuck")
+        assert link.emergency_vent()
+        assert not board.enabled() and board.setpoint_counts() == [0] * 6
+        assert not link.submit(np.array([30.0] * 6), True, 0)  # decided before the fault
+    finally:
+        valves.release.set()
+        link.stop_and_vent()
+
+
+def test_rtu_over_a_null_modem_behaves_as_tcp() -> None:
+    """Setpoints scaled and limited, faults, reconnection and vent, over a real serial line."""
+    with NullModem() as modem:
+        board = ValveBoard(transport="rtu", serial_port=modem.board_port).start()
+        config = LinkConfig(
+            transport="rtu",
+            serial_port=modem.client_port,
+            baudrate=115200,
+            io_timeout_s=0.2,
+            reconnect_backoff_min_s=0.02,
+            reconnect_backoff_max_s=0.2,
+            period_s=0.02,
+        )
+        link = ValveLink(ModbusValves(config, MAP), limit_kpa=100.0).start()
+        try:
+            wait_until(lambda: link.connected, what="connected over rtu")
+            board.set_measured_kpa([1.0, 2.0, 3.0, 4.0, 5.0, float("nan")])
+            link.submit(np.array([0.0, 12.34, 50.0, 99.99, 100.0, 180.0]), True, 0)
+            wait_until(lambda: board.setpoint_counts() == [0, 1234, 5000, 9999, 10000, 10000])
+            assert board.enabled()
+            wait_until(lambda: link.readback() is not None and link.readback().board_enabled)
+            np.testing.assert_allclose(link.readback().measured_kpa[:5], [1, 2, 3, 4, 5])
+            board.stop()  # the board goes away; the line stays
+            wait_until(lambda: link.fault_generation >= 1, what="fault seen")
+            assert "modbus rtu" in link.last_error
+            board = ValveBoard(transport="rtu", serial_port=modem.board_port)
+            board._setpoints = [1234] * 6  # a board that kept its last state
+            board._coil = True
+            board.start()
+            wait_until(lambda: link.connected, what="reconnected")
+            wait_until(lambda: not board.enabled() and board.setpoint_counts() == [0] * 6)
+            assert link.submit(np.array([10.0] * 6), True, link.fault_generation)
+            wait_until(lambda: board.enabled() and board.setpoint_counts() == [1000] * 6)
+        finally:
+            assert link.stop_and_vent()
+            assert not board.enabled() and board.setpoint_counts() == [0] * 6
+            board.stop()

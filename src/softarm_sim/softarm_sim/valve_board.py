@@ -143,6 +143,7 @@ class ValveBoard:
         self._stall_s = 0.0
         self._malformed = False
         self._muted = False
+        self._frozen = False
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server: ModbusTcpServer | ModbusSerialServer | None = None
         self._thread: threading.Thread | None = None
@@ -222,6 +223,11 @@ class ValveBoard:
         """Answer read-coils with byte count 0 (a malformed frame) while ``on``."""
         with self._lock:
             self._malformed = bool(on)
+
+    def freeze_outputs(self, on: bool = True) -> None:
+        """Acknowledge writes without applying them (a stuck output stage) while ``on``."""
+        with self._lock:
+            self._frozen = bool(on)
 
     def mute(self, on: bool = True) -> None:
         """Stop answering (requests are still served), without closing any connection."""
@@ -329,14 +335,16 @@ class ValveBoard:
     ) -> ExcCodes | None:
         """Keep the board's state and the served registers in step, on every request."""
         with self._lock:
-            fault, stall = self._fault, self._stall_s
+            fault, stall, frozen = self._fault, self._stall_s, self._frozen
         if stall > 0:
             await asyncio.sleep(stall)
         if fault is not None:
             return fault
         m = self.register_map
         with self._lock:
-            if function_code in _WRITE_HOLDING and set_values is not None:
+            if frozen and function_code in (*_WRITE_HOLDING, *_WRITE_COILS):
+                pass  # acknowledged, not applied: reads (served from the state) show it
+            elif function_code in _WRITE_HOLDING and set_values is not None:
                 first = address - m.setpoint_address
                 for i, value in enumerate(set_values):
                     self._setpoints[first + i] = int(value)

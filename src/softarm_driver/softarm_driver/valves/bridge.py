@@ -326,7 +326,8 @@ class BridgeCore:
                 )
         else:
             self._far_since = None
-        if problem and not self._pressure_fault:
+        if problem and (not self._pressure_fault or self.safety.enabled):
+            # Latched: once per episode, and again if someone enables while it lasts.
             self.safety.device_fault(f"{self.where}: {problem}")
         self._pressure_fault = bool(problem)
 

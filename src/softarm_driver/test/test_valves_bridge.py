@@ -1,0 +1,322 @@
+"""BridgeCore with injected clocks against a live in-process board over real Modbus TCP."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from harness import wait_until
+from softarm_driver.valves.bridge import BridgeConfig, BridgeCore
+from softarm_driver.valves.link import LinkConfig, ModbusValves, ValveLink
+from softarm_driver.valves.registers import RegisterMap
+from softarm_driver.valves.safety import SafetyConfig, SafetyMachine, Status
+from softarm_sim.valve_board import ValveBoard
+
+
+class Clock:
+    """A clock a test sets."""
+
+    def __init__(self, t: float) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class Core:
+    """A BridgeCore wired to a board, its clocks and a log the test reads."""
+
+    def __init__(
+        self,
+        board: ValveBoard,
+        *,
+        simulated: bool = False,
+        safety: SafetyConfig | None = None,
+        **bridge: object,
+    ) -> None:
+        self.steady = Clock(100.0)
+        self.node = Clock(1_700_000_000.0)
+        self.lines: list[tuple[int, str]] = []
+        config = LinkConfig(
+            port=board.port, io_timeout_s=0.1, reconnect_backoff_min_s=0.02, period_s=0.02
+        )
+        safety = safety or SafetyConfig(slew_rate_kpa_per_s=100.0, command_timeout_s=1.0)
+        self.link = ValveLink(
+            ModbusValves(config, board.register_map), safety.max_pressure_kpa
+        ).start()
+        self.core = BridgeCore(
+            SafetyMachine(safety),
+            self.link,
+            BridgeConfig(simulated=simulated, **bridge),
+            where="test board",
+            node_clock_s=self.node,
+            steady_clock_s=self.steady,
+            log=lambda level, text: self.lines.append((level, text)),
+            start_enabled=True,
+        )
+
+    def advance(self, seconds: float, node_too: bool = True) -> None:
+        self.steady.t += seconds
+        if node_too:
+            self.node.t += seconds
+
+    def connect(self) -> None:
+        wait_until(lambda: self.core.tick().enabled, what="enabled at connection")
+
+    def log(self, level: int = logging.WARNING) -> str:
+        return "\n".join(text for lv, text in self.lines if lv >= level)
+
+
+@pytest.fixture
+def board():
+    with ValveBoard() as served:
+        yield served
+
+
+@pytest.fixture
+def rig(board: ValveBoard):
+    made: list[Core] = []
+
+    def make(**kwargs: object) -> Core:
+        made.append(Core(board, **kwargs))
+        return made[-1]
+
+    yield make
+    for core in made:
+        core.core.shutdown()
+
+
+def test_a_system_clock_step_neither_skips_the_slew_limit_nor_vents(board, rig) -> None:
+    c = rig()
+    c.connect()
+    assert c.core.command([200.0] * 6, stamp_s=c.node.t)
+    c.advance(0.1)
+    np.testing.assert_allclose(c.core.tick().setpoint_kpa, [10.0] * 6)  # 100 kPa/s
+    c.node.t += 3600.0  # the system clock steps forward an hour; the steady one does not
+    c.advance(0.1)
+    out = c.core.tick()
+    assert out.status is Status.OK
+    np.testing.assert_allclose(out.setpoint_kpa, [20.0] * 6)
+    assert c.core.command([200.0] * 6, stamp_s=c.node.t)  # publishers share the clock
+    c.node.t -= 7200.0  # and back two hours
+    c.advance(0.1)
+    out = c.core.tick()
+    assert out.status is Status.OK and out.enabled
+    np.testing.assert_allclose(out.setpoint_kpa, [30.0] * 6)
+    wait_until(lambda: board.setpoint_counts() == [3000] * 6, what="written")
+
+
+def test_stale_and_future_stamps_are_rejected_counted_and_do_not_feed_the_watchdog(
+    board, rig
+) -> None:
+    c = rig(max_command_age_s=0.5)
+    c.connect()
+    assert c.core.command([20.0] * 6, stamp_s=c.node.t)
+    c.advance(0.6)
+    assert c.core.tick().status is Status.OK
+    assert not c.core.command([90.0] * 6, stamp_s=c.node.t - 0.6)
+    assert not c.core.command([90.0] * 6, stamp_s=c.node.t + 5.0)
+    assert c.core.safety.rejected["stale_stamp"] == 1
+    assert c.core.safety.rejected["future_stamp"] == 1
+    assert "2 command(s) rejected for their stamp" in c.core.detail()
+    assert "ahead of this node's clock" in c.core.detail()
+    wait_until(lambda: board.setpoint_counts() == [2000] * 6, what="last valid command held")
+    # A stream of stale commands does not keep the watchdog quiet.
+    for _ in range(5):
+        c.advance(0.1)
+        c.core.command([90.0] * 6, stamp_s=c.node.t - 10.0)
+        c.core.tick()
+    out = c.core.tick()
+    assert out.status is Status.VENTED_WATCHDOG and "rejected for their stamp" in c.core.detail()
+    wait_until(lambda: board.setpoint_counts() == [0] * 6 and not board.enabled())
+    assert "VENTED_WATCHDOG (vented): watchdog" in c.log()
+
+
+def test_unstamped_commands_are_counted_or_refused(board, rig) -> None:
+    c = rig(accept_unstamped_commands=False)
+    c.connect()
+    assert not c.core.command([5.0] * 6, stamp_s=0.0)
+    assert "unstamped" in c.core.last_stamp_rejection
+    lenient = rig()
+    lenient.connect()
+    assert lenient.core.command([5.0] * 6, stamp_s=0.0) and lenient.core.unstamped == 1
+
+
+def test_simulated_bridge_waits_for_its_clock(board, rig) -> None:
+    c = rig(simulated=True)
+    c.node.t = 0.0
+    time.sleep(0.2)
+    assert not c.core.tick().enabled
+    assert not c.core.command([5.0] * 6, stamp_s=0.0)
+    assert c.core.safety.rejected["clock_not_started"] == 1
+    assert c.core.enable() == (
+        False,
+        "not enabled: use_sim_time is set and /clock has not started",
+    )
+    assert "waiting for /clock" in c.core.detail()
+    c.node.t = 50.0
+    c.connect()
+    assert c.core.command([5.0] * 6, stamp_s=50.0)
+
+
+def test_overpressure_on_the_board_is_a_latched_device_fault(board, rig) -> None:
+    c = rig(safety=SafetyConfig(slew_rate_kpa_per_s=1e6, command_timeout_s=60.0))
+    c.connect()
+    c.core.command([100.0] * 6, stamp_s=c.node.t)
+    c.advance(0.1)
+    c.core.tick()
+    wait_until(lambda: board.setpoint_counts() == [10000] * 6)
+    board.set_measured_kpa([600.0] * 6)
+    wait_until(lambda: c.core.tick().status is Status.DEVICE_ERROR, what="overpressure seen")
+    assert "board reports overpressure: s1_a=600.0 kPa" in c.core.output.detail
+    wait_until(lambda: not board.enabled() and board.setpoint_counts() == [0] * 6)
+    assert "DEVICE_ERROR (vented): test board: board reports overpressure" in c.log(logging.ERROR)
+    # Re-enabled while the sensors still read 600 kPa: the fault comes straight back.
+    assert c.core.enable()[0]
+    wait_until(lambda: c.core.tick().status is Status.DEVICE_ERROR, what="fault again")
+
+
+def test_sensors_far_from_the_setpoint_for_longer_than_the_valves_need_is_a_fault(
+    board, rig
+) -> None:
+    c = rig(
+        safety=SafetyConfig(slew_rate_kpa_per_s=1e6, command_timeout_s=60.0),
+        pressure_tolerance_kpa=10.0,
+        pressure_settle_s=0.3,
+    )
+    board.set_measured_kpa([0.0] * 6)
+    c.connect()
+    c.core.command([100.0, 0, 0, 0, 0, 0], stamp_s=c.node.t)
+    c.advance(0.1)
+    start = time.monotonic()
+    c.core.tick()
+    board.set_measured_kpa([95.0, 0, 0, 0, 0, 0])  # within tolerance: fine for any time
+    time.sleep(0.5)
+    assert c.core.tick().status is Status.OK
+    board.set_measured_kpa([20.0, 0, 0, 0, 0, 0])  # a leak: the chamber does not follow
+    wait_until(lambda: c.core.tick().status is Status.DEVICE_ERROR, what="disagreement")
+    assert time.monotonic() - start > 0.8
+    assert "sensors disagree with its setpoints: measured s1_a=20.0 kPa" in c.core.output.detail
+    assert "against s1_a=100.0 kPa written" in c.core.output.detail
+
+
+class _Dies(ModbusValves):
+    def read_measured(self) -> list[int]:
+        if getattr(self, "die", False):
+            self.die = False
+            raise SystemExit  # ends a thread silently, past any `except Exception`
+        return super().read_measured()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+def test_a_dead_link_thread_is_a_device_fault_vented_and_restarted(board, rig) -> None:
+    c = rig(safety=SafetyConfig(slew_rate_kpa_per_s=1e6, command_timeout_s=60.0))
+    c.link.stop_and_vent()
+    valves = _Dies(c.link._config, board.register_map)
+    c.link = c.core.link = ValveLink(valves, 250.0).start()
+    c.connect()
+    c.core.command([80.0] * 6, stamp_s=c.node.t)
+    c.advance(0.1)
+    c.core.tick()
+    wait_until(lambda: board.setpoint_counts() == [8000] * 6 and board.enabled())
+    valves.die = True
+    wait_until(lambda: not c.link.alive, what="thread ended")
+    out = c.core.tick()
+    assert out.status is Status.DEVICE_ERROR and "link thread ended unexpectedly" in out.detail
+    assert not board.enabled() and board.setpoint_counts() == [0] * 6  # vented at once
+    assert "emergency vent of test board confirmed" in c.log()
+    assert c.link.alive and c.link.restarts == 1
+    wait_until(lambda: c.link.connected, what="reconnected")
+    assert c.core.enable()[0]
+    c.core.command([10.0] * 6, stamp_s=c.node.t)
+    c.advance(0.1)
+    c.core.tick()
+    wait_until(lambda: board.setpoint_counts() == [1000] * 6 and board.enabled())
+
+
+# ----- the property: whatever arrives, the board never sees more than the limit
+
+
+garbage = st.one_of(
+    st.lists(st.floats(-1e6, 1e6), min_size=6, max_size=6),
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=6, max_size=6),
+    st.lists(st.floats(-1e3, 1e3), min_size=0, max_size=9),
+    st.lists(
+        st.sampled_from([math.nan, math.inf, -math.inf, -1.0, 250.0, 250.01, 1e308, 655.35]),
+        min_size=6,
+        max_size=6,
+    ),
+)
+#: Examples times the shortest stream: at least 10,000 command values through the link.
+EXAMPLES, STREAM_MIN = 80, 130
+stream = st.lists(
+    st.tuples(garbage, st.floats(0.0, 0.05), st.sampled_from(["softarm_base", "", "world"])),
+    min_size=STREAM_MIN,
+    max_size=200,
+)
+
+
+@pytest.fixture(scope="module")
+def shared_board():
+    with ValveBoard() as served:
+        yield served
+
+
+@settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    suppress_health_check=[
+        HealthCheck.function_scoped_fixture,
+        HealthCheck.too_slow,
+        HealthCheck.large_base_example,
+    ],
+)
+@given(
+    commands=stream,
+    limit=st.floats(0.0, 250.0),
+    # The board's full scale (kPa, counts per kPa), and the bridge's counts_per_kpa off the
+    # board's own ratio by up to one count at full scale.
+    scale=st.tuples(st.floats(150.0, 600.0), st.floats(20.0, 100.0), st.floats(-0.99, 0.99)),
+)
+def test_no_stream_through_the_real_link_puts_more_than_the_limit_on_the_board(
+    shared_board: ValveBoard, commands: list, limit: float, scale: tuple[float, float, float]
+) -> None:
+    full_scale_kpa, counts_per_kpa, skew = scale
+    full_scale_counts = min(65535, round(full_scale_kpa * counts_per_kpa))
+    board_scale = full_scale_counts / full_scale_kpa
+    ours = board_scale + skew / full_scale_kpa
+    mapping = RegisterMap(
+        counts_per_kpa=ours, full_scale_counts=full_scale_counts, full_scale_kpa=full_scale_kpa
+    )
+    board = shared_board
+    board.register_map = mapping  # the board reads its writes on its own full scale
+    config = LinkConfig(port=board.port, io_timeout_s=0.5, period_s=0.005)
+    safety = SafetyMachine(SafetyConfig(max_pressure_kpa=limit, slew_rate_kpa_per_s=2000.0))
+    link = ValveLink(ModbusValves(config, mapping), limit).start()
+    before = len(board.write_history())
+    try:
+        wait_until(lambda: link.connected, 10, "connected")
+        now = 0.0
+        safety.enable(now)
+        for k, (values, dt, frame) in enumerate(commands):
+            now += dt
+            safety.command(values, now, frame)
+            out = safety.step(now)
+            assert link.submit(out.setpoint_kpa, out.enabled, link.fault_generation)
+            if k % 20 == 0:
+                writes = board.write_count
+                wait_until(lambda w=writes: board.write_count > w, 10, "a write")
+    finally:
+        link.stop_and_vent()
+    written = board.write_history()[before:]
+    assert written, "the link wrote nothing"
+    for counts in written:
+        assert max(counts) <= mapping.limit_counts(limit)
+        assert float(np.max(mapping.board_kpa(counts))) <= limit + 1e-9, (counts, limit)
+    assert written[-1] == (0,) * 6
