@@ -10,12 +10,16 @@ from __future__ import annotations
 import math
 import signal
 import time
+from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from rosbags.rosbag2 import StoragePlugin, Writer
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
 from std_srvs.srv import SetBool
 from test_valve_bridge import (
     NS,
@@ -27,7 +31,8 @@ from test_valve_bridge import (
     start_bridge,
 )
 
-from harness import Probe, wait_until
+from bagmaker import STRING, TYPESTORE, qos, string_cdr, wire
+from harness import Probe, executable, wait_until
 from softarm_common.ros import COMMAND_QOS, STATE_QOS
 from softarm_msgs.msg import PressureCommand, ValveState
 from softarm_sim.valve_board import NullModem, ValveBoard
@@ -236,3 +241,63 @@ def test_rtu_bridge_over_a_null_modem_behaves_as_over_tcp(launch, probe: Probe, 
             assert "vented on shutdown" in bridge.log_path.read_text()
         finally:
             board.stop()
+
+
+def write_command_bag(path: Path, count: int) -> Path:
+    """A bag of ``count`` pressure commands (stamped a day ago) and as many chatter lines."""
+    day_ago_ns = time.time_ns() - 86_400 * 1_000_000_000
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        commands = writer.add_connection(
+            f"{NS}/pressure_command",
+            "softarm_msgs/msg/PressureCommand",
+            typestore=TYPESTORE,
+            offered_qos_profiles=[qos()],
+        )
+        chatter = writer.add_connection(
+            "/chatter", STRING, typestore=TYPESTORE, offered_qos_profiles=[qos()]
+        )
+        for i in range(count):
+            stamp = day_ago_ns + i * 20_000_000
+            raw = serialize_message(command([120.0] * 6, stamp_ns=stamp))
+            writer.write(commands, stamp, wire(raw))
+            writer.write(chatter, stamp + 1, string_cdr(f"line {i}"))
+    return path
+
+
+def test_a_replayed_bag_cannot_actuate(tmp_path: Path, launch, probe: Probe, io, board) -> None:
+    bag = write_command_bag(tmp_path / "session", 10)
+    start_bridge(launch, board.port, io, start_enabled=True)
+    probe.wait_for_subscribers(io["command"])
+    connected(io)
+    heard = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    chatter = probe.subscribe(String, "/chatter", 10)
+    player = launch.command(
+        [
+            str(executable("softarm_tools", "softarm")),
+            "bag",
+            "play",
+            str(bag),
+            "--wait-for-subscribers",
+        ]
+    )
+    assert player.wait(30) == 0
+    out = player.log()
+    assert "pressure_command [softarm_msgs/msg/PressureCommand] is not played" in out
+    assert "--allow-actuation" in out and "Played 10 messages" in out
+    chatter.wait_for(count=10, timeout=10)
+    assert heard.messages == [] and board.write_count > 0 and not any(board.setpoint_counts())
+    # Allowed, the commands go out, and the bridge still refuses them: a day old.
+    allowed = launch.command(
+        [
+            str(executable("softarm_tools", "softarm")),
+            "bag",
+            "play",
+            str(bag),
+            "--wait-for-subscribers",
+            "--allow-actuation",
+        ]
+    )
+    assert allowed.wait(30) == 0 and "Played 20 messages" in allowed.log()
+    heard.wait_for(count=10, timeout=10)
+    assert diagnostics_value(io, "rejected_stale_stamp", lambda v: v == "10") == "10"
+    assert not any(board.setpoint_counts())

@@ -54,6 +54,7 @@ def _parser() -> argparse.ArgumentParser:
     play.add_argument(
         "-d", "--delay", type=float, default=0.0, metavar="S", help="wait S seconds first"
     )
+    play.add_argument("--allow-actuation", action="store_true", help="play PressureCommand too")
     play.add_argument(
         "--wait-for-subscribers",
         action="store_true",
@@ -105,6 +106,7 @@ def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
             loop=args.loop,
             delay_s=args.delay,
             wait_for_subscribers=args.wait_for_subscribers,
+            allow_actuation=args.allow_actuation,
         )
         return play(options, ros_args)
     from softarm_common.ros.command import Session  # noqa: PLC0415 (rclpy only when needed)

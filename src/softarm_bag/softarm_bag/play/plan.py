@@ -15,6 +15,9 @@ from softarm_common.qos import QosSpec, playback_qos
 #: Where ROS nodes under ``use_sim_time`` read the time.
 CLOCK_TOPIC = "/clock"
 
+#: Message types that drive actuators: never played unless asked for.
+ACTUATION_TYPES = frozenset({"softarm_msgs/msg/PressureCommand"})
+
 
 class PlanError(SoftarmError, ValueError):
     """A topic selection or remapping does not fit the bag."""
@@ -89,3 +92,9 @@ def without_clock(plans: Sequence[TopicPlan]) -> tuple[list[TopicPlan], list[Top
     """Split off what would be published on ``/clock``, for when the player publishes it."""
     kept = [p for p in plans if p.published != CLOCK_TOPIC]
     return kept, [p for p in plans if p.published == CLOCK_TOPIC]
+
+
+def without_actuation(plans: Sequence[TopicPlan]) -> tuple[list[TopicPlan], list[TopicPlan]]:
+    """Split off the topics whose messages would drive the valves (``ACTUATION_TYPES``)."""
+    kept = [p for p in plans if p.type not in ACTUATION_TYPES]
+    return kept, [p for p in plans if p.type in ACTUATION_TYPES]

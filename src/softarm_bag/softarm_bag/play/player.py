@@ -22,7 +22,13 @@ from rosgraph_msgs.msg import Clock
 from softarm_bag import read_messages
 from softarm_bag.info import read_info
 from softarm_bag.play.keyboard import Keyboard
-from softarm_bag.play.plan import CLOCK_TOPIC, TopicPlan, make_plan, without_clock
+from softarm_bag.play.plan import (
+    CLOCK_TOPIC,
+    TopicPlan,
+    make_plan,
+    without_actuation,
+    without_clock,
+)
 from softarm_bag.play.schedule import (
     PlaybackClock,
     Ticker,
@@ -54,6 +60,8 @@ class PlayOptions:
     loop: bool = False
     delay_s: float = 0.0
     wait_for_subscribers: bool = False
+    #: Play ``PressureCommand`` topics too (a replay then drives real valves).
+    allow_actuation: bool = False
 
 
 def recorded_messages(
@@ -96,6 +104,9 @@ class Player:
         replaced: list[TopicPlan] = []
         if options.clock_hz is not None:
             plans, replaced = without_clock(plans)
+        held: list[TopicPlan] = []
+        if not options.allow_actuation:
+            plans, held = without_actuation(plans)
         classes = {p.recorded: message_class(p.type, topic=p.recorded) for p in plans}
         start_ns = start_time_ns(info.start_ns, info.end_ns, options.start_offset_s)
         self._publishers = {
@@ -112,6 +123,11 @@ class Player:
         )
         for plan in replaced:
             self._say(f"  {plan.recorded} is not played: --clock publishes {CLOCK_TOPIC}")
+        for plan in held:
+            self._say(
+                f"  {plan.recorded} [{plan.type}] is not played: it drives the valves; "
+                "add --allow-actuation to play it"
+            )
         for plan in plans:
             arrow = f" -> {plan.published}" if plan.published != plan.recorded else ""
             self._say(f"  {plan.recorded}{arrow} [{plan.type}] {plan.qos.describe()}")
