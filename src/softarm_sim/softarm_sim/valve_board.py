@@ -21,6 +21,7 @@ import os
 import select
 import termios
 import threading
+import time
 import tty
 from collections.abc import Sequence
 
@@ -137,6 +138,7 @@ class ValveBoard:
         self._setpoints = [0] * N_CHANNELS
         self._measured = [self.register_map.no_reading] * N_CHANNELS
         self._coil = False
+        self._coil_off_s: float | None = None
         self._writes = 0
         self._history: list[tuple[int, ...]] = []
         self._fault: ExcCodes | None = None
@@ -180,6 +182,11 @@ class ValveBoard:
         """True while the enable coil is set (valves may pressurize)."""
         with self._lock:
             return self._coil
+
+    def coil_off_s(self) -> float | None:
+        """When (``time.monotonic``) a client last cleared the enable coil; None if never."""
+        with self._lock:
+            return self._coil_off_s
 
     def applied_kpa(self) -> np.ndarray:
         """What reaches the valves: the setpoints while enabled, zeros while vented."""
@@ -361,7 +368,10 @@ class ValveBoard:
                 registers[offset : offset + N_CHANNELS] = self._measured
             elif function_code in _WRITE_COILS and set_values is not None:
                 if address <= m.enable_coil < address + len(set_values):
-                    self._coil = bool(set_values[m.enable_coil - address])
+                    coil = bool(set_values[m.enable_coil - address])
+                    if self._coil and not coil:
+                        self._coil_off_s = time.monotonic()
+                    self._coil = coil
             elif function_code == _READ_COILS:
                 index = m.enable_coil // 16 - start_address
                 bit = 1 << (m.enable_coil % 16)
