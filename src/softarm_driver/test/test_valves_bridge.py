@@ -254,11 +254,11 @@ garbage = st.one_of(
     ),
 )
 #: Examples times the shortest stream: at least 10,000 command values through the link.
-EXAMPLES, STREAM_MIN = 80, 130
+EXAMPLES, STREAM_MIN = 225, 45
 stream = st.lists(
     st.tuples(garbage, st.floats(0.0, 0.05), st.sampled_from(["softarm_base", "", "world"])),
     min_size=STREAM_MIN,
-    max_size=200,
+    max_size=70,
 )
 
 
@@ -309,7 +309,7 @@ def test_no_stream_through_the_real_link_puts_more_than_the_limit_on_the_board(
             safety.command(values, now, frame)
             out = safety.step(now)
             assert link.submit(out.setpoint_kpa, out.enabled, link.fault_generation)
-            if k % 20 == 0:
+            if k % 15 == 0:
                 writes = board.write_count
                 wait_until(lambda w=writes: board.write_count > w, 10, "a write")
     finally:
