@@ -234,8 +234,17 @@ def test_before_the_clock_starts_a_simulated_bridge_neither_enables_nor_takes_co
     probe.wait_for_subscribers(io["command"])
     waiting = io["state"].wait(lambda m: "waiting for /clock" in m.detail, timeout=30)
     assert not waiting.enabled
-    io["command"].publish(command([50.0] * 6))
-    assert diagnostics_value(io, "rejected_clock_not_started", lambda v: v != "0") == "1"
+
+    # Published until counted: the subscription may match a moment after valve_state shows.
+    def counted() -> bool:
+        io["command"].publish(command([50.0] * 6))
+        try:
+            diagnostics_value(io, "rejected_clock_not_started", lambda v: v != "0", timeout=1.5)
+        except TimeoutError:
+            return False
+        return True
+
+    wait_until(counted, 20, "a command rejected before the clock")
     refused = probe.call(SetBool, f"{NS}/enable", SetBool.Request(data=True))
     assert not refused.success and "/clock has not started" in refused.message
     assert board.setpoint_counts() == [0] * 6 and not board.enabled()
