@@ -106,10 +106,9 @@ def shutdown(
         states = probe.subscribe(ValveState, f"{NS}/valve_state", STATE_QOS)
         probe.wait_for_subscribers(publisher)
         states.wait(lambda m: m.enabled, timeout=30)
-        last = time.monotonic()
-        while not board.enabled() or time.monotonic() - last < 0.5:
+        began = time.monotonic()
+        while not board.enabled() or time.monotonic() - began < 0.5:
             publisher.publish(command(probe, 40.0))
-            last = time.monotonic()
             time.sleep(STREAM_PERIOD_S)
         publisher.publish(command(probe, 40.0))
         last = time.monotonic()
