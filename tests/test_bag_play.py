@@ -102,7 +102,10 @@ def test_a_recorded_bag_played_and_recorded_again_has_the_same_bytes_and_timing(
     )
 
     def replay(_recorder) -> None:
-        player = launch.command(softarm("bag", "play", str(first), "--wait-for-subscribers"))
+        # No valve listens here: the bag's pressure commands may be played.
+        player = launch.command(
+            softarm("bag", "play", str(first), "--wait-for-subscribers", "--allow-actuation")
+        )
         assert player.wait(30) == 0
         assert "Played 70 messages" in player.log()
 

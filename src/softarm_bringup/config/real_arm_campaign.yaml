@@ -19,6 +19,7 @@ nodes:
     executable: valve_bridge
     ready: "valve bridge to"
     parameters:
+      accept_unstamped_commands: false  # our collector and controller stamp every command
       transport: tcp             # or rtu, with serial_port and baudrate
       host: 127.0.0.1            # set to your valve board's address
       port: 502

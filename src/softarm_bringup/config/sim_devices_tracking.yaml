@@ -28,6 +28,7 @@ nodes:
     executable: valve_bridge
     ready: "valve bridge to"
     parameters:
+      accept_unstamped_commands: false  # our collector and controller stamp every command
       use_sim_time: true
       transport: tcp
       host: 127.0.0.1

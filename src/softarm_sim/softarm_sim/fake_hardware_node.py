@@ -327,7 +327,7 @@ class TopicsInterface:
     def _on_vent(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._sim.vent()
         response.success = True
-        response.message = "vented: valves follow the next command"
+        response.message = "vented: valves stay vented until enable"
         self._node.get_logger().info(response.message)
         self.publish_valve(self._sim.valve_sample())
         return response
