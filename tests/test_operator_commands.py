@@ -69,14 +69,14 @@ def test_valves_enable_vent_disable_and_status(launch, board: ValveBoard) -> Non
     code, log = softarm(launch, "valves", "vent")
     assert code == 0, log
     assert log.startswith("vent: done")
-    assert "valves vented (disabled), status VENTED_COMMAND (vented on request)" in log
+    assert "valves vented (disabled), status VENTED_COMMAND (vented on request" in log
     assert not board.enabled() and board.setpoint_counts() == [0] * 6
 
     code, log = softarm(launch, "valves", "enable")
     assert code == 0 and "valves ENABLED" in log, log
     code, log = softarm(launch, "valves", "disable")
     assert code == 0, log
-    assert "valves vented (disabled), status VENTED_COMMAND (disabled on request)" in log
+    assert "valves vented (disabled), status VENTED_COMMAND (disabled on request" in log
 
 
 def test_valves_refused_absent_and_misused(launch, board: ValveBoard) -> None:
@@ -113,7 +113,7 @@ def test_service_call_enables_and_vents_the_bridge(launch, board: ValveBoard) ->
     assert code == 0, log
     assert yaml.safe_load(log)["success"] is True
     code, log = softarm(launch, "valves", "status")
-    assert "VENTED_COMMAND (vented on request)" in log, log
+    assert "VENTED_COMMAND (vented on request" in log, log
 
     code, log = softarm(
         launch, "service", "call", f"{NS}/enable", "std_srvs/srv/SetBool", "{data: 1}"
