@@ -4,7 +4,7 @@ No rclpy here: the recorder node feeds ``BagWriter``; the dataset builder and th
 bag CLI read with ``read_messages``; ``recover`` completes a bag a crash truncated.
 """
 
-from softarm_bag.mcapscan import BagError, ChannelRecord, McapScan, SchemaRecord
+from softarm_bag.mcapscan import BagError, ChannelRecord, DamagedChunk, McapScan, SchemaRecord
 from softarm_bag.metadata import (
     METADATA_FILE,
     BagMetadata,
@@ -14,6 +14,8 @@ from softarm_bag.metadata import (
 )
 from softarm_bag.msgdefs import UnknownTypeError, message_definition, type_hash, typestore
 from softarm_bag.reader import (
+    DamagedBagError,
+    DamagedBagWarning,
     RawMessage,
     TruncatedBagError,
     TruncatedBagWarning,
@@ -38,6 +40,9 @@ __all__ = [
     "BagWriteError",
     "BagWriter",
     "ChannelRecord",
+    "DamagedBagError",
+    "DamagedBagWarning",
+    "DamagedChunk",
     "FileInfo",
     "McapScan",
     "RawMessage",

@@ -6,7 +6,11 @@ A bag is a directory (``metadata.yaml`` plus its ``.mcap`` files) or one lone
 last message time (for its rate) comes from the MCAP message indexes
 (``mcapindex.read_indexed``, which also checks every file: a truncated or foreign
 file is reported by name with what is wrong with it), so no message data is read.
-No rclpy in this module.
+A bag is exactly the files its metadata lists (a stray ``.mcap`` is an error naming
+it); its version must be one this code reads; message counts come from each file's
+own summary, and where ``metadata.yaml`` says otherwise a warning says so.
+``check_bag`` (``--check``) reads every chunk and checks its CRC. No rclpy in this
+module.
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ import yaml
 
 from softarm_bag import LOST_MESSAGES_KEY, METADATA_FILE, BagError, BagMetadata
 from softarm_bag.mcapindex import IndexedFile, merge_spans, read_indexed
+from softarm_bag.mcapscan import McapScan
+from softarm_bag.reader import bag_files
 from softarm_common.qos import QosError, QosSpec, parse_offered_qos
 
 _NS_PER_S = 1_000_000_000
@@ -77,6 +83,8 @@ class BagInfo:
     files: list[FileSummary]
     topics: list[TopicSummary]
     custom_data: dict[str, str] = field(default_factory=dict)
+    #: Where the bag's metadata disagrees with its files (the files are shown).
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def duration_ns(self) -> int:
@@ -142,19 +150,18 @@ def _from_directory(bag: Path) -> BagInfo:
             else "; it holds no .mcap file either"
         )
         raise BagError(f"{bag}: no {METADATA_FILE}, so not a finished rosbag2 bag{hint}")
-    meta = BagMetadata.read(bag)
-    storage = meta.storage_identifier
-    if storage != "mcap":
-        raise BagError(f"{meta_path}: storage {storage!r}; only 'mcap' bags are read here")
+    meta = BagMetadata.read(bag)  # refuses another storage or an unknown version
+    paths = meta.file_paths(bag)  # exactly the files listed: no stray, nothing outside
     fmt, mode = meta.compression_format, meta.compression_mode
-    mcaps = [read_indexed(bag / f.path) for f in meta.files] if mode != "file" else []
+    mcaps = [read_indexed(path) for path in paths] if mode != "file" else []
     spans: dict[str, tuple[int, int]] = {}
     for mcap in mcaps:
         for topic, (low, high) in mcap.spans.items():
             merge_spans(spans, topic, (low, high))
+    counts, warnings = _checked_counts(meta, paths, mcaps)
     files = [
-        FileSummary(bag / f.path, (bag / f.path).stat().st_size, f.message_count)
-        for f in meta.files
+        FileSummary(path, path.stat().st_size, count)
+        for path, count in zip(paths, counts["files"], strict=True)
     ]
     topics = []
     for name, topic in meta.topics.items():
@@ -168,25 +175,81 @@ def _from_directory(bag: Path) -> BagInfo:
                 name=name,
                 type=topic.msgtype,
                 serialization=topic.serialization_format,
-                count=meta.counts.get(name, 0),
+                count=counts["topics"].get(name, 0),
                 offered_qos=qos,
                 first_ns=first,
                 last_ns=last,
             )
         )
+    if mcaps:
+        starts = [m.summary.statistics.message_start_time for m in mcaps if _count(m)]
+        ends = [m.summary.statistics.message_end_time for m in mcaps if _count(m)]
+        start_ns, end_ns = (min(starts), max(ends)) if starts else (0, 0)
+    else:
+        start_ns, end_ns = meta.start_ns, meta.end_ns
     return BagInfo(
         path=bag,
-        storage=storage,
+        storage=meta.storage_identifier,
         version=meta.version,
         ros_distro=meta.ros_distro,
-        start_ns=meta.start_ns,
-        end_ns=meta.end_ns,
-        message_count=meta.message_count,
+        start_ns=start_ns,
+        end_ns=end_ns,
+        message_count=sum(counts["files"]),
         compression=f"{fmt} ({mode})" if mode and fmt else _compression(mcaps),
         files=files,
         topics=topics,
         custom_data=dict(meta.custom_data),
+        warnings=warnings,
     )
+
+
+def _count(mcap: IndexedFile) -> int:
+    stats = mcap.summary.statistics
+    assert stats is not None  # read_indexed refuses a file without statistics
+    return int(stats.message_count)
+
+
+def _checked_counts(
+    meta: BagMetadata, paths: list[Path], mcaps: list[IndexedFile]
+) -> tuple[dict[str, Any], list[str]]:
+    """Per-file and per-topic counts from the files' summaries, and where metadata differs.
+
+    The summaries win: they count what is there; each disagreement of
+    ``metadata.yaml`` is a warning.
+
+    With whole-file compression the files are not read, so ``metadata.yaml``'s
+    counts are all there is.
+    """
+    listed_files = [f.message_count for f in meta.files]
+    if not mcaps:
+        return {"files": listed_files, "topics": dict(meta.counts)}, []
+    warnings = []
+    file_counts = [_count(m) for m in mcaps]
+    for path, listed, found in zip(paths, listed_files, file_counts, strict=True):
+        if listed != found:
+            warnings.append(
+                f"{METADATA_FILE} says {path.name} holds {listed} messages, its summary "
+                f"{found}: showing the summary's"
+            )
+    topic_counts: dict[str, int] = {}
+    for mcap in mcaps:
+        stats = mcap.summary.statistics
+        assert stats is not None
+        for cid, channel in mcap.summary.channels.items():
+            count = stats.channel_message_counts.get(cid, 0)
+            topic_counts[channel.topic] = topic_counts.get(channel.topic, 0) + count
+    for name in sorted(set(meta.counts) | set(topic_counts)):
+        listed, found = meta.counts.get(name), topic_counts.get(name, 0)
+        if name not in meta.topics:
+            warnings.append(
+                f"topic {name} ({found} messages) is in the files but not in {METADATA_FILE}"
+            )
+        elif listed != found:
+            warnings.append(
+                f"{METADATA_FILE} says topic {name} has {listed} messages, the files' "
+                f"summaries {found}: showing the summaries'"
+            )
+    return {"files": file_counts, "topics": topic_counts}, warnings
 
 
 def _from_file(path: Path) -> BagInfo:
@@ -251,6 +314,36 @@ def read_info(bag: str | Path) -> BagInfo:
     if path.name == METADATA_FILE:
         return _from_directory(path.parent)
     return _from_file(path)
+
+
+def check_bag(bag: str | Path) -> str:
+    """Read every message of ``bag`` and check every chunk's CRC (``bag info --check``).
+
+    Returns one line saying what was read; raises ``BagError`` naming each file that is
+    truncated or holds a chunk that fails its CRC or does not decompress.
+    """
+    problems, chunks, messages = [], 0, 0
+    paths = bag_files(bag)
+    for path in paths:
+        scan = McapScan(path)
+        messages += sum(1 for _ in scan.messages())
+        chunks += scan.chunks
+        if scan.not_mcap or not scan.complete:
+            problems.append(f"{path.name}: {scan.problem}")
+        damage = [chunk.describe() for chunk in scan.damaged]
+        if damage:
+            shown = "; ".join(damage[:3]) + (
+                f" and {len(damage) - 3} more" if len(damage) > 3 else ""
+            )
+            problems.append(f"{path.name}: {len(damage)} damaged chunk(s): {shown}")
+    if problems:
+        raise BagError(
+            f"{bag}: check failed: {' | '.join(problems)} (bag_recover keeps every readable chunk)"
+        )
+    return (
+        f"{'Check:':<19}{len(paths)} files, {chunks} chunks, {messages} messages read: "
+        "every chunk passes its CRC\n"
+    )
 
 
 # ---------------------------------------------------------------------------------
@@ -332,4 +425,6 @@ def format_info(info: BagInfo) -> str:
     ]
     if others:
         lines += _rows("Custom data:", others)
+    if info.warnings:
+        lines += _rows("Warnings:", info.warnings)
     return "\n".join(lines) + "\n"

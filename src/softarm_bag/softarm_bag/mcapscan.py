@@ -3,9 +3,11 @@
 ``McapScan`` walks the records of one ``.mcap`` file from the start, without the
 summary or the indexes, so it reads a file whose writer was killed: every record
 that is whole (a chunk is one record) is read; the first record that runs past the
-end of the file, or a chunk that fails to decompress or its CRC, ends the scan and
-is described in ``problem``. The dataset builder, the reading API and ``recover``
-all read through it.
+end of the file ends the scan and is described in ``problem``. A chunk that fails
+to decompress or its CRC (a flipped bit on disk) is skipped, not read, and listed
+in ``damaged`` with what it held, and the scan goes on with the next record, so one
+bad chunk never costs the chunks after it. The dataset builder, the reading API and
+``recover`` all read through it.
 """
 
 from __future__ import annotations
@@ -78,6 +80,30 @@ class ChannelRecord:
     metadata: dict[str, str]
 
 
+@dataclass(frozen=True)
+class DamagedChunk:
+    """A chunk the scan skipped: where it is, why, and what it held."""
+
+    offset: int  #: byte offset of the chunk record in the file
+    problem: str
+    start_ns: int  #: log time of its first message (from the chunk's header)
+    end_ns: int  #: log time of its last message
+    #: Messages it held, when its records can still be counted (None: unknown).
+    messages: int | None
+
+    def describe(self) -> str:
+        """One phrase: where the chunk is, what is wrong and what it held."""
+        held = (
+            "an unknown number of messages"
+            if self.messages is None
+            else (f"{self.messages} messages")
+        )
+        return (
+            f"chunk at byte {self.offset} ({held}, log times {self.start_ns} to "
+            f"{self.end_ns} ns) {self.problem}"
+        )
+
+
 @dataclass
 class McapScan:
     """One pass over an MCAP file; ``messages()`` fills the other fields as it goes."""
@@ -92,6 +118,8 @@ class McapScan:
     #: The file is no MCAP file at all (``start_problem``), so nothing in it can be read.
     not_mcap: bool = False
     chunks: int = 0
+    #: Chunks skipped because they fail their CRC or do not decompress.
+    damaged: list[DamagedChunk] = field(default_factory=list)
     #: Only messages of these topics are yielded (None: all); others are not even copied.
     topics: frozenset[str] | None = None
     _skip: set[int] = field(default_factory=set)
@@ -125,9 +153,9 @@ class McapScan:
                 record = data[body : body + length]
                 pos = body + length
                 if opcode == OP_CHUNK:
-                    inner = self._chunk(record, body)
+                    inner = self._chunk(record, body - 9)
                     if inner is None:
-                        return
+                        continue
                     self.chunks += 1
                     yield from self._chunk_records(inner)
                 elif opcode == OP_MESSAGE:
@@ -145,25 +173,32 @@ class McapScan:
             self.problem = f"a malformed record near byte {pos}: {error}"
 
     def _chunk(self, record: memoryview, offset: int) -> memoryview | None:
-        _start, _end, size, crc = _CHUNK.unpack_from(record, 0)
-        compression, at = _string(record, _CHUNK.size)
-        (length,) = _U64.unpack_from(record, at)
-        payload = record[at + 8 : at + 8 + length]
+        """The chunk's records, or None (the chunk listed in ``damaged``) if unreadable."""
+        start, end, size, crc = _CHUNK.unpack_from(record, 0)
+        inner: memoryview | None = None
+        try:
+            compression, at = _string(record, _CHUNK.size)
+            (length,) = _U64.unpack_from(record, at)
+            payload = record[at + 8 : at + 8 + length]
+        except (struct.error, IndexError, UnicodeDecodeError):
+            self.damaged.append(DamagedChunk(offset, "has a malformed header", start, end, None))
+            return None
         try:
             if compression == "zstd":
                 inner = memoryview(zstandard.ZstdDecompressor().decompress(payload, size))
             elif compression == "":
                 inner = payload
             else:
-                self.problem = f"chunk at byte {offset}: unsupported compression {compression!r}"
-                return None
+                problem = f"has unsupported compression {compression!r}"
         except zstandard.ZstdError as error:
-            self.problem = f"chunk at byte {offset} does not decompress: {error}"
-            return None
-        if crc and zlib.crc32(inner) != crc:
-            self.problem = f"chunk at byte {offset} fails its CRC"
-            return None
-        return inner
+            problem = f"does not decompress ({error})"
+        if inner is not None:
+            if not crc or zlib.crc32(inner) == crc:
+                return inner
+            problem = "fails its CRC"
+        count = _count_messages(inner) if inner is not None else None
+        self.damaged.append(DamagedChunk(offset, problem, start, end, count))
+        return None
 
     def _chunk_records(self, data: memoryview) -> Iterator[tuple[int, int, int, int, bytes]]:
         """Yield the messages of a chunk's records, reading its other records."""
@@ -201,6 +236,19 @@ class McapScan:
             self.metadata[name] = _string_map(body, at)[0]
         elif opcode == OP_HEADER:
             self.profile = _string(body, 0)[0]
+
+
+def _count_messages(data: memoryview) -> int | None:
+    """Message records in a damaged chunk's records, or None when they do not parse."""
+    pos, end, count = 0, len(data), 0
+    try:
+        while pos < end:
+            opcode, length = _RECORD.unpack_from(data, pos)
+            pos += 9 + length
+            count += opcode == OP_MESSAGE
+    except struct.error:
+        return None
+    return count if pos == end else None
 
 
 def _message(body: memoryview) -> tuple[int, int, int, int, bytes]:

@@ -20,6 +20,8 @@ import yaml
 from softarm_bag.mcapscan import BagError
 
 VERSION = 9
+#: The oldest metadata version read (rosbag2 Foxy wrote 4; only MCAP bags are read).
+OLDEST_VERSION = 1
 METADATA_FILE = "metadata.yaml"
 
 
@@ -144,12 +146,71 @@ class BagMetadata:
             raise write_error(path, error) from error
         return path
 
+    def file_paths(self, directory: Path) -> list[Path]:
+        """The bag's files, exactly those listed, in order (``BagError`` naming the problem).
+
+        A bag is the files its ``metadata.yaml`` lists: each must be a file name in
+        ``directory`` (no path leading outside it, absolute or through ``..`` or a
+        symbolic link) and exist, and an ``.mcap`` file in ``directory`` that it does
+        not list is an error naming it, never read as part of the bag.
+        """
+        where = directory / METADATA_FILE
+        if not self.files:
+            raise BagError(f"{where} lists no file (neither files nor relative_file_paths)")
+        root = directory.resolve()
+        paths = []
+        for info in self.files:
+            name = Path(info.path)
+            inside = not name.is_absolute() and ".." not in name.parts
+            if not inside or (directory / name).resolve().parent != root:
+                raise BagError(
+                    f"{where} lists file {info.path!r}, which is not a file name in the bag "
+                    f"directory {directory}: refusing to follow it outside the bag"
+                )
+            path = directory / name
+            if not path.is_file():
+                raise BagError(f"{where} lists {info.path}, which is missing from {directory}")
+            paths.append(path)
+        strays = sorted(set(directory.glob("*.mcap")) - set(paths))
+        if strays:
+            raise BagError(
+                f"{directory} holds {', '.join(p.name for p in strays)}, which {METADATA_FILE} "
+                f"does not list (it lists {', '.join(p.name for p in paths)}): a bag is the "
+                "files its metadata lists; move the stray file out of the bag directory"
+            )
+        return paths
+
     @classmethod
     def read(cls, directory: Path) -> BagMetadata:
-        """Read ``directory/metadata.yaml`` (raises ``BagError`` naming the file)."""
+        """Read ``directory/metadata.yaml`` (raises ``BagError`` naming the file).
+
+        The storage must be ``mcap`` and the version a whole number from
+        ``OLDEST_VERSION`` to ``VERSION``;
+        without ``files`` (older versions) the file list is ``relative_file_paths``.
+        """
         path = directory / METADATA_FILE
         try:
-            info = yaml.safe_load(path.read_text())["rosbag2_bagfile_information"]
+            text = path.read_text()
+        except OSError as error:
+            raise BagError(f"cannot read {path}: {error.strerror}") from error
+        except UnicodeDecodeError as error:
+            raise BagError(f"{path} is not rosbag2 metadata: not text ({error})") from None
+        return cls.parse(text, path)
+
+    @classmethod
+    def parse(cls, text: str, path: Path) -> BagMetadata:
+        """Read the text of a ``metadata.yaml`` (or a ``rosbag2`` record) found at ``path``."""
+        try:
+            document = yaml.safe_load(text)
+            if not isinstance(document, dict) or not isinstance(
+                document.get("rosbag2_bagfile_information"), dict
+            ):
+                raise BagError(f"{path} is not rosbag2 metadata: no rosbag2_bagfile_information")
+            info = document["rosbag2_bagfile_information"]
+            storage = str(info.get("storage_identifier", ""))
+            if storage != "mcap":
+                raise BagError(f"{path}: storage {storage!r}; only 'mcap' bags are read here")
+            version = _version(path, info.get("version"))
             topics = {}
             counts = {}
             for entry in info.get("topics_with_message_count") or []:
@@ -167,29 +228,42 @@ class BagMetadata:
                 counts[meta["name"]] = int(entry.get("message_count", 0))
             files = [
                 FileInfo(
-                    path=f["path"],
+                    path=str(f["path"]),
                     start_ns=int(f["starting_time"]["nanoseconds_since_epoch"]),
                     end_ns=int(f["starting_time"]["nanoseconds_since_epoch"])
                     + int(f["duration"]["nanoseconds"]),
                     message_count=int(f["message_count"]),
                 )
                 for f in info.get("files") or []
-            ]
+            ] or [FileInfo(path=str(p)) for p in info.get("relative_file_paths") or []]
             return cls(
                 topics=topics,
                 counts=counts,
                 files=files,
                 custom_data={str(k): str(v) for k, v in (info.get("custom_data") or {}).items()},
                 ros_distro=str(info.get("ros_distro", "")),
-                storage_identifier=str(info.get("storage_identifier", "")),
-                version=int(info["version"]) if info.get("version") is not None else None,
+                storage_identifier=storage,
+                version=version,
                 compression_format=str(info.get("compression_format") or ""),
                 compression_mode=str(info.get("compression_mode") or "").lower(),
             )
-        except OSError as error:
-            raise BagError(f"cannot read {path}: {error.strerror}") from error
-        except (yaml.YAMLError, KeyError, TypeError, ValueError) as error:
+        except (yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as error:
             raise BagError(f"{path} is not rosbag2 metadata: {error!r}") from error
+
+
+def _version(path: Path, value: Any) -> int:
+    """The metadata version, checked: a whole number this code reads."""
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise BagError(
+            f"{path}: version {value!r} is not a rosbag2 metadata version (a whole number "
+            f"{OLDEST_VERSION} to {VERSION})"
+        )
+    if not OLDEST_VERSION <= value <= VERSION:
+        raise BagError(
+            f"{path}: metadata version {value}; this code reads versions {OLDEST_VERSION} to "
+            f"{VERSION} (rosbag2 Jazzy writes {VERSION})"
+        )
+    return value
 
 
 def write_error(path: Path, error: OSError) -> BagError:

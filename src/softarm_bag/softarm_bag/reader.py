@@ -4,7 +4,9 @@
 ``(topic, msgtype, log_time_ns, publish_time_ns, data)`` with the raw CDR bytes.
 It reads files that a crash truncated: the whole chunks are read and a
 ``TruncatedBagWarning`` names the file and where it ends (``strict=True`` makes
-that a ``TruncatedBagError`` instead).
+that a ``TruncatedBagError`` instead). A chunk that fails its CRC is skipped with a
+``DamagedBagWarning`` naming it (``strict=True``: a ``DamagedBagError``). A bag
+directory is exactly the files its ``metadata.yaml`` lists (``bag_files``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,14 @@ class TruncatedBagWarning(UserWarning):
     """A bag file ended early; its whole chunks were read."""
 
 
+class DamagedBagError(BagError):
+    """A chunk of a bag file fails its CRC: run ``bag_recover`` to keep the rest."""
+
+
+class DamagedBagWarning(UserWarning):
+    """A chunk of a bag file fails its CRC; it was skipped and the rest read."""
+
+
 class RawMessage(NamedTuple):
     """One stored message."""
 
@@ -37,25 +47,31 @@ class RawMessage(NamedTuple):
 
 
 def bag_files(bag: str | Path) -> list[Path]:
-    """Return the ``.mcap`` files of a bag directory in order, or ``[bag]`` for a file."""
+    """Return the ``.mcap`` files of a bag directory in order, or ``[bag]`` for a file.
+
+    A directory's files are exactly those its ``metadata.yaml`` lists
+    (``BagMetadata.file_paths``: a stray ``.mcap``, a missing file or a path outside
+    the directory is a ``BagError`` naming it); without ``metadata.yaml`` it is not a
+    finished bag (``bag_recover`` rebuilds one).
+    """
     path = Path(bag)
     if path.is_file():
+        if path.name == METADATA_FILE:
+            return bag_files(path.parent)
         return [path]
     if not path.is_dir():
         raise BagError(f"bag {path} does not exist")
-    listed: list[Path] = []
-    if (path / METADATA_FILE).is_file():
-        listed = [path / f.path for f in BagMetadata.read(path).files]
-    found = sorted(path.glob("*.mcap"), key=_file_index)
-    files = [f for f in listed if f.exists()] + [f for f in found if f not in listed]
-    if not files:
-        raise BagError(f"bag {path} holds no .mcap file")
-    return files
-
-
-def _file_index(path: Path) -> tuple[int, str]:
-    stem = path.stem.rpartition("_")[2]
-    return (int(stem) if stem.isdigit() else -1, path.name)
+    if not (path / METADATA_FILE).is_file():
+        found = sorted(p.name for p in path.glob("*.mcap"))
+        raise BagError(
+            f"bag {path} has no {METADATA_FILE}"
+            + (
+                f" (it holds {', '.join(found)}): run bag_recover on it to rebuild the metadata"
+                if found
+                else " and no .mcap file: not a rosbag2 bag"
+            )
+        )
+    return BagMetadata.read(path).file_paths(path)
 
 
 def read_messages(
@@ -81,11 +97,20 @@ def read_messages(
 
 
 def check_scan(scan: McapScan, strict: bool) -> None:
-    """Raise or warn for a scan that did not reach a complete end."""
-    if scan.complete:
-        return
+    """Raise or warn for a scan that did not reach a complete end or skipped a chunk."""
     if scan.not_mcap:
         raise BagError(f"{scan.path}: {scan.problem}")
+    if scan.damaged:
+        damage = "; ".join(chunk.describe() for chunk in scan.damaged[:3])
+        more = len(scan.damaged) - 3
+        text = f"{scan.path}: {len(scan.damaged)} damaged chunk(s) skipped: {damage}" + (
+            f" and {more} more" if more > 0 else ""
+        )
+        if strict:
+            raise DamagedBagError(text + "; run bag_recover on the bag to keep the rest")
+        warnings.warn(text, DamagedBagWarning, stacklevel=3)
+    if scan.complete:
+        return
     text = f"{scan.path} is truncated ({scan.problem}); read its {scan.chunks} whole chunks"
     if strict:
         raise TruncatedBagError(text + "; run bag_recover on the bag")

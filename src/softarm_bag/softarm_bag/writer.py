@@ -36,12 +36,22 @@ from softarm_common.qos import dump_qos
 
 COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD}
 LIBRARY = "softarm recorder (mcap-python)"
+#: Name of the metadata record each file starts with: ``custom_data`` as the bag opened
+#: (the arm record), so ``recover`` has it even when a crash took ``metadata.yaml`` and
+#: the file's closing ``rosbag2`` record.
+CUSTOM_DATA_RECORD = "softarm_custom_data"
 
 
 class _OpenFile:
     """The ``.mcap`` file being written."""
 
-    def __init__(self, path: Path, compression: CompressionType, chunk_size: int) -> None:
+    def __init__(
+        self,
+        path: Path,
+        compression: CompressionType,
+        chunk_size: int,
+        custom_data: dict[str, str],
+    ) -> None:
         self.path = path
         try:
             self.stream: IO[bytes] = path.open("xb")
@@ -52,7 +62,12 @@ class _OpenFile:
         self.channels: dict[str, int] = {}
         self.pending = 0
         self.info = FileInfo(path.name)
-        self.writer.start(profile="ros2", library=LIBRARY)
+        try:
+            self.writer.start(profile="ros2", library=LIBRARY)
+            if custom_data:
+                self.writer.add_metadata(CUSTOM_DATA_RECORD, dict(custom_data))
+        except OSError as error:
+            raise write_error(path, error) from error
 
     @property
     def size(self) -> int:
@@ -169,7 +184,10 @@ class BagWriter:
     def _open_next(self) -> _OpenFile:
         index = len(self.metadata.files)
         opened = _OpenFile(
-            self.path / f"{self.path.name}_{index}.mcap", self._compression, self._chunk_size
+            self.path / f"{self.path.name}_{index}.mcap",
+            self._compression,
+            self._chunk_size,
+            self.metadata.custom_data,
         )
         self.metadata.files.append(opened.info)
         for topic in self.metadata.topics.values():

@@ -37,6 +37,11 @@ def _parser() -> argparse.ArgumentParser:
     bag_commands = bag.add_subparsers(dest="command", required=True)
     info = bag_commands.add_parser("info", help="what a bag holds (like ros2 bag info)")
     info.add_argument("bag", type=Path, help="bag directory, or a lone .mcap file")
+    info.add_argument(
+        "--check",
+        action="store_true",
+        help="also read every message and check every chunk's CRC (exit 2 if one fails)",
+    )
 
     play = bag_commands.add_parser("play", help="publish a bag's messages (like ros2 bag play)")
     play.add_argument("bag", type=Path, help="bag directory, or a lone .mcap file")
@@ -168,9 +173,11 @@ def _add_operator_commands(commands: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
     if args.group == "bag" and args.command == "info":
-        from softarm_bag.info import format_info, read_info  # noqa: PLC0415 (rclpy only when needed)
+        from softarm_bag.info import check_bag, format_info, read_info  # noqa: PLC0415
 
         sys.stdout.write(format_info(read_info(args.bag)))
+        if args.check:
+            sys.stdout.write(check_bag(args.bag))
         return 0
     if args.group == "bag":
         from softarm_bag.play.player import PlayOptions, play  # noqa: PLC0415 (rclpy only when needed)
