@@ -7,11 +7,20 @@ names them; the JSON document under the key ``meta`` holds the format version, t
 normalization statistics, the network shapes, the training configuration, the arm
 configuration with its fingerprint, metrics and the datasets it came from. The file
 needs no pickle to load.
+
+``read_model_file`` checks a file whole before anything uses it (``check_model``): the
+meta document is a JSON object of this format with usable network shapes, a finite
+normalization with positive spreads and an arm record; every array the networks need is
+there, of the shape those networks have, and finite. A truncated, empty or foreign file,
+or one of the wrong shape, is a ``ConfigError`` naming the file and what is wrong, so a
+bad model never reaches a command.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import zipfile
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -68,12 +77,18 @@ def write_model_file(
 ) -> Path:
     """Write arrays and the meta document (JSON) to one ``.npz``; return the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     document = json.dumps({"format": MODEL_FORMAT, **meta}, indent=1, sort_keys=True)
     tmp = path.with_name(path.name + ".partial")
-    with tmp.open("wb") as handle:
-        np.savez(handle, meta=np.array(document), **{k: np.asarray(v) for k, v in arrays.items()})
-    tmp.replace(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tmp.open("wb") as handle:
+            np.savez(
+                handle, meta=np.array(document), **{k: np.asarray(v) for k, v in arrays.items()}
+            )
+        tmp.replace(path)
+    except OSError as error:
+        tmp.unlink(missing_ok=True)
+        raise ConfigError(f"cannot write model file {path}: {error.strerror or error}") from None
     return path
 
 
@@ -83,16 +98,111 @@ def read_model_file(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, 
     try:
         with np.load(path, allow_pickle=False) as archive:
             arrays = {key: archive[key] for key in archive.files}
-    except (OSError, ValueError) as error:
-        raise ConfigError(f"cannot read model file {path}: {error}") from error
-    if "meta" not in arrays:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
+        reason = "empty (0 bytes)" if path.is_file() and not path.stat().st_size else error
+        raise ConfigError(f"cannot read model file {path}: {reason}") from None
+    if not isinstance(arrays, dict) or "meta" not in arrays:
         raise ConfigError(f"{path} is not a softarm model file (no meta document)")
-    meta = json.loads(str(arrays.pop("meta")))
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+    except ValueError as error:
+        raise ConfigError(f"{path}: its meta document is not JSON ({error})") from None
+    if not isinstance(meta, dict):
+        raise ConfigError(f"{path}: its meta document is {type(meta).__name__}, not an object")
     if meta.get("format") != MODEL_FORMAT:
         raise ConfigError(
             f"{path} has model format {meta.get('format')!r}; this code reads {MODEL_FORMAT!r}"
         )
+    check_model(arrays, meta, path)
     return arrays, meta
+
+
+#: Per-step input features and outputs of F and G (``softarm_ik.learn.models``).
+_NETWORKS = {"forward": (12, 3), "inverse": (6 + 3 * 3, 6)}
+_NORMALIZATION = {"u_mean_kpa": 6, "u_std_kpa": 6, "p_mean_m": 3, "p_std_m": 3}
+
+
+def expected_shapes(networks: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
+    """The shape of every array a model with these ``networks`` shapes holds."""
+    hidden, layers, fc = (int(networks[k]) for k in ("hidden", "layers", "fc"))
+    shapes: dict[str, tuple[int, ...]] = {}
+    for net, (features, outputs) in _NETWORKS.items():
+        for k in range(layers):
+            shapes[f"{net}/lstm.weight_ih_l{k}"] = (4 * hidden, features if k == 0 else hidden)
+            shapes[f"{net}/lstm.weight_hh_l{k}"] = (4 * hidden, hidden)
+            shapes[f"{net}/lstm.bias_ih_l{k}"] = (4 * hidden,)
+            shapes[f"{net}/lstm.bias_hh_l{k}"] = (4 * hidden,)
+        shapes[f"{net}/fc.weight"] = (fc, hidden)
+        shapes[f"{net}/fc.bias"] = (fc,)
+        shapes[f"{net}/out.weight"] = (outputs, fc)
+        shapes[f"{net}/out.bias"] = (outputs,)
+    shapes.update(
+        {
+            "forward/du_mean": (6,),
+            "forward/du_std": (6,),
+            "forward/p_low": (3,),
+            "forward/p_high": (3,),
+            "inverse/prior.weight": (2 * layers * hidden, 3),
+            "inverse/prior.bias": (2 * layers * hidden,),
+            "inverse/increment_std": (3,),
+            "inverse/u_low": (6,),
+            "inverse/u_high": (6,),
+        }
+    )
+    return shapes
+
+
+def _whole(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def check_model(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], path: Path) -> None:
+    """Raise ``ConfigError`` naming ``path`` unless the model is whole and usable."""
+    networks = meta.get("networks")
+    if not isinstance(networks, dict):
+        raise ConfigError(f"{path}: its meta document has no 'networks' shapes")
+    for key in ("window", "hidden", "layers", "fc"):
+        if not _whole(networks.get(key)):
+            raise ConfigError(
+                f"{path}: networks.{key} is {networks.get(key)!r}, not a whole number >= 1"
+            )
+    if networks["window"] < 2:
+        raise ConfigError(f"{path}: networks.window is {networks['window']}, it must be >= 2")
+    if networks.get("forward_output") not in ("sigmoid", "linear"):
+        raise ConfigError(
+            f"{path}: networks.forward_output is {networks.get('forward_output')!r}, "
+            "not 'sigmoid' or 'linear'"
+        )
+    norm = meta.get("normalization")
+    if not isinstance(norm, dict) or set(norm) != set(_NORMALIZATION):
+        raise ConfigError(f"{path}: its normalization must have {sorted(_NORMALIZATION)}")
+    for key, size in _NORMALIZATION.items():
+        values = norm[key]
+        if (
+            not isinstance(values, list)
+            or len(values) != size
+            or not all(isinstance(v, int | float) and math.isfinite(v) for v in values)
+        ):
+            raise ConfigError(f"{path}: normalization.{key} must be {size} finite numbers")
+        if "_std_" in key and not all(v > 0 for v in values):
+            raise ConfigError(f"{path}: normalization.{key} must be above 0: {values}")
+    arm = meta.get("arm_config")
+    if not isinstance(arm, dict) or not isinstance(meta.get("fingerprint"), str):
+        raise ConfigError(f"{path}: its meta document has no arm_config and fingerprint")
+    ceiling = arm.get("max_pressure_kpa")
+    if not isinstance(ceiling, int | float) or not 0 < ceiling <= 250.0:
+        raise ConfigError(f"{path}: arm_config.max_pressure_kpa is {ceiling!r}, not in (0, 250]")
+    for key, shape in expected_shapes(networks).items():
+        if key not in arrays:
+            raise ConfigError(f"{path}: model file lacks the array {key}")
+        array = arrays[key]
+        if array.shape != shape:
+            raise ConfigError(
+                f"{path}: array {key} has shape {array.shape}, the networks in its meta "
+                f"document need {shape}"
+            )
+        if not np.issubdtype(array.dtype, np.number) or not np.isfinite(array).all():
+            raise ConfigError(f"{path}: array {key} holds values that are not finite numbers")
 
 
 def normalization_from_meta(meta: Mapping[str, Any]) -> Normalization:

@@ -21,6 +21,7 @@ import argparse
 import json
 import struct
 import time
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,8 +41,15 @@ from softarm_bag import (
 from softarm_common.arm import ArmConfig, check_same_arm
 from softarm_common.channels import N_CHANNELS
 from softarm_common.cli import command_main
-from softarm_common.errors import SoftarmError
 from softarm_ik.data.campaign import simulate_campaign
+from softarm_ik.data.checks import (
+    DatasetError,
+    check_frames,
+    check_output,
+    check_period,
+    check_values,
+    custom_json,
+)
 
 #: The alignment rule, recorded in every dataset's provenance.
 ALIGNMENT_RULE = (
@@ -62,10 +70,6 @@ _ARRAYS: dict[str, tuple[tuple[int, ...], Any]] = {
     "valid": ((), np.bool_),
     "episode": ((), np.int64),
 }
-
-
-class DatasetError(SoftarmError, ValueError):
-    """A dataset, or a bag it is made from, is unusable; the message names it."""
 
 
 @dataclass
@@ -148,13 +152,22 @@ class Dataset:
             with np.load(path, allow_pickle=False) as data:
                 metadata = json.loads(str(data["metadata"]))
                 arrays = {name: data[name] for name in _ARRAYS}
-        except (OSError, KeyError, ValueError) as error:
-            raise DatasetError(f"{path} is not a softarm dataset: {error}") from error
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as error:
+            raise DatasetError(
+                f"{path} is not a softarm dataset (truncated or another file?): {error}"
+            ) from None
+        if not isinstance(metadata, dict):
+            raise DatasetError(f"{path}: its metadata is {type(metadata).__name__}, not a map")
         if metadata.get("format_version") != FORMAT_VERSION:
             raise DatasetError(
                 f"{path}: dataset format {metadata.get('format_version')!r}, "
                 f"this version reads {FORMAT_VERSION}"
             )
+        for key in ("provenance", "arm_config"):
+            if not isinstance(metadata.get(key), dict):
+                raise DatasetError(
+                    f"{path}: its metadata has no {key} (a map), which every dataset records"
+                )
         return cls(**arrays, provenance=metadata["provenance"], arm_config=metadata["arm_config"])
 
     @classmethod
@@ -276,6 +289,7 @@ def from_bags(
     """
     if not paths:
         raise DatasetError("from_bags needs at least one bag")
+    period_s = check_period(period_s)
     topics = {role: f"{namespace.rstrip('/')}/{name}" for role, name in _TOPIC_NAMES.items()}
     parts = [_episode(Path(p), i, topics, period_s) for i, p in enumerate(paths)]
     prints = {part.arm_config.get("fingerprint", "") for part in parts} - {""}
@@ -294,6 +308,9 @@ def from_bags(
             f"no arm configuration in {', '.join(str(p) for p in paths)} (custom_data "
             f"{ARM_CONFIG_KEY!r}): pass the arm's configuration (--arm-config)"
         )
+    for part, path in zip(parts, paths, strict=True):
+        check_values(part, str(path), config)
+        check_frames(part, str(path))
     arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in _ARRAYS}
     return Dataset(
         **arrays,
@@ -347,7 +364,8 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
     pose = _last_in_frames(rows["pose"], command_ns, end_ns, 7, valid=_valid_poses)
     valid = np.isfinite(pose[:, 0])
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
-    arm = json.loads(metadata.custom_data.get(ARM_CONFIG_KEY, "{}"))
+    arm = custom_json(metadata.custom_data, ARM_CONFIG_KEY, str(bag))
+    lost = custom_json(metadata.custom_data, LOST_MESSAGES_KEY, str(bag))
     return Dataset(
         time_s=command_ns / 1e9,
         commanded_kpa=commanded,
@@ -363,7 +381,7 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
             "valid": int(valid.sum()),
             "messages": {role: len(r) for role, r in rows.items()},
             "period_s": period_s,
-            "lost_messages": json.loads(metadata.custom_data.get(LOST_MESSAGES_KEY, "{}")),
+            "lost_messages": lost,
         },
         arm_config=arm,
     )
@@ -445,6 +463,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--period-s", type=float, default=None, help="frame period, s")
     parser.add_argument("--arm-config", type=Path, default=None, help="arm YAML for bags without")
     args = parser.parse_args(argv)
+    output = args.output if args.output.suffix == ".npz" else Path(f"{args.output}.npz")
+    check_output(output, [*args.bags, *([args.arm_config] if args.arm_config else [])])
+    check_period(args.period_s)
     arm = ArmConfig.load(args.arm_config) if args.arm_config else None
     dataset = from_bags(
         args.bags, namespace=args.namespace, period_s=args.period_s, arm_config=arm

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from softarm_common.arm import check_same_arm
+from softarm_ik.data.checks import check_values
 from softarm_ik.data.dataset import DatasetError
 
 
@@ -51,6 +52,7 @@ def check_dataset(dataset: Any, name: str, arm: Mapping[str, Any] | None) -> Non
             f"{name}: {bad_p.sum()} frames are marked valid but have a NaN or infinite "
             f"tip_position_m (first at row {np.flatnonzero(bad_p)[0]})"
         )
+    check_values(dataset, name, arm)
     if arm is None:
         return
     recorded = getattr(dataset, "arm_config", None) or {}

@@ -34,8 +34,10 @@ from softarm_ik.control.modelfile import (
     write_model_file,
 )
 from softarm_ik.control.trajectories import Workspace
+from softarm_ik.data.checks import check_output
 from softarm_ik.data.dataset import Dataset, DatasetError
 from softarm_ik.data.windows import Frames, frames_from_datasets, window_targets, z_statistics
+from softarm_ik.learn.config_checks import check_config, check_threads
 from softarm_ik.learn.losses import LOSS_SETS, loss_terms, rollout
 from softarm_ik.learn.models import (
     ForwardModel,
@@ -72,6 +74,7 @@ class TrainConfig:
     min_val_windows: int = 16
 
     def __post_init__(self) -> None:
+        check_config(self)
         if self.losses not in LOSS_SETS:
             raise DatasetError(f"losses must be one of {', '.join(LOSS_SETS)}, not {self.losses}")
         if self.rollout < 1 or self.window < 2:
@@ -403,7 +406,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no per-epoch progress")
     add_config_arguments(parser)
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    inputs = [*args.inputs, *([args.arm_config] if args.arm_config else [])]
+    check_output(args.output, inputs, "output")
+    check_output(Path(args.output).with_suffix(".png"), inputs, "the plot beside the output")
+    torch.set_num_threads(check_threads(args.threads))
     config = config_from_arguments(args)
     arm_config = ArmConfig.load(args.arm_config)
     datasets, names = load_inputs(args.inputs, arm_config)
