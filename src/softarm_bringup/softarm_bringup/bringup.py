@@ -30,7 +30,15 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
         node, dot, parameter = key.partition(".")
         if not sep or not dot or not node or not parameter:
             raise SoftarmError(f"--set takes node.parameter=value, got {item!r}")
-        overrides.setdefault(node, {})[parameter] = yaml.safe_load(value)
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError as error:
+            problem = str(error).splitlines()[0]
+            raise SoftarmError(
+                f"--set {item}: the value {value!r} is not YAML ({problem}); quote text "
+                "that holds ':', '{', '[' or '#'"
+            ) from None
+        overrides.setdefault(node, {})[parameter] = parsed
     return overrides
 
 

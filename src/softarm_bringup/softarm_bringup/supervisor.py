@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import difflib
+import math
 import os
 import signal
 import subprocess
@@ -75,13 +76,87 @@ class NodeSpec:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], namespace: str = "/softarm") -> NodeSpec:
         """Build a spec from one entry of a bringup YAML file."""
+        if not isinstance(data, Mapping):
+            raise ConfigError(
+                f"a node entry is {_shown(data)}, not a mapping with package and executable"
+            )
         known = set(cls.__dataclass_fields__)
         unknown = set(data) - known
         if unknown:
-            raise ConfigError(f"unknown node keys {sorted(unknown)}; known: {sorted(known)}")
+            raise ConfigError(
+                f"unknown node keys {sorted(map(str, unknown))}; known: {sorted(known)}"
+            )
         if "package" not in data or "executable" not in data:
-            raise ConfigError(f"a node needs 'package' and 'executable': {dict(data)}")
-        return cls(**{"namespace": namespace, **data})
+            raise ConfigError(f"a node needs 'package' and 'executable': {_shown(dict(data))}")
+        values = {"namespace": namespace, **data}
+        label = str(values.get("name") or values["executable"])
+        for key in ("parameters", "remappings"):
+            if values.get(key) is None:
+                values[key] = {}  # `parameters:` left empty: none
+        _check_node_values(label, values)
+        return cls(**values)
+
+
+#: The type each node key takes (``None`` allowed where it is optional).
+_NODE_TYPES: dict[str, tuple[type, ...]] = {
+    "package": (str,),
+    "executable": (str,),
+    "name": (str, type(None)),
+    "namespace": (str,),
+    "parameters": (dict,),
+    "remappings": (dict,),
+    "arguments": (list,),
+    "required": (bool,),
+    "ends_run": (bool,),
+    "ready": (str, type(None)),
+}
+_TYPE_WORDS = {
+    str: "a string",
+    dict: "a mapping",
+    list: "a list",
+    bool: "true or false",
+    type(None): "empty",
+}
+
+
+def _shown(value: Any) -> str:
+    """``value`` as a short text for an error message."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _check_node_values(label: str, values: Mapping[str, Any]) -> None:
+    """Raise ``ConfigError`` naming the node and key of the first value of a wrong type."""
+    for key, types in _NODE_TYPES.items():
+        if key in values and not isinstance(values[key], types):
+            wanted = " or ".join(_TYPE_WORDS[t] for t in types)
+            raise ConfigError(f"node {label}: {key} is {_shown(values[key])}, expected {wanted}")
+    for key in ("package", "executable"):
+        if not values[key].strip():
+            raise ConfigError(f"node {label}: {key} is empty")
+    for old, new in values.get("remappings", {}).items():
+        if not isinstance(old, str) or not isinstance(new, str) or not old or not new:
+            raise ConfigError(
+                f"node {label}: remappings maps topic names to topic names, got "
+                f"{_shown(old)}: {_shown(new)}"
+            )
+    for name in values.get("parameters", {}):
+        if not isinstance(name, str) or not name:
+            raise ConfigError(f"node {label}: parameter name {_shown(name)} is not a name")
+    for argument in values.get("arguments", []):
+        if not isinstance(argument, str | int | float) or isinstance(argument, bool):
+            raise ConfigError(f"node {label}: argument {_shown(argument)} is not a word")
+    timeout = values.get("ready_timeout_s", 30.0)
+    if (
+        isinstance(timeout, bool)
+        or not isinstance(timeout, int | float)
+        or not math.isfinite(timeout)
+        or timeout <= 0
+    ):
+        raise ConfigError(
+            f"node {label}: ready_timeout_s is {_shown(timeout)}, expected a number of "
+            "seconds above 0"
+        )
 
 
 def _shipped_configs() -> Path:
@@ -118,15 +193,31 @@ def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) ->
         ) from None
     except IsADirectoryError:
         raise ConfigError(f"bringup configuration {file} is a directory, not a file") from None
+    except OSError as error:
+        raise ConfigError(f"cannot read bringup configuration {file}: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"bringup configuration {file} is not a text file") from None
     except yaml.YAMLError as error:
         raise ConfigError(f"{file}: not valid YAML: {error}") from None
     if not isinstance(data, dict) or not isinstance(data.get("nodes"), list):
         raise ConfigError(f"{file}: expected a mapping with a 'nodes' list")
-    namespace = str(data.get("namespace", "/softarm"))
-    shared = dict(data.get("parameters") or {})
+    if not data["nodes"]:
+        raise ConfigError(f"{file}: 'nodes' is empty: a bringup must start at least one node")
+    namespace = data.get("namespace", "/softarm")
+    if not isinstance(namespace, str):
+        raise ConfigError(f"{file}: namespace is {_shown(namespace)}, expected a string")
+    shared = data.get("parameters") or {}
+    if not isinstance(shared, dict):
+        raise ConfigError(
+            f"{file}: parameters (shared by every node) is {_shown(shared)}, expected a "
+            "mapping of name: value"
+        )
     specs = []
-    for entry in data["nodes"]:
-        spec = NodeSpec.from_dict(entry, namespace)
+    for index, entry in enumerate(data["nodes"]):
+        try:
+            spec = NodeSpec.from_dict(entry, namespace)
+        except ConfigError as error:
+            raise ConfigError(f"{file}: nodes[{index}]: {error}") from None
         spec.parameters = {**shared, **spec.parameters, **(overrides or {}).get(spec.label, {})}
         specs.append(spec)
     labels = [s.label for s in specs]
