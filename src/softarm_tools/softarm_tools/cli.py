@@ -14,6 +14,7 @@ ROS environment.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -171,6 +172,35 @@ def _add_operator_commands(commands: argparse._SubParsersAction) -> None:
     check.add_argument("--tip", default="arm_tip", help="tip body name (default arm_tip)")
 
 
+def _check_arguments(args: argparse.Namespace) -> None:
+    """Refuse, in one line, numbers no subcommand can use (before ROS starts)."""
+    checks: list[tuple[str, str, bool]] = []  # (flag, what it must be, holds)
+    for name, flag in (
+        ("delay", "--delay"),
+        ("start_offset", "--start-offset"),
+        ("spin_time", "--spin-time"),
+        ("timeout", "--timeout"),
+    ):
+        value = getattr(args, name, None)
+        if value is not None:
+            checks.append(
+                (
+                    f"{flag} {value:g}",
+                    "a finite number of seconds, 0 or more",
+                    math.isfinite(value) and value >= 0,
+                )
+            )
+    window = getattr(args, "window", None)
+    if window is not None:
+        checks.append((f"-w/--window {window}", "1 or more intervals", window >= 1))
+    count = getattr(args, "count", None)
+    if count is not None:
+        checks.append((f"-n/--count {count}", "1 or more", count >= 1))
+    for what, must, holds in checks:
+        if not holds:
+            raise SoftarmError(f"{what}: must be {must}")
+
+
 def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
     if args.group == "bag" and args.command == "info":
         from softarm_bag.info import check_bag, format_info, read_info  # noqa: PLC0415
@@ -223,8 +253,8 @@ def _mocap_check(args: argparse.Namespace) -> int:
     from softarm_mocap.frames import WorldFrame  # noqa: PLC0415 (numpy only when needed)
     from softarm_tools.mocap_check import check  # noqa: PLC0415
 
-    if args.seconds <= 0:
-        raise SoftarmError(f"--seconds must be positive, got {args.seconds:g}")
+    if not math.isfinite(args.seconds) or args.seconds <= 0:
+        raise SoftarmError(f"--seconds must be a finite number above 0, got {args.seconds:g}")
     if not 0 < args.port < 65536:
         raise SoftarmError(f"--port must be 1..65535, got {args.port}")
     frame = WorldFrame(args.position_scale, args.up_axis[0])
@@ -266,4 +296,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``softarm`` subcommand; return its exit code (2 for a usage or input error)."""
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(own)
+    _check_arguments(args)
     return _run(args, ros_args)

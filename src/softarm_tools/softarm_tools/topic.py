@@ -41,6 +41,15 @@ def list_topics(ros: CommandNode, spin_time_s: float, out: TextIO = sys.stdout) 
     return 0
 
 
+def resolve_topic(ros: CommandNode, topic: str) -> str:
+    """``topic`` resolved to its full name, or a ``TopicError`` saying why it is no name."""
+    try:
+        return ros.node.resolve_topic_name(topic)
+    except RuntimeError as error:  # rclpy's RCLError
+        reason = str(error).removeprefix("failed to resolve name: ").split(", at ")[0]
+        raise TopicError(f"{topic!r} is not a valid ROS topic name: {reason}") from None
+
+
 def _discover(
     ros: CommandNode, topic: str, type_name: str | None, timeout_s: float
 ) -> tuple[str, Any]:
@@ -81,7 +90,7 @@ def _subscribe(
     raw: bool = False,
 ) -> None:
     """Subscribe ``callback`` to ``topic`` with its type and a QoS its publishers match."""
-    topic = ros.node.resolve_topic_name(topic)
+    topic = resolve_topic(ros, topic)
     type_name, qos = _discover(ros, topic, type_name, timeout_s)
     cls = message_class(type_name, topic=topic)
     ros.node.create_subscription(cls, topic, callback, qos, raw=raw)
