@@ -25,6 +25,20 @@ DEFAULT_TIP_BODY = "arm_tip"
 DEFAULT_BASE_BODY = "arm_base"
 #: A world position farther than this from the origin suggests the units are wrong.
 IMPLAUSIBLE_DISTANCE_M = 50.0
+#: Default bound on the tip's distance from the base (m): generous for this arm (two
+#: 0.15 m segments, 0.34 m at full extension), far short of a pose in the wrong units.
+DEFAULT_MAX_REACH_M = 1.0
+#: Names a log line lists before "and N more".
+LISTED_NAMES = 5
+
+
+def name_list(names: Sequence[str], limit: int = LISTED_NAMES) -> str:
+    """``names`` joined for a log line: at most ``limit`` of them, then "and N more"."""
+    names = list(names)
+    if not names:
+        return "none"
+    shown = ", ".join(names[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
 @dataclass
@@ -76,7 +90,9 @@ class BodyTracker:
     """Per-body state of the mocap stream; times are seconds on a monotonic clock.
 
     ``base_body`` empty means the base is not tracked and ``base_transform``
-    (the pose of ``softarm_base`` in the Z-up world, metres) is used instead.
+    (the pose of ``softarm_base`` in the Z-up world, metres) is used instead. A tip
+    farther than ``max_reach_m`` from the base gives no tip pose (counted in
+    ``tip_out_of_reach``): no arm reaches there.
     """
 
     def __init__(
@@ -86,6 +102,8 @@ class BodyTracker:
         base_body: str = "",
         base_transform: Pose | None = None,
         stale_timeout_s: float = 0.5,
+        *,
+        max_reach_m: float = DEFAULT_MAX_REACH_M,
     ) -> None:
         if not tip_body:
             raise ConfigError("tip_body (the tip's rigid body / tracker name) must be set")
@@ -96,9 +114,16 @@ class BodyTracker:
             raise ConfigError(f"tip_body and base_body are both {self.tip_body!r}")
         self.base_transform = base_transform or Pose.identity()
         self.stale_timeout_s = stale_timeout_s
+        if not max_reach_m > 0:
+            raise ConfigError(f"max_reach_m must be above 0 m, got {max_reach_m}")
+        self.max_reach_m = max_reach_m
         self.bodies: dict[str, BodyState] = {}
         #: Tip reports that gave no tip pose because the base body had no fresh pose.
         self.tip_without_base = 0
+        #: Tip poses dropped because the tip was farther than ``max_reach_m`` from the base.
+        self.tip_out_of_reach = 0
+        #: The farthest such tip position (in the base frame), for the log.
+        self.farthest_tip: np.ndarray | None = None
         #: Reports of sensors other than 0 (a body is its tracker's sensor 0).
         self.other_sensors = 0
         #: Set once a world position is implausibly far: position_scale is probably wrong.
@@ -148,14 +173,28 @@ class BodyTracker:
         return Update(sender, world, tip, recovered)
 
     def _tip(self, tip_world: Pose, now_s: float) -> Pose | None:
-        """The tip in the base frame, or None (counted) without a fresh base pose."""
+        """The tip in the base frame, or None (counted by reason).
+
+        None without a fresh base pose, or when the tip is farther than
+        ``max_reach_m`` from the base: no arm reaches there (wrong units, a mislabelled
+        body, or a server sending nonsense), so it is never published as the tip.
+        """
         if not self.base_body:
-            return tip_in_base(self.base_transform, tip_world)
-        base = self.bodies.get(self.base_body)
-        if base is None or base.pose is None or not self._fresh(base, now_s):
-            self.tip_without_base += 1
+            tip = tip_in_base(self.base_transform, tip_world)
+        else:
+            base = self.bodies.get(self.base_body)
+            if base is None or base.pose is None or not self._fresh(base, now_s):
+                self.tip_without_base += 1
+                return None
+            tip = tip_in_base(base.pose, tip_world)
+        distance = float(np.linalg.norm(tip.position))
+        if not distance <= self.max_reach_m:
+            self.tip_out_of_reach += 1
+            far = self.farthest_tip
+            if far is None or distance > float(np.linalg.norm(far)):
+                self.farthest_tip = np.array(tip.position)
             return None
-        return tip_in_base(base.pose, tip_world)
+        return tip
 
     def _fresh(self, state: BodyState, now_s: float) -> bool:
         return (

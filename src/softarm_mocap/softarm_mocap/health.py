@@ -96,6 +96,8 @@ def mocap_health(
     values["dropped"] = dropped
     values["stale_events"] = stale_events
     values["tip_without_base"] = tracker.tip_without_base
+    values["tip_dropped.out_of_reach"] = tracker.tip_out_of_reach
+    values["max_reach_m"] = tracker.max_reach_m
     values["other_sensors"] = tracker.other_sensors
     values["tip_published"] = published
     values["no_clock"] = no_clock

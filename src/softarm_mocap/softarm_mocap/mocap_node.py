@@ -21,7 +21,15 @@ from rclpy.node import Node
 
 from softarm_common.errors import ConfigError
 from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, run_node, to_stamp
-from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY, BodyTracker, topic_token
+from softarm_mocap.bodies import (
+    DEFAULT_BASE_BODY,
+    DEFAULT_MAX_REACH_M,
+    DEFAULT_TIP_BODY,
+    LISTED_NAMES,
+    BodyTracker,
+    name_list,
+    topic_token,
+)
 from softarm_mocap.frames import Pose, WorldFrame, invalid_reason
 from softarm_mocap.health import ClientStatus, mocap_health
 from softarm_mocap.stamping import ServerClockOffset
@@ -82,6 +90,15 @@ class MocapNode(Node):
             lo=0.01,
             hi=60.0,
         )
+        max_reach_m = declare(
+            self,
+            "max_reach_m",
+            DEFAULT_MAX_REACH_M,
+            "a tip pose farther than this from the base is dropped, never published, and "
+            "counted on /diagnostics (tip_dropped.out_of_reach) (m)",
+            lo=0.01,
+            hi=100.0,
+        )
         self._expected_hz = declare(
             self,
             "expected_rate_hz",
@@ -108,7 +125,12 @@ class MocapNode(Node):
             "also publish every body's world pose on bodies/<name> (frame world)",
         )
         self._tracker = BodyTracker(
-            WorldFrame(scale, up_axis), tip_body, base_body, _base_pose(base_transform), stale_s
+            WorldFrame(scale, up_axis),
+            tip_body,
+            base_body,
+            _base_pose(base_transform),
+            stale_s,
+            max_reach_m=max_reach_m,
         )
         self._server_stamps = ServerClockOffset() if stamp_source == "server" else None
         self._qos = STATE_QOS if reliable else POSE_QOS
@@ -120,6 +142,7 @@ class MocapNode(Node):
         self._last_report_s = 0.0
         self._silence_warned = False
         self._scale_warned = False
+        self._reach_warned = 0
         self._started_s = time.monotonic()
         self._diagnostics = Diagnostics(self, hardware_id=f"vrpn://{host}:{port}")
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -214,13 +237,27 @@ class MocapNode(Node):
             if silent:
                 self._silence_warned = True
             far = self._tracker.implausible_position
-        seen = ", ".join(self._client.senders_seen) or "none"
-        for state in stale:
+            out_of_reach = self._tracker.tip_out_of_reach
+            farthest = self._tracker.farthest_tip
+        seen = name_list(list(self._client.senders_seen))
+        for state in stale[:LISTED_NAMES]:
             reason = f" (last report dropped: {state.last_reason})" if state.last_reason else ""
             log.warning(
                 f"body {state.name!r} stale: no valid pose for more than "
                 f"{self._tracker.stale_timeout_s} s{reason}; trackers seen: {seen}"
             )
+        if len(stale) > LISTED_NAMES:
+            rest = [state.name for state in stale[LISTED_NAMES:]]
+            log.warning(f"{len(rest)} more bodies stale: {name_list(rest)}")
+        if out_of_reach > self._reach_warned and farthest is not None:
+            if not self._reach_warned:
+                log.warning(
+                    f"tip pose {math.dist(farthest, (0, 0, 0)):.3g} m from the base, beyond "
+                    f"max_reach_m {self._tracker.max_reach_m} m: dropped, not published "
+                    "(position_scale, the base body or the tip body wrong?); counted on "
+                    "/diagnostics as tip_dropped.out_of_reach",
+                )
+            self._reach_warned = out_of_reach
         if silent:
             log.warning(
                 f"connected to VRPN server {self._client.host}:{self._client.port} but no "
