@@ -341,6 +341,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--max-residual-mm", type=float, default=5.0, help="skip fits worse than this RMS"
     )
     args = parser.parse_args(argv)
+    bag = Path(args.bag).resolve()
+    for given in filter(None, (args.trc, args.layout)):
+        source = Path(given).resolve()
+        if bag == source or bag in source.parents:
+            raise ConfigError(
+                f"the bag {args.bag} would be written over the input {given}: give a new "
+                "directory elsewhere"
+            )
     summary = convert(
         args.trc,
         args.bag,

@@ -81,9 +81,10 @@ def _first_bad(name: str, where: str, values: np.ndarray, bad: np.ndarray, why: 
     if bad.any():
         row = int(np.flatnonzero(bad.reshape(len(bad), -1).any(axis=1))[0])
         count = int(bad.reshape(len(bad), -1).any(axis=1).sum())
+        rows = f"{count} row{'s' if count != 1 else ''} like it"
         raise DatasetError(
             f"{where}: {name} row {row} is {np.array2string(values[row], precision=4)}: "
-            f"{why} ({count} such rows)"
+            f"{why} ({rows})"
         )
 
 
@@ -132,7 +133,7 @@ def check_values(dataset: Any, where: str, arm: Mapping[str, Any] | None = None)
         where,
         position,
         valid & finite & far,
-        f"a tip {limit:.2f} m or more from the base is out of the arm's reach "
+        f"a tip more than {limit:.2f} m from the base is out of the arm's reach "
         "(wrong units or base?)",
     )
 
