@@ -157,3 +157,24 @@ def test_body_tracker_with_a_fixed_base_transform() -> None:
     assert rate.rate_hz(0.0) is None
     tracker.update("Tip", 0, (0, 0, 0.7), (1, 0, 0, 0), now_s=0.5)
     assert rate.rate_hz(1.0) == pytest.approx(1.0)
+
+
+def test_body_tracker_drops_a_tip_out_of_reach_and_counts_it() -> None:
+    tracker = BodyTracker(WorldFrame(1.0), "Tip", "", max_reach_m=0.8)
+    ident = (0, 0, 0, 1)
+    assert tracker.update("Tip", 0, (0, 0, 0.3), ident, now_s=0.0).tip is not None
+    far = tracker.update("Tip", 0, (5e4, 0, 0), ident, now_s=0.1)
+    assert far.world is not None and far.tip is None
+    assert tracker.tip_out_of_reach == 1
+    np.testing.assert_allclose(tracker.farthest_tip, [5e4, 0, 0])
+    with pytest.raises(ConfigError, match="max_reach_m"):
+        BodyTracker(WorldFrame(1.0), "Tip", "", max_reach_m=0.0)
+
+
+def test_name_lists_in_log_lines_are_bounded() -> None:
+    from softarm_mocap.bodies import name_list
+
+    assert name_list([]) == "none"
+    assert name_list(["a", "b"]) == "a, b"
+    names = [f"body_{i}" for i in range(3000)]
+    assert name_list(names) == "body_0, body_1, body_2, body_3, body_4 and 2995 more"

@@ -114,3 +114,30 @@ def test_recover_refuses_what_is_no_mcap_file_naming_it(tmp_path, capsys) -> Non
     assert recover_main([str(bag)]) == 2
     assert "bag_0.mcap" in capsys.readouterr().err
     os.remove(bag / "bag_0.mcap")
+
+
+def test_a_bag_is_exactly_the_files_its_metadata_lists(tmp_path) -> None:
+    from softarm_bag import bag_files
+
+    writer = BagWriter(tmp_path / "bag")
+    writer.add_topic(TopicInfo("/x", PC, [qos_profile()]))
+    writer.write("/x", bytes(32), 1, 1)
+    writer.close()
+    bag = tmp_path / "bag"
+    assert bag_files(bag) == [bag / "bag_0.mcap"]
+    assert bag_files(bag / "metadata.yaml") == [bag / "bag_0.mcap"]
+    # A symbolic link leading outside the bag is not followed.
+    (tmp_path / "outside.mcap").write_bytes((bag / "bag_0.mcap").read_bytes())
+    (bag / "bag_0.mcap").rename(bag / "kept.bin")
+    (bag / "bag_0.mcap").symlink_to(tmp_path / "outside.mcap")
+    with pytest.raises(BagError, match="outside the bag"):
+        bag_files(bag)
+    with pytest.raises(BagError, match="outside the bag"):
+        recover(bag)
+    (bag / "bag_0.mcap").unlink()
+    with pytest.raises(BagError, match=r"lists bag_0\.mcap, which is missing"):
+        bag_files(bag)
+    (bag / "kept.bin").rename(bag / "bag_0.mcap")
+    (bag / "metadata.yaml").unlink()
+    with pytest.raises(BagError, match=r"no metadata\.yaml.*bag_recover"):
+        bag_files(bag)
