@@ -14,6 +14,7 @@ ROS environment.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -37,6 +38,11 @@ def _parser() -> argparse.ArgumentParser:
     bag_commands = bag.add_subparsers(dest="command", required=True)
     info = bag_commands.add_parser("info", help="what a bag holds (like ros2 bag info)")
     info.add_argument("bag", type=Path, help="bag directory, or a lone .mcap file")
+    info.add_argument(
+        "--check",
+        action="store_true",
+        help="also read every message and check every chunk's CRC (exit 2 if one fails)",
+    )
 
     play = bag_commands.add_parser("play", help="publish a bag's messages (like ros2 bag play)")
     play.add_argument("bag", type=Path, help="bag directory, or a lone .mcap file")
@@ -167,11 +173,42 @@ def _add_operator_commands(commands: argparse._SubParsersAction) -> None:
     check.add_argument("--tip", default="arm_tip", help="tip body name (default arm_tip)")
 
 
+def _check_arguments(args: argparse.Namespace) -> None:
+    """Refuse, in one line, numbers no subcommand can use (before ROS starts)."""
+    checks: list[tuple[str, str, bool]] = []  # (flag, what it must be, holds)
+    for name, flag in (
+        ("delay", "--delay"),
+        ("start_offset", "--start-offset"),
+        ("spin_time", "--spin-time"),
+        ("timeout", "--timeout"),
+    ):
+        value = getattr(args, name, None)
+        if value is not None:
+            checks.append(
+                (
+                    f"{flag} {value:g}",
+                    "a finite number of seconds, 0 or more",
+                    math.isfinite(value) and value >= 0,
+                )
+            )
+    window = getattr(args, "window", None)
+    if window is not None:
+        checks.append((f"-w/--window {window}", "1 or more intervals", window >= 1))
+    count = getattr(args, "count", None)
+    if count is not None:
+        checks.append((f"-n/--count {count}", "1 or more", count >= 1))
+    for what, must, holds in checks:
+        if not holds:
+            raise SoftarmError(f"{what}: must be {must}")
+
+
 def _run(args: argparse.Namespace, ros_args: list[str]) -> int:
     if args.group == "bag" and args.command == "info":
-        from softarm_bag.info import format_info, read_info  # noqa: PLC0415 (rclpy only when needed)
+        from softarm_bag.info import check_bag, format_info, read_info  # noqa: PLC0415
 
         sys.stdout.write(format_info(read_info(args.bag)))
+        if args.check:
+            sys.stdout.write(check_bag(args.bag))
         return 0
     if args.group == "bag":
         from softarm_bag.play.player import PlayOptions, play  # noqa: PLC0415 (rclpy only when needed)
@@ -218,8 +255,8 @@ def _mocap_check(args: argparse.Namespace) -> int:
     from softarm_mocap.frames import WorldFrame  # noqa: PLC0415 (numpy only when needed)
     from softarm_tools.mocap_check import check  # noqa: PLC0415
 
-    if args.seconds <= 0:
-        raise SoftarmError(f"--seconds must be positive, got {args.seconds:g}")
+    if not math.isfinite(args.seconds) or args.seconds <= 0:
+        raise SoftarmError(f"--seconds must be a finite number above 0, got {args.seconds:g}")
     if not 0 < args.port < 65536:
         raise SoftarmError(f"--port must be 1..65535, got {args.port}")
     frame = WorldFrame(args.position_scale, args.up_axis[0])
@@ -261,4 +298,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``softarm`` subcommand; return its exit code (2 for a usage or input error)."""
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(own)
+    _check_arguments(args)
     return _run(args, ros_args)
