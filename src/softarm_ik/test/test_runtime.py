@@ -102,43 +102,175 @@ def test_model_file_records_arm_and_training(model_path: Path) -> None:
         model.check_arm(longer)
 
 
-def test_jacobian_matches_finite_differences_of_forward(model_path: Path) -> None:
-    model = runtime.load(model_path)
-    window = np.full((model.window + 1, 6), 90.0)
-    jac = model.jacobian(window)
-    assert jac.shape == (3, 6)
-    bumped = window.copy()
-    bumped[-1, 2] += 2.0
-    linear = model.forward(window) + jac[:, 2] * 2.0
-    assert np.abs(model.forward(bumped) - linear).max() < 2e-4  # metres
-    assert np.abs(jac).max() > 0
+def _torch_f_m(model_path: Path, window_kpa: np.ndarray) -> np.ndarray:
+    """F in torch float64, physical units: (window + 1, 6) kPa -> (3,) m."""
+    forward, _, meta = load_networks(model_path)
+    norm = meta["normalization_object"]
+    with torch.no_grad():
+        p_z = forward.double()(torch.as_tensor(norm.u_to_z(window_kpa)[None]))
+    return norm.p_from_z(p_z.numpy()[0])
+
+
+def _torch_g_kpa(model_path: Path, target_m, u_hist_kpa, p_hist_m) -> np.ndarray:
+    """G in torch float64, physical units, clipped to the valve range like the runtime."""
+    _, inverse, meta = load_networks(model_path)
+    norm = meta["normalization_object"]
+    with torch.no_grad():
+        u_z = inverse.double()(
+            torch.as_tensor(norm.p_to_z(np.asarray(target_m))[None]),
+            torch.as_tensor(norm.p_to_z(np.asarray(p_hist_m))[None]),
+            torch.as_tensor(norm.u_to_z(np.asarray(u_hist_kpa))[None]),
+        )
+    return np.clip(norm.u_from_z(u_z.numpy()[0]), 0.0, meta["arm_config"]["max_pressure_kpa"])
 
 
 def test_session_history_and_predicted_fallback(model_path: Path) -> None:
+    # Every command and recorded position is checked against torch's networks fed the
+    # history this test builds itself (not the session's own history or the runtime).
     model = runtime.load(model_path)
     session = runtime.ControllerSession(model)
     with pytest.raises(ConfigError, match="not primed"):
         session.command(np.zeros(3))
-    session.prime(np.full(6, 50.0), np.array([0.0, 0.0, 0.29]))
-    assert np.allclose(session.position_history_m, [0.0, 0.0, 0.29])
-    target = np.asarray(model.workspace["center_m"])
-    command = session.command(target)
-    assert command.shape == (6,)
-    assert (command >= 0).all() and (command <= model.max_pressure_kpa).all()
-    expected = model.inverse(target, session.pressure_history_kpa, session.position_history_m)
-    assert np.array_equal(command, expected)
-    predicted = session.predict(command)
-    recorded = session.push(command, None)  # no mocap: F's prediction stands in
-    assert np.array_equal(recorded, predicted)
-    assert np.array_equal(session.pressure_history_kpa[-1], command)
-    assert np.allclose(session.pressure_history_kpa[0], 50.0)
+    rest, start = np.full(6, 50.0), np.array([0.0, 0.0, 0.29])
+    session.prime(rest, start)
+    center = np.asarray(model.workspace["center_m"])
+    targets = center + np.array([[0.0, 0.0, 0.0], [0.02, -0.01, 0.0], [-0.015, 0.02, 0.005]])
     measured = np.array([0.01, 0.02, 0.28])
-    session.push(command, measured)
-    assert np.array_equal(session.position_history_m[-1], measured)
+    readings = [None, measured, np.array([0.01, np.nan, 0.28]), None]  # a NaN: predicted
+    u_hist, p_hist = [rest] * 3, [start] * 3
+    for step, (target, given) in enumerate(zip([*targets, targets[0]], readings, strict=True)):
+        command = session.command(target)
+        expected = _torch_g_kpa(model_path, target, u_hist, p_hist)
+        assert command.shape == (6,)
+        assert (command >= 0).all() and (command <= model.max_pressure_kpa).all()
+        assert np.abs(command - expected).max() < 1e-9, step
+        # No reading (None or NaN): F's prediction for the window ending in the command.
+        position = session.push(command, given)
+        reading = given
+        if given is None or not np.isfinite(given).all():
+            reading = _torch_f_m(model_path, np.vstack([*u_hist, command]))
+        assert np.abs(position - reading).max() < 1e-9, step
+        u_hist, p_hist = [*u_hist[1:], command], [*p_hist[1:], reading]
+    assert np.abs(session.pressure_history_kpa - np.array(u_hist)).max() < 1e-9
+    assert np.abs(session.position_history_m - np.array(p_hist)).max() < 1e-9
+    # Primed without a position: F's prediction of holding the rest pressures.
+    session.prime(rest)
+    held = _torch_f_m(model_path, np.tile(rest, (model.window + 1, 1)))
+    assert np.abs(session.position_history_m - held).max() < 1e-9
     with pytest.raises(ConfigError, match="shape"):
-        model.inverse(target, np.zeros((2, 6)), np.zeros((3, 3)))
+        model.inverse(center, np.zeros((2, 6)), np.zeros((3, 3)))
     with pytest.raises(ConfigError, match="finite"):
         model.inverse(np.full(3, np.nan), np.zeros((3, 6)), np.zeros((3, 3)))
+
+
+# A one-unit F whose derivative is known in closed form: gates i and o saturated open, f
+# shut, no recurrent weights, so the tip depends only on the target step's pressures
+# and their differences: p_z = OUT_W * (1.5 * tanh(tanh(z)) + 2) + OUT_B with
+# z = A . u_z[t] + B . du_z[t] + G0, du_z[t] = (u_z[t] - u_z[t-1] - DU_MEAN) / DU_STD.
+A = np.array([0.3, -0.2, 0.25, 0.1, -0.35, 0.15])
+B = np.array([0.2, 0.1, -0.3, 0.05, 0.1, -0.2])
+G0 = 0.2
+DU_MEAN = np.full(6, 0.05)
+DU_STD = np.array([0.5, 0.8, 1.0, 1.2, 0.6, 0.9])
+OUT_W, OUT_B = np.array([1.0, -2.0, 0.5]), np.array([0.1, 0.2, -0.3])
+U_MEAN, U_STD = np.full(6, 100.0), np.array([40.0, 50.0, 45.0, 35.0, 60.0, 55.0])
+P_MEAN, P_STD = np.array([0.0, 0.01, 0.28]), np.array([0.04, 0.05, 0.01])
+
+
+def _one_unit_model() -> runtime.DualModel:
+    weight_ih = np.zeros((4, 12))
+    weight_ih[2, :6], weight_ih[2, 6:] = A, B
+    forward = {
+        "lstm.weight_ih_l0": weight_ih,
+        "lstm.weight_hh_l0": np.zeros((4, 1)),
+        "lstm.bias_ih_l0": np.array([100.0, -100.0, G0, 100.0]),  # gates i, f, g, o
+        "lstm.bias_hh_l0": np.zeros(4),
+        "fc.weight": np.array([[1.5]]),
+        "fc.bias": np.array([2.0]),  # 1.5 tanh(.) + 2 > 0: the ReLU passes it unchanged
+        "out.weight": OUT_W[:, None],
+        "out.bias": OUT_B,
+        "du_mean": DU_MEAN,
+        "du_std": DU_STD,
+        "p_low": np.full(3, -3.0),
+        "p_high": np.full(3, 3.0),
+    }
+    inverse = {
+        "prior.weight": np.zeros((2, 3)),
+        "prior.bias": np.zeros(2),
+        "lstm.weight_ih_l0": np.zeros((4, 15)),
+        "lstm.weight_hh_l0": np.zeros((4, 1)),
+        "lstm.bias_ih_l0": np.zeros(4),
+        "lstm.bias_hh_l0": np.zeros(4),
+        "fc.weight": np.zeros((1, 1)),
+        "fc.bias": np.zeros(1),
+        "out.weight": np.zeros((6, 1)),
+        "out.bias": np.zeros(6),
+        "increment_std": np.ones(3),
+        "u_low": np.full(6, -2.5),
+        "u_high": np.full(6, 3.0),
+    }
+    arrays = {f"forward/{k}": v for k, v in forward.items()}
+    arrays.update({f"inverse/{k}": v for k, v in inverse.items()})
+    meta = {
+        "networks": {"window": 3, "hidden": 1, "layers": 1, "fc": 1, "forward_output": "linear"},
+        "normalization": {
+            "u_mean_kpa": list(U_MEAN),
+            "u_std_kpa": list(U_STD),
+            "p_mean_m": list(P_MEAN),
+            "p_std_m": list(P_STD),
+        },
+        "arm_config": {"max_pressure_kpa": 250.0},
+        "fingerprint": "hand-built",
+    }
+    return runtime.DualModel(arrays, meta)
+
+
+def _one_unit_tip_and_jacobian(window_kpa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tip (m) and d tip (m) / d u[t] (kPa), (3, 6), of ``_one_unit_model``'s F, by hand."""
+    u_z = (window_kpa - U_MEAN) / U_STD
+    z = A @ u_z[-1] + B @ ((u_z[-1] - u_z[-2] - DU_MEAN) / DU_STD) + G0
+    c = np.tanh(z)
+    tip = (OUT_W * (1.5 * np.tanh(c) + 2.0) + OUT_B) * P_STD + P_MEAN
+    dh_dz = (1.0 - np.tanh(c) ** 2) * (1.0 - c**2)
+    dz_du = (A + B / DU_STD) / U_STD  # per kPa of each target-step channel
+    return tip, (P_STD * OUT_W * 1.5)[:, None] * dh_dz * dz_du[None, :]
+
+
+def test_jacobian_matches_the_analytic_derivative_of_a_one_unit_model() -> None:
+    model = _one_unit_model()
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        window = rng.uniform(0.0, 250.0, (model.window + 1, 6))
+        tip, expected = _one_unit_tip_and_jacobian(window)
+        # The runtime's F is the function derived (so the derivative is of what it runs) ...
+        assert np.abs(model.forward(window) - tip).max() < 1e-12
+        # ... and its Jacobian is that derivative: central differences of 0.5 kPa are
+        # within 1e-4 of it here; a one-sided difference or another row is not.
+        jac = model.jacobian(window)
+        assert jac.shape == (3, 6)
+        assert np.abs(jac - expected).max() < 1e-4 * np.abs(expected).max()
+
+
+def test_jacobian_of_a_trained_model_matches_torch_autograd(model_path: Path) -> None:
+    model = runtime.load(model_path)
+    forward, _, meta = load_networks(model_path)
+    forward.double()
+    norm = meta["normalization_object"]
+    u_mean = torch.tensor(norm.u_mean_kpa, dtype=torch.float64)
+    u_std = torch.tensor(norm.u_std_kpa, dtype=torch.float64)
+    p_std = torch.tensor(norm.p_std_m, dtype=torch.float64)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        window = rng.uniform(20.0, 200.0, (model.window + 1, 6))
+
+        def tip(last: torch.Tensor, window: np.ndarray = window) -> torch.Tensor:
+            rows = torch.cat([torch.as_tensor(window[:-1]), last[None]])
+            return forward(((rows - u_mean) / u_std)[None])[0] * p_std
+
+        expected = torch.autograd.functional.jacobian(tip, torch.as_tensor(window[-1])).numpy()
+        jac = model.jacobian(window)
+        assert np.abs(expected).max() > 1e-6  # m/kPa: F does respond
+        assert np.abs(jac - expected).max() < 1e-3 * np.abs(expected).max()
 
 
 def test_load_rejects_other_files(tmp_path: Path) -> None:
