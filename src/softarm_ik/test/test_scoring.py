@@ -20,8 +20,18 @@ from softarm_ik.evaluation.scoring import (
 SEC = 1_000_000_000
 
 
-def write_run(bag: Path, errors_m: list[float], lead_in: int = 1, drop: int | None = None) -> None:
-    """A circle run: targets on a circle, tips off by ``errors_m`` along x at period end."""
+def write_run(
+    bag: Path,
+    errors_m: list[float],
+    lead_in: int = 1,
+    drop: int | None = None,
+    gap: int | None = None,
+) -> None:
+    """A circle run: targets on a circle, tips off by ``errors_m`` along x at period end.
+
+    Each step has a pose 1 s into its period (0.3 m off) and one at its end. Step
+    ``drop`` loses its period-end pose; step ``gap`` loses both (no pose in its period).
+    """
     store = typestore(STATE_TYPE, POSE_TYPE)
     state_cls = store.types[STATE_TYPE]
     header_cls, time_cls = (
@@ -55,7 +65,7 @@ def write_run(bag: Path, errors_m: list[float], lead_in: int = 1, drop: int | No
         )
         writer.write("/softarm/controller_state", store.serialize_cdr(state, STATE_TYPE), t, t)
         for offset, wrong in ((1 * SEC, 0.3), (3 * SEC, error)):  # mid-period, then period end
-            if k == drop and offset == 3 * SEC:
+            if k == gap or (k == drop and offset == 3 * SEC):
                 continue
             stamp = t + offset
             tip = target + np.array([wrong, 0.0, 0.0])
@@ -80,10 +90,25 @@ def test_errors_come_from_the_pose_at_the_end_of_each_period(tmp_path: Path) -> 
 
 
 def test_a_period_without_a_pose_is_missing_not_scored(tmp_path: Path) -> None:
+    write_run(tmp_path / "run", [0.010, 0.020, 0.030, 0.040], gap=2)
+    (run,) = read_tracking(tmp_path / "run")
+    # k=2, the second circle step, has no pose in its period (the previous step's
+    # period-end pose is stamped exactly at its start, outside (t, t + P]).
+    assert run.missing == 1
+    assert np.isnan(run.measured_m[1]).all() and np.isfinite(np.delete(run.measured_m, 1, 0)).all()
+    assert np.allclose(run.errors_mm, [10, 30, 40])  # the step is not scored ...
+    summary = run.summary()
+    assert summary["steps"] == 4 and summary["missing"] == 1  # ... but counted
+    assert np.isclose(summary["mean_mm"], np.mean([10, 30, 40]))
+    assert np.isclose(summary["max_mm"], 40)
+    assert np.isclose(summary["std_mm"], np.std([10, 30, 40]))
+
+
+def test_the_last_pose_in_the_period_is_scored(tmp_path: Path) -> None:
     write_run(tmp_path / "run", [0.010, 0.020, 0.030], drop=2)
     (run,) = read_tracking(tmp_path / "run")
-    # Step 2 (k=2, the second circle step) has only its mid-period pose left ... which
-    # still lies in its period: the last pose in (t, t+P] is used.
+    # Step k=2 has only its mid-period pose left ... which still lies in its period:
+    # the last pose in (t, t+P] is used, so the step is scored, not missing.
     assert run.missing == 0 and np.allclose(run.errors_mm, [10, 300, 30])
     step_ns = np.array([0, 10, 20]) * SEC
     poses = np.array([[1.0], [2.0]])
