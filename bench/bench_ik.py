@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from softarm_common.arm import ArmConfig
 from softarm_ik.control import runtime
 from softarm_ik.data.dataset import from_simulation
 from softarm_ik.learn.train import TrainConfig, load_networks, save, train
@@ -71,7 +70,7 @@ def main() -> None:
     dataset = from_simulation(n_frames=frames, seed=0)
     simulate_s = time.perf_counter() - started
     config = TrainConfig(losses="f+c")
-    trained = train([dataset], ["sim"], config, ArmConfig.default().record(), log=lambda _: None)
+    trained = train([dataset], ["sim"], config, dataset.arm_config, log=lambda _: None)
     train_s = trained.metrics["train_seconds"]
     epochs = trained.metrics["epochs_run"]
     print(

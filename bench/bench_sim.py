@@ -18,8 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from softarm_common.arm import ArmConfig
-from softarm_sim import SimulatedArm
+from softarm_sim import SimulatedArm, SimulatorConfig
 
 FRAME_S = 3.0
 CAMPAIGN_FRAMES = 13_000
@@ -83,7 +82,7 @@ def main(argv: list[str]) -> int:
     """Print arm-steps per second beside the bare baseline, and the campaign time."""
     quick = "--quick" in argv
     seconds = 0.5 if quick else 2.0
-    config = ArmConfig.default()
+    config = SimulatorConfig.default()
     rng = np.random.default_rng(0)
     print(f"{'batch':>6} {'sim arm-steps/s':>16} {'bare CC tips/s':>15} {'ratio':>7}")
     for batch in (1, 1024):
@@ -93,7 +92,9 @@ def main(argv: list[str]) -> int:
 
         curvature = rng.uniform(-5, 5, (batch, 2, 2))
         sim = rate(sim_step, seconds) * batch
-        bare = rate(lambda c=curvature: bare_tip(c, config.segment_length_m), seconds) * batch
+        bare = (
+            rate(lambda c=curvature: bare_tip(c, config.arm.segment_lengths_m[0]), seconds) * batch
+        )
         print(f"{batch:>6} {sim:>16,.0f} {bare:>15,.0f} {sim / bare:>7.3f}")
     frames = 1300 if quick else CAMPAIGN_FRAMES
     arm = SimulatedArm(config, seed=0)

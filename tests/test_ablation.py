@@ -8,15 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 
-from softarm_common.arm import ArmConfig
 from softarm_ik.control.trajectories import Workspace, trajectory_targets
 from softarm_ik.data.dataset import from_simulation
 from softarm_ik.data.windows import frames_from_datasets
 from softarm_ik.evaluation import ablation, evaluate
 from softarm_ik.learn.baselines import ConstantCurvatureModel, MemorylessModel, MlpModel
 from softarm_ik.learn.train import TrainConfig, save, train
-from softarm_sim import SimulatedArm
+from softarm_sim import SimulatedArm, SimulatorConfig
 
 torch.set_num_threads(1)
 
@@ -43,7 +43,7 @@ class Vent(MemorylessModel):
 
 
 def test_tracking_error_is_distance_from_target_to_the_tip(workspace) -> None:
-    config = ArmConfig.default()
+    config = SimulatorConfig.default()
     run = evaluate.track_trajectory(
         Vent(250.0), workspace, config, "circle", arm_seed=2, n_steps=8
     )
@@ -59,7 +59,7 @@ def test_tracking_error_is_distance_from_target_to_the_tip(workspace) -> None:
 
 
 def test_constant_curvature_baseline_fits_and_inverts(frames, workspace) -> None:
-    arm = ArmConfig.default().record()
+    arm = SimulatorConfig.default().record(0)
     cc = ConstantCurvatureModel.fit(frames, arm)
     val = frames.usable & ~frames.train
     error_mm = np.linalg.norm(cc.tip(frames.u_kpa[val]) - frames.p_m[val], axis=1) * 1000
@@ -69,7 +69,7 @@ def test_constant_curvature_baseline_fits_and_inverts(frames, workspace) -> None
     u = cc.inverse(target, None, None)
     assert u.shape == (6,) and (u >= 0).all() and (u <= 250).all()
     assert np.linalg.norm(cc.tip(u[None])[0] - target) < 2e-3  # its own model reached
-    config = ArmConfig.default()
+    config = SimulatorConfig.default()
     cc_run = evaluate.track_trajectory(cc, workspace, config, "star", arm_seed=2, n_steps=10)
     vent_run = evaluate.track_trajectory(vent, workspace, config, "star", arm_seed=2, n_steps=10)
     assert cc_run.errors_mm.mean() < 0.7 * vent_run.errors_mm.mean()
@@ -90,7 +90,7 @@ def test_evaluate_command_reports_each_trajectory(tmp_path: Path, capsys) -> Non
         [dataset],
         ["sim"],
         TrainConfig(epochs=1, min_train_windows=32),
-        ArmConfig.default().record(),
+        dataset.arm_config,
         log=lambda _: None,
     )
     model = save(trained, tmp_path / "m.npz")
@@ -106,8 +106,12 @@ def test_evaluate_command_reports_each_trajectory(tmp_path: Path, capsys) -> Non
     assert summary["overall"]["mean_mm"] == pytest.approx(sum(means) / scored)
     assert "| overall |" in capsys.readouterr().out
     other = tmp_path / "arm.yaml"
-    other.write_text("segment_length_m: 0.2\n")
-    assert evaluate.main([str(model), "--arm-config", str(other), "--steps", "4"]) == 2
+    other.write_text(
+        yaml.safe_dump(
+            SimulatorConfig.default().arm.replace(segment_lengths_m=(0.2, 0.2)).to_dict()
+        )
+    )
+    assert evaluate.main([str(model), "--arm", str(other), "--steps", "4"]) == 2
     assert "trained on arm" in capsys.readouterr().err
 
 

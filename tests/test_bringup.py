@@ -14,7 +14,6 @@ import yaml
 from harness import ROOT, wait_until
 from softarm_bag import BagMetadata, read_messages, typestore
 from softarm_bringup.track import TrackingJob, run_job
-from softarm_common.arm import ArmConfig
 from softarm_ik.data.dataset import from_simulation
 from softarm_ik.learn import train
 from softarm_sim.valve_board import ValveBoard
@@ -28,9 +27,7 @@ def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     torch.set_num_threads(1)
     dataset = from_simulation(None, 3000, seed=2)
     config = train.TrainConfig(epochs=6, patience=3)
-    trained = train.train(
-        [dataset], ["sim"], config, ArmConfig.default().record(), log=lambda _m: None
-    )
+    trained = train.train([dataset], ["sim"], config, dataset.arm_config, log=lambda _m: None)
     return train.save(trained, tmp_path_factory.mktemp("model") / "model.npz")
 
 

@@ -16,7 +16,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from softarm_bag import BagMetadata
-from softarm_common.arm import ArmConfig
+from softarm_common.arm import ArmDescription
 from softarm_ik.data.campaign import CollectionConfig, Schedule
 from softarm_ik.data.dataset import from_bags
 
@@ -87,5 +87,5 @@ def run_campaign(launch, tmp_path, frames: int) -> None:
     assert np.isfinite(data.measured_kpa).all()
     # The valves followed: the measured pressure at the end of a frame is near its command.
     assert np.median(np.abs(data.measured_kpa - data.commanded_kpa)) < 10.0
-    assert data.fingerprint == ArmConfig.default().fingerprint()
+    assert data.fingerprint == ArmDescription.default().fingerprint()  # the recorder's default
     assert np.ptp(data.tip_position_m[data.valid], axis=0).max() > 0.05

@@ -14,11 +14,10 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
 from harness import Probe, wait_until
-from softarm_common.arm import ArmConfig
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, from_stamp, to_stamp
 from softarm_driver.valves.safety import SafetyConfig, SafetyMachine
 from softarm_msgs.msg import PressureCommand, ValveState
-from softarm_sim import SimulatedArm
+from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.hardware import HardwareSim, PoseSample, ValveSample
 
 S = 1_000_000_000
@@ -46,7 +45,7 @@ def command(values: list[float], stamp_ns: int = 0) -> PressureCommand:
 
 def offline() -> HardwareSim:
     """The same fake hardware, without ROS: lock-step must reproduce it exactly."""
-    config = ArmConfig.default().replace(max_pressure_kpa=MAX_KPA)
+    config = SimulatorConfig.default().replace(max_pressure_kpa=MAX_KPA)
     safety = SafetyMachine(SafetyConfig(max_pressure_kpa=MAX_KPA), enabled=True)
     return HardwareSim(SimulatedArm(config, seed=SEED), safety=safety)
 

@@ -13,7 +13,6 @@ from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 
 from harness import Probe
-from softarm_common.arm import ArmConfig
 from softarm_common.ros import COMMAND_QOS, STATE_QOS, to_stamp
 from softarm_ik.data.dataset import from_simulation
 from softarm_ik.learn import train
@@ -28,9 +27,7 @@ def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     torch.set_num_threads(1)
     dataset = from_simulation(None, 600, seed=3)
     config = train.TrainConfig(epochs=2, min_train_windows=32, min_val_windows=8)
-    trained = train.train(
-        [dataset], ["sim"], config, ArmConfig.default().record(), log=lambda _m: None
-    )
+    trained = train.train([dataset], ["sim"], config, dataset.arm_config, log=lambda _m: None)
     return train.save(trained, tmp_path_factory.mktemp("model") / "model.npz")
 
 

@@ -15,8 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from softarm_common.arm import ArmConfig
-from softarm_sim import staircase_response
+from softarm_sim import SimulatorConfig, staircase_response
 
 INTERVALS_S = (0.3, 1.0, 3.0, 10.0)
 QUASI_STATIC_S = 120.0
@@ -26,8 +25,8 @@ DEFAULT_OUT = Path(__file__).resolve().parents[1] / "docs" / "img" / "hysteresis
 def main(argv: list[str]) -> int:
     """Print the loop-width table and write the PNG; return the exit code."""
     out = Path(argv[1]) if len(argv) > 1 else DEFAULT_OUT
-    config = ArmConfig.default()
-    rest_mm = config.segment_length_m * 1000
+    config = SimulatorConfig.default()
+    rest_mm = config.arm.segment_lengths_m[0] * 1000
     responses = [staircase_response(config, s) for s in (*INTERVALS_S, QUASI_STATIC_S)]
     print("| step interval | loop width (mm) | loop area (mm·kPa) | length at 250 kPa (mm) |")
     print("|---|---|---|---|")

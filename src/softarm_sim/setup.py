@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "softarm_sim"
@@ -9,6 +11,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -20,6 +23,7 @@ setup(
         "console_scripts": [
             "fake_hardware = softarm_sim.fake_hardware_node:main",
             "fake_valve_board = softarm_sim.fake_valve_board_node:main",
+            "softarm_arm = softarm_sim.armfile:main",
         ],
     },
 )

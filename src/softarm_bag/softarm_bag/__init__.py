@@ -26,7 +26,7 @@ from softarm_bag.writer import BagWriter
 
 #: custom_data key of the per-topic loss counts (JSON object: topic -> count).
 LOST_MESSAGES_KEY = "softarm_lost_messages"
-#: custom_data key of the arm configuration (JSON: ArmConfig.to_dict() plus fingerprint).
+#: custom_data key of the arm's record (JSON: softarm_common.arm.arm_record).
 ARM_CONFIG_KEY = "softarm_arm_config"
 
 __all__ = [

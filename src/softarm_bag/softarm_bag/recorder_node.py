@@ -5,9 +5,10 @@ again every ``discovery_period_s``), with each topic's publishers' QoS recorded.
 The callback only queues the bytes as they came with the receive time on the node
 clock (sim time under ``use_sim_time``) and the publisher's source time; a writer
 thread writes them (``softarm_bag.recording``). SIGINT or SIGTERM: every
-received message is written and the bag is finished. The arm configuration
-(``arm_config``) goes into ``custom_data`` as ``softarm_arm_config``, so a
-dataset made from the bag knows which arm it describes.
+received message is written and the bag is finished. The arm's record (``arm``:
+an arm description, or the record bringup passes for a simulated arm) goes into
+``custom_data`` as ``softarm_arm_config``, so a dataset made from the bag knows
+which arm it describes.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from softarm_bag import (
     message_definition,
 )
 from softarm_bag.recording import Recording
-from softarm_common.arm import ArmConfig
+from softarm_common.arm import arm_label, load_arm
 from softarm_common.cli import EXIT_ERROR
 from softarm_common.errors import ConfigError, SoftarmError
 from softarm_common.msgtypes import MessageTypeError, message_class
@@ -101,12 +102,13 @@ class Recorder(Node):
         compression = declare(
             self, "compression", "none", "chunk compression", choices=("none", "zstd")
         )
-        arm_file = declare(
+        arm = declare(
             self,
-            "arm_config",
+            "arm",
             "",
-            "arm configuration recorded into the bag (empty: the packaged default; "
-            "'none': record none)",
+            "the arm recorded into the bag: an arm description YAML or an arm record "
+            "(JSON; bringup passes its top-level arm); '' = the packaged arm.yaml; "
+            "'none' = record none",
         )
         diag_s = declare(
             self, "diagnostics_period_s", 1.0, "period of /diagnostics, s", lo=0.1, hi=60.0
@@ -115,9 +117,11 @@ class Recorder(Node):
         self._exclude = {self.resolve_topic_name(t) for t in (exclude or []) if t}
         name = name or time.strftime("softarm_%Y%m%d_%H%M%S", time.gmtime())
         custom = {}
-        if arm_file != "none":
-            arm = ArmConfig.load(arm_file or None)
-            custom[ARM_CONFIG_KEY] = json.dumps(arm.record(), sort_keys=True)
+        self.arm_label = "none"
+        if arm != "none":
+            record = load_arm(arm)
+            custom[ARM_CONFIG_KEY] = json.dumps(record, sort_keys=True)
+            self.arm_label = arm_label(record)
         self.path = Path(output_dir) / name
         try:
             writer = BagWriter(
@@ -145,6 +149,7 @@ class Recorder(Node):
         self.get_logger().info(
             f"recording into {self.path}: "
             + (", ".join(sorted(self._topics)) if self._topics else "every topic of known type")
+            + f"; arm {self.arm_label}"
         )
 
     @property

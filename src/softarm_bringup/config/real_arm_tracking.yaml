@@ -1,11 +1,16 @@
 # Trajectory tracking on the REAL arm: valve board over Modbus, XINGYING
-# over VRPN, real time. Edit the addresses, body names and limits, then
+# over VRPN, real time. Copy it next to your arm's description (docs/real-arm.md),
+# name that description under `arm:`, edit the addresses, body names and limits, then
 #   bringup real_arm_tracking.yaml            (here)
 #   ros2 run softarm_bringup bringup real_arm_tracking.yaml   (Jazzy install)
 # and enable the valves by hand when the wearer is ready:
-#   (Jazzy) ros2 service call /softarm/enable std_srvs/srv/SetBool "{data: true}"
+#   softarm valves enable
 # Ctrl-C stops the controller, then the bridge vents, then the recorder closes the bag.
 namespace: /softarm
+# This arm's description (relative to this file): the recorder writes its record into
+# the bag, the collector and the controller take its pressure limit, the controller
+# refuses a model of another arm. Named once, here.
+arm: my_arm.yaml
 nodes:
   - package: softarm_bag
     executable: recorder
@@ -42,8 +47,7 @@ nodes:
     executable: ik_controller
     ends_run: true
     parameters:
-      model: models/arm.npz      # trained on THIS arm's data (the fingerprint is checked)
-      arm_config: ""             # this arm's configuration file ('' = packaged default)
+      model: models/arm.npz      # trained on THIS arm's data (the arm is checked)
       trajectory: circle         # circle, u_shape, figure8, star, or a path file
       closed_loop: true          # uses tip_pose; falls back to open loop when stale
       max_pressure_kpa: 250.0

@@ -3,6 +3,9 @@
 # 13,000 frames take minutes and the same seed gives the same bag on any machine.
 # Start order = this order; stop order = the reverse (the recorder stops last).
 namespace: /softarm
+# The simulated arm (a simulator file, or a packaged name: sim_arm is
+# softarm_sim/config/sim_arm.yaml); fake_hardware's seed picks the instance.
+arm: sim_arm
 nodes:
   - package: softarm_bag
     executable: recorder
@@ -21,7 +24,7 @@ nodes:
       lockstep: true
       lockstep_period_s: 3.0
       pose_reliable: true       # a campaign wants every pose in the bag
-      seed: 0
+      seed: 0                   # which simulated arm (part of its identity)
   - package: softarm_ik
     executable: collector
     ends_run: true

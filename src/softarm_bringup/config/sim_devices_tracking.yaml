@@ -4,6 +4,9 @@
 # board and XINGYING. The clock runs free at real_time_factor (no lock-step: real
 # devices do not wait), so a 3-s period takes 0.3 s of wall time here.
 namespace: /softarm
+# The simulated arm (a simulator file, or a packaged name: sim_arm is
+# softarm_sim/config/sim_arm.yaml); fake_hardware's seed picks the instance.
+arm: sim_arm
 nodes:
   - package: softarm_bag
     executable: recorder
@@ -23,7 +26,7 @@ nodes:
       modbus_port: 15020
       vrpn_port: 13883
       pose_rate_hz: 10.0          # sim time: 100 Hz of wall time at 10x
-      seed: 0
+      seed: 0                   # which simulated arm (part of its identity)
   - package: softarm_driver
     executable: valve_bridge
     ready: "valve bridge to"

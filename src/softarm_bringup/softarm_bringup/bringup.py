@@ -2,7 +2,8 @@
 
 On the wearable computer this is the one command that brings the arm up: the
 configuration names the nodes (valve bridge with the board's address and limits,
-mocap node with the body names, recorder, collector or controller). Ctrl-C stops the
+mocap node with the body names, recorder, collector or controller) and, once, the
+arm (its top-level ``arm:``: every node that needs the arm gets it). Ctrl-C stops the
 command source first, then the valve bridge, which vents, then the recorder, which
 closes the bag with the vent in it.
 """
@@ -48,6 +49,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="override one node parameter (repeatable)",
     )
     parser.add_argument(
+        "--arm",
+        default=None,
+        help="the arm of the run (description or simulator file), instead of the "
+        "configuration's top-level arm:",
+    )
+    parser.add_argument(
         "--log-dir",
         type=Path,
         default=None,
@@ -56,7 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="do not echo node output")
     args = parser.parse_args(list(argv) if argv is not None else sys.argv[1:])
     log_dir = args.log_dir or Path("log") / time.strftime("bringup-%Y%m%d-%H%M%S")
-    specs = load_config(args.config, parse_overrides(args.overrides))
+    specs = load_config(args.config, parse_overrides(args.overrides), arm=args.arm)
     supervisor = Supervisor(specs, log_dir, echo=None if args.quiet else print_to_stderr)
     print(f"bringup: {len(specs)} nodes from {args.config}, logs in {log_dir}", flush=True)
     code = supervisor.run()

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import difflib
+import json
 import os
 import signal
 import subprocess
@@ -26,8 +27,16 @@ from typing import IO, Any
 import yaml
 from ament_index_python.packages import get_package_share_directory
 
+from softarm_common.arm import (
+    arm_label,
+    description_of,
+    load_arm,
+    read_yaml_mapping,
+    share_config_path,
+)
 from softarm_common.errors import ConfigError, SoftarmError
 from softarm_common.launching import find_executable, node_command, write_params_file
+from softarm_sim.config import SimulatorConfig
 
 _PR_SET_PDEATHSIG = 1
 
@@ -101,11 +110,93 @@ def config_path(name: str | Path) -> Path:
     return _shipped_configs() / stem
 
 
-def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) -> list[NodeSpec]:
-    """Read a bringup YAML file: ``namespace``, shared ``parameters``, and ``nodes``.
+#: The nodes that take the arm (their ``arm`` parameter): what the top-level ``arm:``
+#: of a node set reaches.
+ARM_NODES = frozenset(
+    {
+        ("softarm_bag", "recorder"),
+        ("softarm_ik", "collector"),
+        ("softarm_ik", "ik_controller"),
+        ("softarm_sim", "fake_hardware"),
+        ("softarm_sim", "fake_valve_board"),
+    }
+)
+#: The nodes that simulate the arm: they take the arm's file (a simulator file or a
+#: description), the others its record.
+SIMULATORS = frozenset({("softarm_sim", "fake_hardware"), ("softarm_sim", "fake_valve_board")})
+#: Where packaged arm files are found by name (``arm: sim_arm``).
+_ARM_PACKAGES = ("softarm_common", "softarm_sim")
+
+
+def arm_path(name: str, base: Path | None = None) -> Path | None:
+    """An arm file by path (relative to ``base``, else here) or packaged name; None for ''."""
+    if not name:
+        return None
+    given = Path(name).expanduser()
+    candidates = [given] if given.is_absolute() else [*([base / given] if base else []), given]
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate.resolve()
+    if given.parent == Path():
+        stem = given.name if given.suffix in (".yaml", ".yml") else f"{given.name}.yaml"
+        for package in _ARM_PACKAGES:
+            packaged = share_config_path(package, stem)
+            if packaged.is_file():
+                return packaged
+    where = f"{base} or {Path.cwd()}" if base else str(Path.cwd())
+    raise ConfigError(
+        f"arm {name!r}: no such file (looked in {where}) and no packaged arm of that name "
+        "(arm = the packaged description, sim_arm = the packaged simulated arm)"
+    )
+
+
+def resolve_arm(
+    entry: str, base: Path | None, specs: list[NodeSpec], where: str
+) -> tuple[dict[str, Any], str]:
+    """The arm's record, and what the simulator nodes get (its file), for a node set.
+
+    A set with a simulator plays a simulated arm: the file (a simulator file, or a
+    description played with the packaged mechanics) with the simulator's ``seed``.
+    A set without one drives a real arm, whose description the entry names.
+    """
+    path = arm_path(entry, base)
+    file = "" if path is None else str(path)
+    simulators = [s for s in specs if (s.package, s.executable) in SIMULATORS]
+    if simulators:
+        seeds = {int(s.parameters.get("seed", 0)) for s in simulators}
+        if len(seeds) > 1:
+            raise ConfigError(f"{where}: the simulators have different seeds {sorted(seeds)}")
+        return SimulatorConfig.load(file).record(seeds.pop()), file
+    if file and "arm" in read_yaml_mapping(file, "arm file"):
+        raise ConfigError(
+            f"{where}: arm {file} is a simulator file, but this node set runs no simulator "
+            "(fake_hardware): name the arm description of the real arm"
+        )
+    record = load_arm(file)
+    board = description_of(record).board_channels
+    if board != tuple(range(len(board))) and any(
+        (s.package, s.executable) == ("softarm_driver", "valve_bridge") for s in specs
+    ):
+        raise ConfigError(
+            f"{where}: arm {arm_label(record)} has board_channels {list(board)}, but "
+            "valve_bridge drives channel i of a command on board channel i: rewire the "
+            "valves in channel order or set board_channels to 0..5"
+        )
+    return record, file
+
+
+def load_config(
+    path: str | Path,
+    overrides: Mapping[str, Any] | None = None,
+    arm: str | None = None,
+) -> list[NodeSpec]:
+    """Read a bringup YAML file: ``namespace``, ``arm``, shared ``parameters``, ``nodes``.
 
     Shared parameters (for example ``use_sim_time``) go to every node, under its own;
-    ``overrides`` maps a node label to parameters that replace the file's.
+    ``overrides`` maps a node label to parameters that replace the file's. ``arm`` (a
+    file or packaged name; replaces the file's ``arm:``, relative to here) is the arm
+    of the set: its record reaches every node that takes the arm (``ARM_NODES``), the
+    simulators get its file. No node may name an arm of its own.
     """
     file = config_path(path)
     try:
@@ -122,12 +213,22 @@ def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) ->
         raise ConfigError(f"{file}: not valid YAML: {error}") from None
     if not isinstance(data, dict) or not isinstance(data.get("nodes"), list):
         raise ConfigError(f"{file}: expected a mapping with a 'nodes' list")
+    unknown = sorted(set(data) - {"namespace", "arm", "parameters", "nodes"})
+    if unknown:
+        raise ConfigError(
+            f"{file}: unknown top-level keys {unknown}; known: arm, namespace, nodes, parameters"
+        )
     namespace = str(data.get("namespace", "/softarm"))
     shared = dict(data.get("parameters") or {})
     specs = []
     for entry in data["nodes"]:
         spec = NodeSpec.from_dict(entry, namespace)
         spec.parameters = {**shared, **spec.parameters, **(overrides or {}).get(spec.label, {})}
+        if "arm" in spec.parameters and (spec.package, spec.executable) in ARM_NODES:
+            raise ConfigError(
+                f"{file}: node {spec.label} names an arm of its own; name the arm once, "
+                "in the top-level 'arm:' of the node set (or bringup --arm)"
+            )
         specs.append(spec)
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
@@ -139,6 +240,22 @@ def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) ->
             f"--set names node {label!r}{hint}, which {file} does not start; "
             f"its nodes: {', '.join(labels)}"
         )
+    if arm is None:
+        entry, base = data.get("arm", ""), file.parent
+    else:
+        entry, base = arm, None
+    if entry is None:
+        entry = ""
+    if not isinstance(entry, str):
+        raise ConfigError(f"{file}: 'arm' must be a file path or packaged name, got {entry!r}")
+    record, arm_file = resolve_arm(entry, base, specs, str(file))
+    inline = json.dumps(record, sort_keys=True)
+    for spec in specs:
+        key = (spec.package, spec.executable)
+        if key in SIMULATORS:
+            spec.parameters["arm"] = arm_file
+        elif key in ARM_NODES:
+            spec.parameters["arm"] = inline
     return specs
 
 

@@ -59,8 +59,9 @@ def run_job(job: TrackingJob, echo: Callable[[str], None] | None = None) -> Trac
             "closed_loop": job.closed_loop,
             "n_steps": job.n_steps,
         },
-        "fake_hardware": {"seed": job.seed},
     }
+    if any(spec.label == "fake_hardware" for spec in load_config(job.config)):
+        overrides["fake_hardware"] = {"seed": job.seed}  # which simulated arm
     bag = job.out_dir / job.name
     if bag.exists():
         raise SoftarmError(f"bag {bag} exists already: choose another --out")

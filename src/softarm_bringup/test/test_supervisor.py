@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import stat
 import sys
@@ -9,16 +10,20 @@ import textwrap
 from pathlib import Path
 
 import pytest
+import yaml
 
 from softarm_bringup.bringup import parse_overrides
 from softarm_bringup.supervisor import (
     NodeFailedError,
     NodeSpec,
     Supervisor,
+    config_path,
     load_config,
 )
+from softarm_common.arm import ArmDescription
 from softarm_common.errors import ConfigError, SoftarmError
 from softarm_common.launching import find_executable
+from softarm_sim import SimulatorConfig
 
 # A "node" that notes its start and its SIGINT in a shared file, then behaves as told.
 NODE = textwrap.dedent(
@@ -139,6 +144,9 @@ def test_config_files_merge_shared_parameters_and_overrides(tmp_path: Path) -> N
     )
     specs = load_config(config, parse_overrides(["collector.n_frames=7", "collector.mode=x"]))
     assert [s.label for s in specs] == ["fake_hardware", "collector"]
+    # The set's arm (none named: the packaged simulated arm, as fake_hardware plays it).
+    assert specs[0].parameters.pop("arm") == ""
+    assert json.loads(specs[1].parameters.pop("arm")) == SimulatorConfig.default().record(3)
     assert specs[0].parameters == {"use_sim_time": True, "seed": 3}
     assert specs[1].parameters == {"use_sim_time": True, "n_frames": 7, "mode": "x"}
     assert specs[1].ends_run and specs[0].namespace == "/arm2"
@@ -162,7 +170,8 @@ CONFIGS = sorted((Path(__file__).parents[1] / "config").glob("*.yaml"))
 
 @pytest.mark.parametrize("config", CONFIGS, ids=[c.name for c in CONFIGS])
 def test_every_shipped_configuration_names_installed_nodes(config: Path) -> None:
-    specs = load_config(config)
+    # A real arm's set names the user's description, which they write first.
+    specs = load_config(config, arm="arm" if config.name.startswith("real_arm") else None)
     assert specs, config
     for node in specs:
         assert find_executable(node.package, node.executable).name == node.executable
@@ -215,7 +224,8 @@ def test_an_unknown_node_set_names_the_shipped_ones(tmp_path: Path) -> None:
 @pytest.mark.parametrize("name", ["real_arm_campaign", "real_arm_tracking"])
 def test_real_arm_node_sets_record_their_topics_only(name: str) -> None:
     """A ten-hour bag must not fill with /rosout, /parameter_events and /diagnostics."""
-    (recorder,) = [spec for spec in load_config(name) if spec.executable == "recorder"]
+    specs = load_config(name, arm="arm")
+    (recorder,) = [spec for spec in specs if spec.executable == "recorder"]
     topics = recorder.parameters["topics"]
     assert {"pressure_command", "valve_state", "tip_pose"} <= set(topics)
     assert not any(topic.startswith("/") for topic in topics), topics
@@ -224,3 +234,67 @@ def test_real_arm_node_sets_record_their_topics_only(name: str) -> None:
 def test_set_for_a_node_the_set_does_not_start_is_refused() -> None:
     with pytest.raises(ConfigError, match=r"'valve_brigde' \(did you mean 'valve_bridge'\?\)"):
         load_config("real_arm_campaign", {"valve_brigde": {"max_pressure_kpa": 100.0}})
+
+
+def _arm_file(path: Path, **changes: object) -> Path:
+    path.write_text(yaml.safe_dump(ArmDescription.default().replace(**changes).to_dict()))
+    return path
+
+
+@pytest.mark.parametrize("name", ["real_arm_campaign", "real_arm_tracking"])
+def test_a_real_arm_set_starts_only_once_its_arm_is_written(name: str, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"arm 'my_arm\.yaml': no such file"):
+        load_config(name)
+    # Copied beside the arm's description, as docs/real-arm.md says: the arm is found there.
+    copy = tmp_path / f"{name}.yaml"
+    copy.write_text(config_path(name).read_text())
+    arm = ArmDescription.default().replace(name="bench", segment_lengths_m=(0.14, 0.1))
+    (tmp_path / "my_arm.yaml").write_text(yaml.safe_dump(arm.to_dict()))
+    specs = load_config(copy)
+    takes_arm = {s.label: s.parameters.get("arm") for s in specs}
+    assert "arm" not in specs[1].parameters and "arm" not in specs[2].parameters  # bridge, mocap
+    for label in ("recorder", "collector" if "campaign" in name else "ik_controller"):
+        assert json.loads(takes_arm[label]) == arm.record(), label
+
+
+def test_the_arm_is_named_once_and_checked_against_the_set(tmp_path: Path) -> None:
+    config = tmp_path / "set.yaml"
+    config.write_text(
+        textwrap.dedent("""\
+        arm: sim_arm
+        nodes:
+          - {package: softarm_bag, executable: recorder}
+          - {package: softarm_sim, executable: fake_hardware, parameters: {seed: 4}}
+          - {package: softarm_ik, executable: ik_controller, parameters: {model: m.npz}}
+        """)
+    )
+    specs = load_config(config)
+    record = SimulatorConfig.default().record(4)
+    assert specs[1].parameters["arm"] == str(config_path_of_sim())
+    for spec in (specs[0], specs[2]):
+        assert json.loads(spec.parameters["arm"]) == record
+    # --set a node's own arm: refused, the arm is the set's.
+    with pytest.raises(ConfigError, match="ik_controller names an arm of its own"):
+        load_config(config, {"ik_controller": {"arm": "other.yaml"}})
+    # A simulator file for a set without a simulator.
+    real = tmp_path / "real.yaml"
+    real.write_text("arm: sim_arm\nnodes:\n  - {package: softarm_bag, executable: recorder}\n")
+    with pytest.raises(ConfigError, match="is a simulator file, but this node set runs no"):
+        load_config(real)
+    # Wiring valve_bridge cannot drive.
+    wired = _arm_file(tmp_path / "wired.yaml", board_channels=(1, 0, 2, 3, 4, 5))
+    bridge = tmp_path / "bridge.yaml"
+    bridge.write_text("nodes:\n  - {package: softarm_driver, executable: valve_bridge}\n")
+    with pytest.raises(
+        ConfigError, match=r"board_channels \[1, 0, 2, 3, 4, 5\], but valve_bridge"
+    ):
+        load_config(bridge, arm=str(wired))
+    with pytest.raises(ConfigError, match=r"top-level keys .*'arms'"):
+        real.write_text("arms: x\nnodes: []\n")
+        load_config(real)
+
+
+def config_path_of_sim() -> Path:
+    from softarm_sim.config import default_simulator_path
+
+    return default_simulator_path()

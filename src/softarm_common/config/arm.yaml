@@ -1,65 +1,35 @@
-# The simulated soft arm: softarm_sim.ArmConfig reads this file.
+# An arm description: one physical arm as you can measure it. softarm_common.arm
+# reads it (ArmDescription); its fingerprint hashes every field below, and goes into
+# every bag, dataset and model made on this arm. This file is the packaged arm, the
+# one the simulator plays by default (softarm_sim/config/sim_arm.yaml).
 #
-# Every key is optional (a missing key takes the default shown here); an unknown key
-# is an error. Frames: softarm_base has z along the unbent arm; the mount is
-# horizontal, so gravity acts across the arm. Channel order of every six-vector:
-# [s1_a, s1_b, s1_c, s2_a, s2_b, s2_c]; segment 1 is at the forearm.
-#
-# Model, per actuator channel:
-#   command (kPa, clipped to [0, max_pressure_kpa])
-#     -> valve: first-order lag to the chamber pressure (inflate / deflate time constants)
-#     -> rate-independent hysteresis: a Prandtl-Ishlinskii sum of one-sided play
-#        operators (dead bands), so loading needs more pressure than unloading
-#     -> saturation: elongation = gain * extension_max_m * tanh(p_eff / saturation_kpa)
-#     -> viscoelastic creep: a fraction creep_fraction of that elongation follows with
-#        time constant creep_time_constant_s (fast steps lag: wider loops)
-#   three actuator elongations -> constant curvature of a fixed-length segment
-#   (the central SMA wire keeps the arc length; common-mode elongation does not bend it)
-#   -> two segments composed -> tip pose, plus gravity sag.
+# Every field is required; an unknown field is an error. Frames: softarm_base has z
+# along the unbent arm, at the base of segment 1 (at the forearm). Channel order of
+# every six-vector: [s1_a, s1_b, s1_c, s2_a, s2_b, s2_c]. Write one for your arm
+# (docs/real-arm.md); `softarm_arm show FILE` prints its fingerprint.
+
+name: softarm-default           # -, name or serial number of this arm (part of its identity)
 
 # --- geometry -----------------------------------------------------------------------
-segment_length_m: 0.15          # m, length of each segment's central (fixed-length) wire
-actuator_offset_m: 0.02         # m, distance of each actuator's axis from the central wire
-actuator_angles_deg: [0.0, 120.0, 240.0]  # deg, angle of actuators a, b, c about the
-                                # segment axis, from the segment base's +x axis
-segment2_twist_deg: 0.0         # deg, rotation of segment 2's actuator ring about its axis
-                                # relative to segment 1's
+segment_lengths_m: [0.15, 0.15] # m, length of each segment's central (fixed-length) wire:
+                                # segment 1 (forearm), segment 2
+actuator_offsets_m: [0.02, 0.02]  # m, distance of the actuators' axes from the central
+                                # wire, per segment
+actuator_angles_deg: [[0.0, 120.0, 240.0], [0.0, 120.0, 240.0]]  # deg, angle of
+                                # actuators a, b, c about each segment's axis, from that
+                                # segment base's +x axis (segment 1, segment 2)
+tool_length_m: 0.0              # m, rigid tool from segment 2's end to the tracked tip,
+                                # along the end's axis (0: the tip body is at the end)
 
-# --- pressure limits and valves -----------------------------------------------------
-max_pressure_kpa: 250.0         # kPa, highest chamber pressure; commands clip to
-                                # [0, this]; never above the actuators' 250 kPa rating
-valve_tau_inflate_s: 0.15       # s, first-order time constant of the chamber pressure
-                                # when it rises towards the command
-valve_tau_deflate_s: 0.25       # s, the same when it falls (venting is slower)
+# --- wiring and pressure limit ------------------------------------------------------------
+board_channels: {s1_a: 0, s1_b: 1, s1_c: 2, s2_a: 3, s2_b: 4, s2_c: 5}  # -, valve-board
+                                # channel (setpoint and measured register offset) each
+                                # actuator is plumbed to; valve_bridge drives channel i
+                                # of a command on board channel i, so bringup refuses any
+                                # other wiring with a valve_bridge in the set
+max_pressure_kpa: 250.0         # kPa, highest chamber pressure these actuators take;
+                                # never above their 250 kPa rating
 
-# --- actuator: saturation, hysteresis, creep ---------------------------------------------
-extension_max_m: 0.02           # m, elongation an actuator approaches at saturation
-saturation_kpa: 150.0           # kPa, pressure scale of the tanh saturation curve
-hysteresis_play_kpa: [20.0, 40.0, 80.0]  # kPa, dead-band width of each play operator
-hysteresis_weights: [0.3, 0.4, 0.3]      # 1, weight of each play operator (sum 1)
-creep_fraction: 0.35            # 1, share of the elongation that creeps (0 = none)
-creep_time_constant_s: 3.0      # s, time constant of the creep (viscoelastic) element
-gain_variation: 0.03            # 1, relative standard deviation of each actuator's gain
-                                # between simulated arms (drawn from the arm's seed)
-
-# --- gravity sag (horizontal mount) ------------------------------------------------------
-gravity_direction: [0.0, -1.0, 0.0]  # 1, direction of gravity in softarm_base
-sag_compliance_per_m2: 1.2      # 1/m^2, sag curvature of a segment per metre of lever arm
-                                # (horizontal distance from the segment's base to the tip)
-sag_stiffening_kpa: 150.0       # kPa, mean segment pressure that halves its sag
-                                # (pressurised actuators are stiffer)
-
-# --- sensors ---------------------------------------------------------------------------
-pressure_noise_kpa: 0.5         # kPa, standard deviation of the pressure-sensor noise
-mocap_noise_m: 0.0003           # m, standard deviation of mocap position noise per axis
-mocap_orientation_noise_rad: 0.002  # rad, standard deviation of mocap orientation noise
-mocap_dropout_probability: 0.01 # 1, probability that one mocap sample is lost
-
-# --- where the arm sits in the mocap world (for the VRPN server) -------------------------
-base_in_world_position_m: [0.4, 0.0, 1.0]  # m, softarm_base origin in the world frame
-base_in_world_orientation_xyzw: [0.5, 0.5, 0.5, 0.5]  # 1, unit quaternion (x, y, z, w)
-                                # of softarm_base in world (default: world z is up = base +y,
-                                # the unbent arm's +z = world +x)
-
-# --- numerics ----------------------------------------------------------------------------
-substep_s: 0.05                 # s, longest internal integration substep
+# --- mount ---------------------------------------------------------------------------------
+gravity_direction: [0.0, -1.0, 0.0]  # -, direction of gravity in softarm_base (this mount:
+                                # horizontal, gravity across the arm, towards base -y)

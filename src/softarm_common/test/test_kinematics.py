@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from softarm_common.geometry import quat_rotate
 from softarm_common.kinematics import (
+    arm_curvatures,
     curvature_from_lengths,
     lengths_from_curvature,
     ring_directions,
@@ -87,3 +88,23 @@ def test_an_elongated_actuator_bends_the_segment_away_from_itself() -> None:
     lengths[0] += 0.01  # s1_a, at angle 0 (+x)
     position, _ = tip_from_lengths(lengths, L, R)
     assert position[0] < -0.01 and abs(position[1]) < 1e-12
+
+
+def test_segments_of_different_lengths_and_a_tool() -> None:
+    lengths = (0.14, 0.10)
+    position, _ = tip_from_lengths(np.array([0.14] * 3 + [0.10] * 3), lengths, R)
+    np.testing.assert_allclose(position, [0.0, 0.0, 0.24], atol=1e-12)
+    # Bent: the tip is segment 2's arc composed onto segment 1's, then the tool.
+    rest = np.array([0.14] * 3 + [0.10] * 3)
+    bent = rest + np.array([0.004, -0.002, -0.002, 0.0, 0.003, -0.003])
+    rings = ((0.0, 120.0, 240.0), (30.0, 150.0, 270.0))
+    curvatures = arm_curvatures(bent, lengths, (0.02, 0.015), rings)
+    first = curvature_from_lengths(bent[:3], 0.14, 0.02, ring_directions(rings[0]))
+    second = curvature_from_lengths(bent[3:], 0.10, 0.015, ring_directions(rings[1]))
+    np.testing.assert_allclose(curvatures, [first, second], atol=1e-12)
+    p1, q1 = segment_transform(first, 0.14)
+    p2, _ = segment_transform(second, 0.10)
+    tip, tip_q = tip_from_lengths(bent, lengths, (0.02, 0.015), rings, tool_length_m=0.03)
+    end = p1 + quat_rotate(q1, p2)
+    axis = quat_rotate(tip_q, np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(tip, end + 0.03 * axis, atol=1e-12)

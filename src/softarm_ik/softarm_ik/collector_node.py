@@ -17,6 +17,7 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
+from softarm_common.arm import arm_label, description_of, load_arm
 from softarm_common.periodic import PeriodicSchedule
 from softarm_common.ros import COMMAND_QOS, declare, run_node
 from softarm_common.ros.gate import SubscriberGate
@@ -70,6 +71,16 @@ class Collector(Node):
             hi=100,
         )
         self.frame_id = declare(self, "frame_id", "softarm_base", "header frame_id")
+        arm = load_arm(
+            declare(
+                self,
+                "arm",
+                "",
+                "the arm (description YAML or record JSON; bringup passes its top-level arm); "
+                "its max_pressure_kpa caps the commands; '' = the packaged arm.yaml",
+            )
+        )
+        limit = min(limit, description_of(arm).max_pressure_kpa)
         config = CollectionConfig(
             total_kpa=total,
             mode=mode,
@@ -91,7 +102,8 @@ class Collector(Node):
         self.create_timer(_POLL_S, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"campaign: frames {self.start_frame} to {self.n_frames - 1}, one every {period} s "
-            f"({'sim' if self.sim_time else 'system'} time), seed {seed}, {config}"
+            f"({'sim' if self.sim_time else 'system'} time), seed {seed}, {config}, "
+            f"arm {arm_label(arm)}"
         )
 
     def _tick(self) -> None:

@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from softarm_common.arm import ArmConfig
+from softarm_common.arm import arm_label, load_arm
 from softarm_common.errors import ConfigError
 from softarm_common.ros import (
     COMMAND_QOS,
@@ -52,8 +52,12 @@ class IkController(Node):
     def __init__(self) -> None:
         super().__init__("ik_controller")
         model_path = declare(self, "model", "", "model file written by softarm_train")
-        arm_path = declare(
-            self, "arm_config", "", "arm configuration YAML of this arm ('' = packaged default)"
+        arm = declare(
+            self,
+            "arm",
+            "",
+            "the arm driven (description YAML or record JSON; bringup passes its top-level "
+            "arm); the model must be of it; '' = the packaged arm.yaml",
         )
         trajectory = declare(
             self,
@@ -120,7 +124,8 @@ class IkController(Node):
         if not model_path:
             raise ConfigError("parameter 'model' is empty: give the model file to run")
         self.model = runtime.load(model_path)
-        self.model.check_arm(ArmConfig.load(arm_path or None))
+        arm_record = load_arm(arm)
+        self.model.check_arm(arm_record)
         if not self.model.workspace:
             raise ConfigError(f"{model_path} records no workspace: retrain it with softarm_train")
         workspace = Workspace.from_dict(self.model.workspace)
@@ -167,7 +172,8 @@ class IkController(Node):
             self.publish_path(plan.targets())
         mode = "closed loop" if closed_loop else "open loop"
         self.get_logger().info(
-            f"model {model_path} (arm {self.model.fingerprint}), {mode}, following "
+            f"model {model_path} (trained on arm {self.model.arm_label}; this arm is "
+            f"{arm_label(arm_record)}), {mode}, following "
             f"{plan.describe()}, one command every {period_s} s"
         )
 

@@ -83,16 +83,16 @@ def test_bad_configurations_are_refused(kwargs: dict) -> None:
 
 
 def test_simulate_campaign_drives_the_arm_with_the_schedule() -> None:
-    from softarm_common.arm import ArmConfig
     from softarm_ik.data.campaign import simulate_campaign
+    from softarm_sim import SimulatorConfig
 
-    config = ArmConfig.default()
+    config = SimulatorConfig.default()
     collection = CollectionConfig(total_kpa=200.0, interp_frames=2)
     run = simulate_campaign(config, 60, seed=4, collection=collection)
     assert run.commanded_kpa.shape == (60, 6) and run.tip_position_m.shape == (60, 3)
     assert np.array_equal(run.commanded_kpa, Schedule(collection, 4).frames(0, 60))
     assert np.allclose(np.diff(run.time_s), 3.0) and run.time_s[0] == 0.0
-    assert run.arm_config["fingerprint"] == config.fingerprint()
+    assert run.arm_config["fingerprint"] == config.fingerprint(4)
     assert run.valid.mean() > 0.8
     # Same seed, same campaign; the tip moves with the command.
     again = simulate_campaign(config, 60, seed=4, collection=collection)

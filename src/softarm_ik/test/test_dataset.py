@@ -7,10 +7,14 @@ import json
 import numpy as np
 import pytest
 
+from softarm_common.arm import ArmDescription
 from softarm_ik.data.dataset import Dataset, DatasetError
 
+ARM = ArmDescription.default().record()
+OTHER_ARM = ArmDescription.default().replace(name="other", tool_length_m=0.02).record()
 
-def make(n: int, episode: int = 0, fingerprint: str = "abc") -> Dataset:
+
+def make(n: int, episode: int = 0, arm: dict = ARM) -> Dataset:
     rng = np.random.default_rng(n)
     return Dataset(
         time_s=np.arange(n) * 3.0 + 1.0,
@@ -21,7 +25,7 @@ def make(n: int, episode: int = 0, fingerprint: str = "abc") -> Dataset:
         valid=rng.uniform(size=n) > 0.1,
         episode=np.full(n, episode),
         provenance={"bags": ["x"]},
-        arm_config={"fingerprint": fingerprint, "segment_length_m": 0.2},
+        arm_config=arm,
     )
 
 
@@ -41,7 +45,7 @@ def test_concat_keeps_episodes_apart_and_refuses_other_arms() -> None:
     assert list(np.unique(joined.episode)) == [0, 1, 2]
     assert [len(e) for e in joined.episodes()] == [10, 5, 7]
     with pytest.raises(DatasetError, match="different arms"):
-        Dataset.concat([make(3), make(3, fingerprint="other")])
+        Dataset.concat([make(3), make(3, arm=OTHER_ARM)])
 
 
 def test_bad_shapes_and_files_are_clear_errors(tmp_path) -> None:
@@ -62,12 +66,12 @@ def test_summary_reports_frames_valid_and_tip_range_in_mm() -> None:
 
 
 def test_from_simulation_makes_one_episode_with_the_arm_fingerprint() -> None:
-    from softarm_common.arm import ArmConfig
     from softarm_ik.data.dataset import from_simulation
+    from softarm_sim import SimulatorConfig
 
     data = from_simulation(None, 40, seed=2)
     assert len(data) == 40 and data.n_episodes == 1
-    assert data.fingerprint == ArmConfig.default().fingerprint()
+    assert data.fingerprint == SimulatorConfig.default().fingerprint(2)
     assert np.isnan(data.tip_position_m[~data.valid]).all()
     assert np.isfinite(data.tip_position_m[data.valid]).all()
     assert data.provenance["collection"]["seed"] == 2
@@ -102,7 +106,7 @@ def synthetic_bag(path, frames: int = 6, arm: dict | None = None, pose_type: str
 
     store = _store()
     t = store.types
-    custom = {"softarm_arm_config": json.dumps(arm or {"fingerprint": "f00d", "x": 1})}
+    custom = {"softarm_arm_config": json.dumps(ARM if arm is None else arm)}
     writer = BagWriter(path, custom_data=custom)
     pose_type = pose_type or "geometry_msgs/msg/PoseStamped"
     for topic, msgtype in (
@@ -186,7 +190,7 @@ def test_from_bags_gives_exactly_the_known_values(tmp_path) -> None:
     assert np.array_equal(data.tip_position_m, expected["pos"], equal_nan=True)
     assert np.array_equal(data.tip_orientation_xyzw, expected["quat"], equal_nan=True)
     assert list(data.valid) == list(expected["valid"])
-    assert data.arm_config == {"fingerprint": "f00d", "x": 1}
+    assert data.arm_config == ARM
     assert data.provenance["alignment_rule"] == ALIGNMENT_RULE
     episode = data.provenance["episodes"][0]
     assert episode["messages"] == {"command": 6, "state": 18, "pose": 15}
@@ -230,9 +234,22 @@ def test_bad_bags_are_errors_naming_the_file_and_the_problem(tmp_path, capsys) -
     with pytest.raises(DatasetError, match="empty"):
         from_bags([tmp_path / "empty"])
     # Two arms.
-    synthetic_bag(tmp_path / "other", arm={"fingerprint": "beef"})
-    with pytest.raises(DatasetError, match="different arms"):
+    synthetic_bag(tmp_path / "other", arm=OTHER_ARM)
+    with pytest.raises(
+        DatasetError, match=r"different arms: .*ok is 'softarm-default' .*differ in name"
+    ):
         from_bags([tmp_path / "ok", tmp_path / "other"])
+    # The arm to check against is only checked.
+    assert from_bags([tmp_path / "other"], arm=OTHER_ARM).arm_config == OTHER_ARM
+    with pytest.raises(DatasetError, match=r"the bags record arm 'other'.*differ in name"):
+        from_bags([tmp_path / "other"], arm=ARM)
+    # A bag that records no arm, or a forged one.
+    synthetic_bag(tmp_path / "armless", arm={})
+    with pytest.raises(DatasetError, match="armless: records no arm"):
+        from_bags([tmp_path / "armless"])
+    synthetic_bag(tmp_path / "forged", arm={**ARM, "fingerprint": "beefbeefbeef"})
+    with pytest.raises(DatasetError, match="forged: fingerprint beefbeefbeef does not match"):
+        from_bags([tmp_path / "forged"])
     assert main([str(tmp_path / "cut"), "-o", str(tmp_path / "x")]) == 2
     assert "cut_0.mcap" in capsys.readouterr().err
 

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from softarm_common.arm import ArmConfig
 from softarm_common.errors import ConfigError
 from softarm_ik.control import runtime
 from softarm_ik.data.dataset import from_simulation
 from softarm_ik.learn.train import TrainConfig, load_networks, save, train
+from softarm_sim import SimulatorConfig
 
 torch.set_num_threads(1)
 
@@ -23,7 +23,7 @@ torch.set_num_threads(1)
 def model_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     dataset = from_simulation(n_frames=300, seed=3)
     config = TrainConfig(epochs=2, seed=1, min_train_windows=32)
-    trained = train([dataset], ["sim"], config, ArmConfig.default().record(), log=lambda _: None)
+    trained = train([dataset], ["sim"], config, dataset.arm_config, log=lambda _: None)
     return save(trained, tmp_path_factory.mktemp("model") / "model.npz")
 
 
@@ -90,14 +90,18 @@ def test_runtime_does_not_import_torch(model_path: Path) -> None:
 def test_model_file_records_arm_and_training(model_path: Path) -> None:
     model = runtime.load(model_path)
     assert model.window == 3
-    assert model.fingerprint == ArmConfig.default().fingerprint()
+    assert model.fingerprint == SimulatorConfig.default().fingerprint(3)
     assert model.meta["training"]["losses"] == "f+c"
     assert model.metrics["best_epoch"] >= 1
     assert model.meta["provenance"]["frames"] == 300
-    model.check_arm(ArmConfig.default())
-    longer = ArmConfig.default().replace(segment_length_m=0.16)
+    model.check_arm(SimulatorConfig.default().record(3))
+    model.check_arm(SimulatorConfig.default().record(7))  # another instance of the arm
+    model.check_arm(SimulatorConfig.default().arm.record())  # the real arm it simulates
+    longer = SimulatorConfig.default().replace(segment_lengths_m=(0.15, 0.16)).record(3)
     with pytest.raises(
-        ConfigError, match=r"trained on arm.*differ in segment_length_m 0\.15 vs 0\.16"
+        ConfigError,
+        match=r"trained on arm simulated 'softarm-default' \(seed 3, \w+\), but this arm is "
+        r"simulated .*differ in segment_lengths_m \[0\.15, 0\.15\] vs \[0\.15, 0\.16\]",
     ):
         model.check_arm(longer)
 

@@ -8,13 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 
-from softarm_common.arm import ArmConfig
+from softarm_common.arm import ArmDescription
 from softarm_ik.control import runtime
 from softarm_ik.data.dataset import Dataset, DatasetError, from_simulation
 from softarm_ik.data.windows import frames_from_datasets, window_targets
 from softarm_ik.learn.models import state_arrays
 from softarm_ik.learn.train import TrainConfig, main, train
+from softarm_sim import SimulatorConfig
 
 torch.set_num_threads(1)
 QUIET = {"log": lambda _: None}
@@ -27,7 +29,7 @@ def campaign() -> Dataset:
 
 @pytest.fixture(scope="module")
 def arm() -> dict:
-    return ArmConfig.default().record()
+    return SimulatorConfig.default().record(5)
 
 
 def _weights(trained) -> dict[str, np.ndarray]:
@@ -101,8 +103,10 @@ def test_bad_input_is_a_clear_error(campaign, arm) -> None:
         train([broken], ["broken"], config, arm, **QUIET)
     with pytest.raises(DatasetError, match="too few frames"):
         train([campaign.select(np.arange(40))], ["short"], config, arm, **QUIET)
-    other = {**arm, "fingerprint": "feedfacecafe"}
-    with pytest.raises(DatasetError, match="recorded on arm configuration"):
+    other = SimulatorConfig.default().replace(saturation_kpa=160.0).record(5)
+    with pytest.raises(
+        DatasetError, match=r"sim was recorded on arm simulated .*differ in simulator saturation"
+    ):
         train([campaign], ["sim"], config, other, **QUIET)
 
 
@@ -176,6 +180,13 @@ def test_command_line_trains_from_a_bag_and_refuses_another_arm(
     assert model.meta["provenance"]["datasets"][0]["source"] == "bags"
     assert model.meta["provenance"]["valid_frames"] == int(campaign.valid.sum())
     other = tmp_path / "other_bag"
-    _write_bag(other, campaign.select(np.arange(100)), {**arm, "fingerprint": "0ther0arm000"})
-    assert main([str(other), "-o", str(tmp_path / "x.npz"), "--epochs", "1"]) == 2
-    assert "different arms" in capsys.readouterr().err
+    other_arm = SimulatorConfig.default().replace(name="other").record(5)
+    _write_bag(other, campaign.select(np.arange(100)), other_arm)
+    assert main([str(bag), str(other), "-o", str(tmp_path / "x.npz"), "--epochs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "other_bag was recorded on arm simulated 'other'" in err and "differ in name" in err
+    # --arm only checks: the bags' own arm is the model's.
+    arm_file = tmp_path / "arm.yaml"
+    arm_file.write_text(yaml.safe_dump(ArmDescription.default().to_dict()))
+    assert main([str(other), "-o", str(tmp_path / "x.npz"), "--arm", str(arm_file)]) == 2
+    assert "records arm simulated 'other'" in capsys.readouterr().err

@@ -1,6 +1,6 @@
 """Pressure to elongation of the six McKibben actuators: valve lag, hysteresis, creep.
 
-Per channel, in this order (see ``config/arm.yaml``):
+Per channel, in this order (see ``config/sim_arm.yaml``):
 
 1. valve: the chamber pressure ``p`` follows the command with a first-order lag,
    time constant ``valve_tau_inflate_s`` while rising, ``valve_tau_deflate_s`` while
@@ -29,8 +29,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from softarm_common.arm import ArmConfig
 from softarm_common.channels import N_CHANNELS
+from softarm_sim.config import SimulatorConfig
 
 
 @lru_cache(maxsize=64)
@@ -43,7 +43,7 @@ def _substeps(dt_s: float, substep_s: float) -> tuple[int, float]:
 class ActuatorBank:
     """The six actuator channels of a batch of arms, stepped in simulated time."""
 
-    def __init__(self, config: ArmConfig, gains: np.ndarray, batch: int = 1) -> None:
+    def __init__(self, config: SimulatorConfig, gains: np.ndarray, batch: int = 1) -> None:
         self.config = config
         self.batch = int(batch)
         self._scale = np.asarray(gains, dtype=float).reshape(N_CHANNELS) * config.extension_max_m
@@ -116,7 +116,10 @@ class StaircaseResponse:
 
 
 def staircase_response(
-    config: ArmConfig, interval_s: float, step_kpa: float = 25.0, top_kpa: float | None = None
+    config: SimulatorConfig,
+    interval_s: float,
+    step_kpa: float = 25.0,
+    top_kpa: float | None = None,
 ) -> StaircaseResponse:
     """Drive a nominal actuator (gain 1) up a pressure staircase and back down.
 

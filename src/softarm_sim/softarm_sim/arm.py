@@ -11,6 +11,9 @@ towards gravity of ``sag_compliance_per_m2 * h / (1 + p_mean / sag_stiffening_kp
 where ``h`` is the horizontal lever from the segment's base to the arm tip (from the
 unsagged shape) and ``p_mean`` the segment's mean chamber pressure: the sag grows as
 the arm reaches out and shrinks as its actuators stiffen.
+
+The geometry is the arm description's (``config.arm``): each segment's length, offset
+and actuator angles, and a rigid tool after segment 2 (light: it adds no sag).
 """
 
 from __future__ import annotations
@@ -19,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softarm_common.arm import ArmConfig
 from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import CommandRejectedError, SoftarmError
 from softarm_common.geometry import (
@@ -30,12 +32,14 @@ from softarm_common.geometry import (
     quat_rotate,
 )
 from softarm_common.kinematics import (
+    arm_rings,
     curvature_from_lengths,
-    ring_directions,
+    per_segment,
     segment_transform,
     tip_from_curvatures,
 )
 from softarm_sim.actuator import ActuatorBank
+from softarm_sim.config import SimulatorConfig
 
 
 class SimulationError(SoftarmError, ValueError):
@@ -54,7 +58,7 @@ class MocapSample:
 class SimulatedArm:
     """A batch of simulated arms stepped in arm time (no ROS)."""
 
-    def __init__(self, config: ArmConfig, seed: int = 0, batch: int = 1) -> None:
+    def __init__(self, config: SimulatorConfig, seed: int = 0, batch: int = 1) -> None:
         if int(batch) < 1:
             raise SimulationError(f"batch must be at least 1, got {batch}")
         self.config = config
@@ -65,17 +69,27 @@ class SimulatedArm:
         #: This arm's actuator gains (1 = nominal), fixed by the seed.
         self.gains = np.clip(1.0 + config.gain_variation * spread, 0.5, 1.5)
         self._actuators = ActuatorBank(config, self.gains, self.batch)
-        gravity = np.asarray(config.gravity_direction, dtype=float)
+        arm = config.arm
+        gravity = np.asarray(arm.gravity_direction, dtype=float)
         self._gravity = gravity / np.linalg.norm(gravity)
         self._base_position = np.asarray(config.base_in_world_position_m, dtype=float)
         self._base_orientation = np.asarray(config.base_in_world_orientation_xyzw, dtype=float)
-        self._rings = np.stack(
-            (
-                ring_directions(config.actuator_angles_deg),
-                ring_directions(config.actuator_angles_deg, config.segment2_twist_deg),
-            )
-        )
+        self._rings = arm_rings(arm.actuator_angles_deg)
+        # Per segment, shaped to broadcast over (batch, segment, 1, actuator).
+        self._lengths = per_segment(arm.segment_lengths_m)
+        self._fit_lengths = self._lengths[:, None, None]
+        self._fit_offsets = per_segment(arm.actuator_offsets_m)[:, None, None]
+        self._tool_m = arm.tool_length_m
         self.reset()
+
+    def record(self) -> dict:
+        """This arm's identity: description, mechanics and seed (``SimulatorConfig.record``)."""
+        return self.config.record(self.seed)
+
+    @property
+    def fingerprint(self) -> str:
+        """This simulated arm's fingerprint (description, mechanics, seed)."""
+        return str(self.record()["fingerprint"])
 
     def reset(self) -> None:
         """Back to time zero, vented and relaxed, with the noise streams restarted."""
@@ -131,14 +145,14 @@ class SimulatedArm:
 
     def _shape(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
         config = self.config
-        length = config.segment_length_m
+        length = self._lengths
         # The fit ignores common-mode length, so elongations serve as well as lengths.
         elongation = self._actuators.elongation_m.reshape(self.batch, 2, 1, 3)
         actuated = curvature_from_lengths(
-            elongation, length, config.actuator_offset_m, self._rings
+            elongation, self._fit_lengths, self._fit_offsets, self._rings
         )[:, :, 0]
         if config.sag_compliance_per_m2 == 0:
-            return actuated, tip_from_curvatures(actuated, length)
+            return actuated, tip_from_curvatures(actuated, length, self._tool_m)
         position, orientation = segment_transform(actuated, length)
         mid_orientation = orientation[:, 0]
         reach = quat_rotate(mid_orientation, position[:, 1])  # segment 2, in softarm_base
@@ -153,7 +167,7 @@ class SimulatedArm:
         curvatures[:, 0] += magnitude[:, :1] * gravity[:2]
         local = quat_rotate(quat_conjugate(mid_orientation), gravity)  # in segment 2's base
         curvatures[:, 1] += magnitude[:, 1:] * local[:, :2]
-        return curvatures, tip_from_curvatures(curvatures, length)
+        return curvatures, tip_from_curvatures(curvatures, length, self._tool_m)
 
     def _tip(self) -> tuple[np.ndarray, np.ndarray]:
         if self._pose is None:

@@ -14,7 +14,12 @@ With ``lockstep:=false`` the clock runs at ``real_time_factor``.
 ``interface:=devices`` serves the hardware's own protocols on 127.0.0.1 instead: a
 Modbus TCP valve board (``softarm_sim.valve_board``) that ``valve_bridge`` drives,
 and a VRPN server (``softarm_mocap.vrpn``) streaming the base and tip bodies in the
-mocap ``world`` frame for the mocap node; the clock runs at ``real_time_factor``.
+mocap ``world`` frame for the mocap node (in the units and with the up axis a
+``mocap_node`` with ``position_scale:=vrpn_position_scale`` and
+``up_axis:=vrpn_up_axis`` reads back); the clock runs at ``real_time_factor``.
+
+The arm simulated is ``arm`` (a simulator file, or an arm description played with
+the packaged mechanics) with ``seed``: one simulated arm instance.
 
 The two are ``TopicsInterface`` (here) and ``softarm_sim.interfaces.DevicesInterface``,
 one interface chosen at start; the diagnostics are ``softarm_sim.interfaces``'s.
@@ -30,7 +35,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 
-from softarm_common.arm import ArmConfig
+from softarm_common.arm import arm_label
 from softarm_common.errors import ConfigError
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
 from softarm_common.ros.time import to_stamp
@@ -38,7 +43,7 @@ from softarm_driver.valve_params import declare_register_map, declare_safety_con
 from softarm_driver.valves.safety import SafetyMachine
 from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY
 from softarm_msgs.msg import PressureCommand, ValveState
-from softarm_sim import SimulatedArm
+from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.hardware import (
     NS_PER_S,
     ClockTick,
@@ -118,10 +123,19 @@ class FakeHardware(Node):
             hi=1000.0,
         )
         seed = declare(
-            self, "seed", 0, "Seed of the arm's variation and noise", lo=0, hi=2**31 - 1
+            self,
+            "seed",
+            0,
+            "Which simulated arm: seed of its actuator gains and its noise (part of its identity)",
+            lo=0,
+            hi=2**31 - 1,
         )
-        arm_config = declare(
-            self, "arm_config", "", "Arm configuration YAML ('' = the packaged arm.yaml)"
+        arm_file = declare(
+            self,
+            "arm",
+            "",
+            "Simulator file, or an arm description played with the packaged mechanics "
+            "(bringup passes its top-level arm); '' = the packaged sim_arm.yaml",
         )
         # The valve bridge's own parameters (names, defaults, ranges), and its rules.
         safety = declare_safety_config(self)
@@ -158,16 +172,29 @@ class FakeHardware(Node):
             DEFAULT_TIP_BODY,
             "devices: VRPN tracker name of the tip body (the mocap node's tip_body)",
         )
+        vrpn_scale = declare(
+            self,
+            "vrpn_position_scale",
+            1.0,
+            "devices: metres per streamed position unit, as the mocap node's position_scale "
+            "(0.001: stream millimetres)",
+            lo=1e-6,
+            hi=1e6,
+        )
+        vrpn_up = declare(
+            self,
+            "vrpn_up_axis",
+            "z",
+            "devices: the streamed world's up axis, as the mocap node's up_axis",
+            choices=("z", "y"),
+        )
         if self._lockstep and safety.command_timeout_s <= period_s:
             raise ConfigError(
                 f"command_timeout_s {safety.command_timeout_s} must exceed lockstep_period_s "
                 f"{period_s}: the watchdog would vent inside every period"
             )
 
-        config = ArmConfig.load(arm_config or None)
-        config = config.replace(
-            max_pressure_kpa=min(config.max_pressure_kpa, safety.max_pressure_kpa)
-        )
+        config = SimulatorConfig.load(arm_file)
         self._arm = SimulatedArm(config, seed=seed)
         timing = {
             "start_time_s": start_time_s,
@@ -197,9 +224,11 @@ class FakeHardware(Node):
                 vrpn_port=vrpn_port,
                 base_tracker=base_tracker,
                 tip_tracker=tip_tracker,
+                position_scale=vrpn_scale,
+                up_axis=vrpn_up,
             )
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
-        self._diagnostics = Diagnostics(self, hardware_id=f"simulated arm {config.fingerprint()}")
+        self._diagnostics = Diagnostics(self, hardware_id=f"simulated arm {self._arm.fingerprint}")
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wall_start = time.monotonic()
         self._sim_start_ns = self._sim.now_ns
@@ -218,7 +247,8 @@ class FakeHardware(Node):
         self.get_logger().info(
             f"fake hardware ({interface}: {self._interface.description}); {mode}; "
             f"clock from {start_time_s} s; "
-            f"seed {seed}; arm {config.fingerprint()}; max {config.max_pressure_kpa} kPa"
+            f"arm {arm_label(self._arm.record())}; arm max {config.max_pressure_kpa} kPa, "
+            f"valves max {safety.max_pressure_kpa} kPa"
         )
 
     # ----- timers

@@ -14,10 +14,9 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from softarm_common.arm import ArmConfig
 from softarm_common.ros import declare, run_node
 from softarm_driver.valve_params import declare_register_map
-from softarm_sim import SimulatedArm
+from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.valve_board import ValveBoard
 
 #: Longest arm-time step taken at once (after a stall, the arm catches up no faster).
@@ -33,7 +32,13 @@ class FakeValveBoard(Node):
             self, "port", 1502, "TCP port on 127.0.0.1 (0: any free port)", lo=0, hi=65535
         )
         registers = declare_register_map(self)
-        arm_config = declare(self, "arm_config", "", "Arm configuration YAML (empty: default)")
+        arm_file = declare(
+            self,
+            "arm",
+            "",
+            "Simulator file, or an arm description played with the packaged mechanics "
+            "('' = the packaged sim_arm.yaml)",
+        )
         seed = declare(self, "seed", 0, "Seed of the simulated arm", lo=0, hi=2**31 - 1)
         step_s = declare(
             self, "step_s", 0.01, "Wall-clock period of arm steps, s", lo=0.001, hi=1.0
@@ -41,7 +46,7 @@ class FakeValveBoard(Node):
         self._rtf = declare(
             self, "real_time_factor", 1.0, "Arm seconds per wall second", lo=0.01, hi=100.0
         )
-        self._arm = SimulatedArm(ArmConfig.load(arm_config or None), seed=seed)
+        self._arm = SimulatedArm(SimulatorConfig.load(arm_file), seed=seed)
         self._board = ValveBoard(registers, port=port).start()
         self._last = time.monotonic()
         self._board.set_measured_kpa(self._arm.measured_kpa[0])

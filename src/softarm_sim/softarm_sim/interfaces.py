@@ -10,7 +10,8 @@ when it starts; both have the methods of ``HardwareInterface``:
 - ``devices`` (``DevicesInterface``, here) serves the hardware's own protocols on
   127.0.0.1: a Modbus TCP valve board that ``valve_bridge`` drives (its setpoints
   are applied as written while its enable coil is on) and a VRPN server streaming
-  the base and tip bodies in the mocap ``world`` frame for the mocap node.
+  the base and tip bodies in the mocap ``world`` frame for the mocap node, in the
+  units and with the up axis it is told (``position_scale``, ``up_axis``).
 
 ``hardware_health`` is what the node reports on ``/diagnostics`` once a second.
 """
@@ -20,9 +21,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import numpy as np
+
 from softarm_common.health import Health, Level
 from softarm_driver.valves.registers import RegisterMap
 from softarm_driver.valves.safety import SafetyMachine
+from softarm_mocap.frames import Y_UP_TO_Z_UP, Pose, WorldFrame
 from softarm_mocap.vrpn import VrpnServer
 from softarm_sim.hardware import HardwareSim, PoseSample, ValveSample
 from softarm_sim.valve_board import ValveBoard
@@ -117,9 +121,15 @@ class DevicesInterface:
         vrpn_port: int = 0,
         base_tracker: str,
         tip_tracker: str,
+        position_scale: float = 1.0,
+        up_axis: str = "z",
     ) -> None:
         self._sim = sim
         self._arm = sim.arm
+        # What the server streams: the Z-up metre world pose turned into the frame a
+        # mocap node with this position_scale and up_axis turns back.
+        frame = WorldFrame(position_scale, up_axis)
+        self._to_raw = (Y_UP_TO_Z_UP.inverse() if up_axis == "y" else Pose.identity(), frame)
         self._base_tracker = base_tracker
         self._tip_tracker = tip_tracker
         self.board = ValveBoard(registers, port=modbus_port).start()
@@ -158,8 +168,16 @@ class DevicesInterface:
         position, orientation = self._arm.to_world(
             sample.position_m[0], sample.orientation_xyzw[0]
         )
-        self.vrpn.publish(self._base_tracker, base_position[0], base_orientation[0])
-        self.vrpn.publish(self._tip_tracker, position, orientation)
+        self.vrpn.publish(self._base_tracker, *self._raw(base_position[0], base_orientation[0]))
+        self.vrpn.publish(self._tip_tracker, *self._raw(position, orientation))
+
+    def _raw(self, position: np.ndarray, orientation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A Z-up world pose in metres as the server streams it."""
+        turn, frame = self._to_raw
+        if frame.up_axis == "z" and frame.position_scale == 1.0:
+            return position, orientation
+        pose = turn.compose(Pose.of(position, orientation))
+        return pose.position / frame.position_scale, pose.orientation
 
     def report(self) -> InterfaceReport:
         """The board's coil and write count and the VRPN clients connected."""

@@ -9,11 +9,10 @@ import numpy as np
 import pytest
 from pymodbus.client import ModbusTcpClient
 
-from softarm_common.arm import ArmConfig
 from softarm_common.health import Level
 from softarm_driver.valves.safety import SafetyConfig, SafetyMachine
 from softarm_mocap.vrpn import VrpnClient
-from softarm_sim import SimulatedArm
+from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.hardware import HardwareSim, PoseSample
 from softarm_sim.interfaces import (
     DevicesInterface,
@@ -28,12 +27,12 @@ S = 1_000_000_000
 
 def gated_sim() -> tuple[HardwareSim, SafetyMachine]:
     safety = SafetyMachine(SafetyConfig(max_pressure_kpa=200.0), enabled=True)
-    return HardwareSim(SimulatedArm(ArmConfig.default(), seed=1), safety=safety), safety
+    return HardwareSim(SimulatedArm(SimulatorConfig.default(), seed=1), safety=safety), safety
 
 
 @pytest.fixture
 def devices():
-    sim = HardwareSim(SimulatedArm(ArmConfig.default(), seed=1))
+    sim = HardwareSim(SimulatedArm(SimulatorConfig.default(), seed=1))
     interface = DevicesInterface(sim, base_tracker="arm_base", tip_tracker="arm_tip")
     yield sim, interface
     interface.close()
@@ -71,7 +70,7 @@ def test_rejected_commands_make_the_health_a_warning_that_counts_them() -> None:
 
 
 def test_an_interface_report_adds_its_values_after_the_common_ones() -> None:
-    sim = HardwareSim(SimulatedArm(ArmConfig.default(), seed=1))
+    sim = HardwareSim(SimulatedArm(SimulatorConfig.default(), seed=1))
     health = hardware_health(sim, "devices", False, InterfaceReport({"vrpn_clients": 2}))
     assert list(health.values)[-1] == "vrpn_clients" and health.level == Level.OK
 
@@ -126,7 +125,7 @@ def test_poses_stream_over_vrpn_in_the_world_frame_and_dropouts_do_not(devices) 
 
 
 def test_closing_stops_both_servers() -> None:
-    sim = HardwareSim(SimulatedArm(ArmConfig.default(), seed=1))
+    sim = HardwareSim(SimulatedArm(SimulatorConfig.default(), seed=1))
     interface = DevicesInterface(sim, base_tracker="b", tip_tracker="t")
     port = interface.board.port
     interface.close()

@@ -8,10 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from softarm_common.arm import ArmConfig
-from softarm_sim import ActuatorBank, staircase_response
+from softarm_sim import ActuatorBank, SimulatorConfig, staircase_response
 
-CONFIG = ArmConfig.default()
+CONFIG = SimulatorConfig.default()
 INTERVALS_S = (0.3, 1.0, 3.0, 10.0)
 
 

@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softarm_common.arm import ArmConfig
 from softarm_common.errors import CommandRejectedError
 from softarm_common.geometry import compose, quat_conjugate, quat_rotate
-from softarm_sim import SimulatedArm, SimulationError
+from softarm_sim import SimulatedArm, SimulationError, SimulatorConfig
 
-CONFIG = ArmConfig.default()
+CONFIG = SimulatorConfig.default()
 IDEAL = CONFIG.replace(gain_variation=0.0, sag_compliance_per_m2=0.0)
 
 
@@ -22,9 +21,25 @@ def settle(arm: SimulatedArm, command: list[float], seconds: float = 60.0) -> np
 def test_an_unpressurised_arm_without_gravity_is_straight() -> None:
     arm = SimulatedArm(IDEAL)
     np.testing.assert_allclose(
-        arm.tip_position_m[0], [0, 0, 2 * IDEAL.segment_length_m], atol=1e-12
+        arm.tip_position_m[0], [0, 0, sum(IDEAL.arm.segment_lengths_m)], atol=1e-12
     )
     np.testing.assert_allclose(settle(arm, [0] * 6), [0, 0, 0.3], atol=1e-12)
+
+
+def test_segments_of_different_lengths_and_a_tool_shape_the_tip() -> None:
+    arm = SimulatedArm(IDEAL.replace(segment_lengths_m=(0.14, 0.10), tool_length_m=0.03))
+    np.testing.assert_allclose(settle(arm, [0] * 6), [0, 0, 0.27], atol=1e-12)
+    # Bent, the shorter arm reaches less far than the packaged one.
+    short = settle(arm, [250, 0, 0, 250, 0, 0])
+    long = settle(SimulatedArm(IDEAL), [250, 0, 0, 250, 0, 0])
+    assert long[0] < short[0] < -0.05
+
+
+def test_the_seed_is_part_of_a_simulated_arms_identity() -> None:
+    zero, one = SimulatedArm(CONFIG, seed=0), SimulatedArm(CONFIG, seed=1)
+    assert zero.fingerprint != one.fingerprint
+    assert zero.record()["seed"] == 0 and one.record()["description"] == CONFIG.arm.to_dict()
+    assert zero.fingerprint == SimulatedArm(CONFIG, seed=0, batch=3).fingerprint
 
 
 def test_common_mode_pressure_does_not_bend_the_arm() -> None:

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softarm_common.arm import ArmConfig
 from softarm_common.errors import ConfigError
 from softarm_driver.valves.safety import SafetyConfig, SafetyMachine, Status
-from softarm_sim import SimulatedArm
+from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.hardware import (
     ClockTick,
     HardwareSim,
@@ -17,7 +16,7 @@ from softarm_sim.hardware import (
     seconds_to_ns,
 )
 
-CONFIG = ArmConfig.default()
+CONFIG = SimulatorConfig.default()
 S = 1_000_000_000
 
 

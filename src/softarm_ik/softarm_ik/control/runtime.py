@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from softarm_common.arm import ArmConfig, check_same_arm
+from softarm_common.arm import arm_label, check_same_arm, description_of, upgrade_record
 from softarm_common.errors import ConfigError
 from softarm_ik.control.modelfile import Normalization, normalization_from_meta, read_model_file
 
@@ -111,12 +111,12 @@ class DualModel:
         shape = meta["networks"]
         arrays = {k: np.asarray(v, dtype=np.float64) for k, v in arrays.items()}
         self.meta = dict(meta)
-        self.arm_config: dict[str, Any] = dict(meta["arm_config"])
-        self.fingerprint: str = str(meta["fingerprint"])
+        self.arm_config: dict[str, Any] = upgrade_record(meta["arm_config"])
+        self.fingerprint: str = str(self.arm_config.get("fingerprint", meta["fingerprint"]))
         self.window: int = int(shape["window"])
         self.normalization: Normalization = normalization_from_meta(meta)
         self.workspace: dict[str, Any] = dict(meta.get("workspace", {}))
-        self.max_pressure_kpa = float(self.arm_config["max_pressure_kpa"])
+        self.max_pressure_kpa = description_of(self.arm_config, "model").max_pressure_kpa
         self.metrics: dict[str, Any] = dict(meta.get("metrics", {}))
         self._layers = int(shape["layers"])
         self._f = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("forward/")}
@@ -126,12 +126,21 @@ class DualModel:
         self._f_head = _Head(arrays, "forward", shape["forward_output"] == "sigmoid")
         self._g_head = _Head(arrays, "inverse", True)
 
-    def check_arm(self, arm: ArmConfig) -> None:
-        """Raise ConfigError (naming what differs) unless the model was trained on ``arm``."""
+    @property
+    def arm_label(self) -> str:
+        """The arm the model was trained on, as messages name it."""
+        return arm_label(self.arm_config)
+
+    def check_arm(self, arm: Mapping[str, Any]) -> None:
+        """Raise ConfigError (naming both arms and what differs) unless trained on ``arm``.
+
+        ``arm`` is a record (``softarm_common.arm.load_arm``). A simulated arm of
+        another seed is another instance of the same arm, and passes.
+        """
         check_same_arm(
-            {**self.arm_config, "fingerprint": self.fingerprint},
-            arm.record(),
-            "model trained on arm configuration {expected}, but this arm is {actual}",
+            self.arm_config,
+            arm,
+            "model trained on arm {expected}, but this arm is {actual}",
             "train a model on data from this arm",
         )
 

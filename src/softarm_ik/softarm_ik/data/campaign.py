@@ -30,10 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from softarm_common.arm import ArmConfig
 from softarm_common.channels import N_CHANNELS, PRESSURE_CEILING_KPA
 from softarm_common.errors import ConfigError
-from softarm_sim import SimulatedArm
+from softarm_sim import SimulatedArm, SimulatorConfig
 
 MODES: tuple[str, ...] = ("duplicate", "mirrored", "independent")
 
@@ -150,7 +149,7 @@ class CampaignArrays:
 
 
 def simulate_campaign(
-    config: ArmConfig,
+    config: SimulatorConfig,
     n_frames: int,
     seed: int = 0,
     *,
@@ -160,7 +159,7 @@ def simulate_campaign(
 ) -> CampaignArrays:
     """Run ``n_frames`` frames of the protocol on a ``SimulatedArm``, without ROS.
 
-    ``config`` is the ``softarm_sim.ArmConfig`` of the arm; ``seed`` seeds the
+    ``config`` is the ``softarm_sim.SimulatorConfig`` of the arm; ``seed`` seeds the
     schedule and (unless ``arm_seed`` is given) the arm's noise and variation. One
     frame: apply the command for ``period_s`` of arm time, then read the pressure
     sensors and take one mocap sample (a dropout makes the frame invalid).
@@ -198,7 +197,7 @@ def simulate_campaign(
         tip_position_m=position,
         tip_orientation_xyzw=orientation,
         valid=valid,
-        arm_config=config.record(),
+        arm_config=arm.record(),
         collection={
             **collection.to_dict(),
             "seed": seed,

@@ -37,11 +37,19 @@ from softarm_bag import (
     bag_topics,
     read_messages,
 )
-from softarm_common.arm import ArmConfig, check_same_arm
+from softarm_common.arm import (
+    arm_differences,
+    arm_label,
+    check_same_arm,
+    description_of,
+    load_arm,
+    upgrade_record,
+)
 from softarm_common.channels import N_CHANNELS
 from softarm_common.cli import command_main
-from softarm_common.errors import SoftarmError
+from softarm_common.errors import ConfigError, SoftarmError
 from softarm_ik.data.campaign import simulate_campaign
+from softarm_sim import SimulatorConfig
 
 #: The alignment rule, recorded in every dataset's provenance.
 ALIGNMENT_RULE = (
@@ -155,7 +163,8 @@ class Dataset:
                 f"{path}: dataset format {metadata.get('format_version')!r}, "
                 f"this version reads {FORMAT_VERSION}"
             )
-        return cls(**arrays, provenance=metadata["provenance"], arm_config=metadata["arm_config"])
+        arm = upgrade_record(metadata["arm_config"])
+        return cls(**arrays, provenance=metadata["provenance"], arm_config=arm)
 
     @classmethod
     def concat(cls, datasets: Sequence[Dataset]) -> Dataset:
@@ -166,7 +175,7 @@ class Dataset:
             check_same_arm(
                 datasets[0].arm_config,
                 dataset.arm_config,
-                "cannot concat datasets of different arms (fingerprints {expected} and {actual})",
+                "cannot concat datasets of different arms ({expected} and {actual})",
                 error=DatasetError,
             )
         episodes = []
@@ -226,10 +235,10 @@ def from_simulation(
 ) -> Dataset:
     """Make a one-episode dataset from ``softarm_ik.data.campaign.simulate_campaign`` (no ROS).
 
-    ``config`` is an ``ArmConfig`` (None: the packaged default); ``kwargs`` go to
-    ``simulate_campaign`` (``collection``, ``start_frame``, ``arm_seed``).
+    ``config`` is a ``softarm_sim.SimulatorConfig`` (None: the packaged simulated arm);
+    ``kwargs`` go to ``simulate_campaign`` (``collection``, ``start_frame``, ``arm_seed``).
     """
-    config = ArmConfig.default() if config is None else config
+    config = SimulatorConfig.default() if config is None else config
     arrays = simulate_campaign(config, n_frames, seed, **kwargs)
     return Dataset(
         **{name: getattr(arrays, name) for name in _ARRAYS if name != "episode"},
@@ -263,36 +272,44 @@ def from_bags(
     *,
     namespace: str = "/softarm",
     period_s: float | None = None,
-    arm_config: ArmConfig | None = None,
+    arm: dict[str, Any] | None = None,
 ) -> Dataset:
     """Make a dataset from recorded bags, one episode per bag, by ``ALIGNMENT_RULE``.
 
     The topics are ``pressure_command``, ``valve_state`` and ``tip_pose`` under
     ``namespace``. ``period_s`` defaults to the median interval between commands.
-    The arm configuration comes from each bag's ``custom_data`` (``softarm_arm_config``,
-    written by the recorder); ``arm_config`` supplies it for bags without one and
-    must match the bags that have one. Raises ``DatasetError`` naming the bag and
-    the problem: truncated, not a bag, a topic missing or of the wrong type.
+    The arm is the one the bags record (``custom_data`` ``softarm_arm_config``, written
+    by the recorder); every bag must record the same arm. ``arm`` (a record,
+    ``softarm_common.arm.load_arm``) is only checked against it. Raises
+    ``DatasetError`` naming the bag and the problem: truncated, not a bag, a topic
+    missing or of the wrong type, no arm or another arm.
     """
     if not paths:
         raise DatasetError("from_bags needs at least one bag")
     topics = {role: f"{namespace.rstrip('/')}/{name}" for role, name in _TOPIC_NAMES.items()}
     parts = [_episode(Path(p), i, topics, period_s) for i, p in enumerate(paths)]
-    prints = {part.arm_config.get("fingerprint", "") for part in parts} - {""}
-    given = None
-    if arm_config is not None:
-        given = arm_config.record()
-        prints.add(given["fingerprint"])
-    if len(prints) > 1:
-        raise DatasetError(
-            f"the bags describe different arms (fingerprints {sorted(prints)}): "
-            + ", ".join(f"{p.provenance['bag']}: {p.fingerprint or 'none'}" for p in parts)
-        )
-    config = given or next((p.arm_config for p in parts if p.arm_config), None)
-    if config is None:
-        raise DatasetError(
-            f"no arm configuration in {', '.join(str(p) for p in paths)} (custom_data "
-            f"{ARM_CONFIG_KEY!r}): pass the arm's configuration (--arm-config)"
+    for part in parts:
+        if not part.fingerprint:
+            raise DatasetError(
+                f"{part.provenance['bag']}: records no arm (custom_data {ARM_CONFIG_KEY!r}; "
+                "recorded with arm 'none'?): a dataset must know its arm"
+            )
+    first = parts[0]
+    for part in parts[1:]:
+        if part.fingerprint != first.fingerprint:
+            differences = arm_differences(first.arm_config, part.arm_config)
+            why = ", ".join(differences) if differences else "the seed: another instance"
+            raise DatasetError(
+                f"the bags record different arms: {first.provenance['bag']} is "
+                f"{arm_label(first.arm_config)}, {part.provenance['bag']} is "
+                f"{arm_label(part.arm_config)} (differ in {why}); one dataset is one arm"
+            )
+    if arm is not None:
+        check_same_arm(
+            arm,
+            first.arm_config,
+            "the bags record arm {actual}, but the arm to check against is {expected}",
+            error=DatasetError,
         )
     arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in _ARRAYS}
     return Dataset(
@@ -305,7 +322,7 @@ def from_bags(
             "alignment_rule": ALIGNMENT_RULE,
             "created": _now(),
         },
-        arm_config=dict(config),
+        arm_config=dict(first.arm_config),
     )
 
 
@@ -347,7 +364,7 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
     pose = _last_in_frames(rows["pose"], command_ns, end_ns, 7, valid=_valid_poses)
     valid = np.isfinite(pose[:, 0])
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
-    arm = json.loads(metadata.custom_data.get(ARM_CONFIG_KEY, "{}"))
+    arm = _bag_arm(bag, metadata.custom_data.get(ARM_CONFIG_KEY, "{}"))
     return Dataset(
         time_s=command_ns / 1e9,
         commanded_kpa=commanded,
@@ -367,6 +384,21 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
         },
         arm_config=arm,
     )
+
+
+def _bag_arm(bag: Path, text: str) -> dict[str, Any]:
+    """The arm record a bag's custom_data holds ({} if none), checked."""
+    try:
+        record = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise DatasetError(f"{bag}: its arm record is not valid JSON: {error}") from None
+    if not record:
+        return {}
+    try:
+        description_of(record, str(bag))
+    except ConfigError as error:
+        raise DatasetError(str(error)) from None
+    return upgrade_record(record)
 
 
 def _header_and_doubles(
@@ -443,12 +475,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", type=Path, required=True, help="dataset file (.npz)")
     parser.add_argument("--namespace", default="/softarm", help="namespace of the topics")
     parser.add_argument("--period-s", type=float, default=None, help="frame period, s")
-    parser.add_argument("--arm-config", type=Path, default=None, help="arm YAML for bags without")
-    args = parser.parse_args(argv)
-    arm = ArmConfig.load(args.arm_config) if args.arm_config else None
-    dataset = from_bags(
-        args.bags, namespace=args.namespace, period_s=args.period_s, arm_config=arm
+    parser.add_argument(
+        "--arm",
+        default=None,
+        help="arm description (or record .json) to check the bags' recorded arm against",
     )
+    args = parser.parse_args(argv)
+    arm = load_arm(args.arm) if args.arm is not None else None
+    dataset = from_bags(args.bags, namespace=args.namespace, period_s=args.period_s, arm=arm)
     path = dataset.save(args.output)
     print(f"wrote {path}")
     print(dataset.summary())

@@ -35,8 +35,8 @@ class Frames:
 def check_dataset(dataset: Any, name: str, arm: Mapping[str, Any] | None) -> None:
     """Raise DatasetError naming ``name`` if the dataset cannot be trained on.
 
-    ``arm`` is the record (``ArmConfig.record()``) of the arm training is for; None
-    skips the check.
+    ``arm`` is the record (``softarm_common.arm.arm_record``) of the arm training is
+    for; None skips the check.
     """
     bad_u = ~np.isfinite(dataset.commanded_kpa).all(1)
     if bad_u.any():
@@ -59,9 +59,8 @@ def check_dataset(dataset: Any, name: str, arm: Mapping[str, Any] | None) -> Non
     check_same_arm(
         recorded,
         arm,
-        f"{name} was recorded on arm configuration {{expected}}, "
-        "but training was asked for arm {actual}",
-        "train with the matching --arm-config or record a dataset on this arm",
+        f"{name} was recorded on arm {{expected}}, but training is for arm {{actual}}",
+        "train each arm's model on its own data",
         error=DatasetError,
     )
 

@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from softarm_common.arm import ArmConfig
 from softarm_common.cli import command_main
 from softarm_ik.control.runtime import DualModel
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES, Workspace
@@ -41,6 +40,7 @@ from softarm_ik.learn.train import (
     to_arrays_meta,
     train,
 )
+from softarm_sim import SimulatorConfig
 
 CC = "constant curvature"
 MLP = "memoryless MLP"
@@ -52,7 +52,7 @@ def run_ablation(
     n_frames: int,
     seeds: Sequence[int],
     data_seed: int = 0,
-    arm_config: ArmConfig | None = None,
+    arm_config: SimulatorConfig | None = None,
     trajectories: Sequence[str] = TRAJECTORY_NAMES,
     n_steps: int = 40,
     fill: float = 0.6,
@@ -62,8 +62,8 @@ def run_ablation(
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Train and track every method; return the per-seed summaries and the setup."""
-    arm_config = arm_config or ArmConfig.default()
-    arm = arm_config.record()
+    arm_config = arm_config or SimulatorConfig.default()
+    arm = arm_config.record(data_seed)
     options = dict(train_options or {})
     base = TrainConfig(**options)
     collection = CollectionConfig(

@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from softarm_common.arm import ArmConfig
 from softarm_common.cli import command_main
 from softarm_ik.control import runtime
 from softarm_ik.control.controller import InverseController
@@ -33,13 +32,13 @@ from softarm_ik.control.trajectories import (
     trajectory_targets,
 )
 from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking
-from softarm_sim import SimulatedArm
+from softarm_sim import SimulatedArm, SimulatorConfig
 
 
 def track_trajectory(
     model: Any,
     workspace: Workspace,
-    arm_config: ArmConfig,
+    arm_config: SimulatorConfig,
     trajectory: str,
     *,
     arm_seed: int = 0,
@@ -94,7 +93,7 @@ def summarize(runs: Sequence[TrackingRun]) -> dict[str, Any]:
 def evaluate(
     model: Any,
     workspace: Workspace,
-    arm_config: ArmConfig,
+    arm_config: SimulatorConfig,
     trajectories: Sequence[str] = TRAJECTORY_NAMES,
     **options: Any,
 ) -> list[TrackingRun]:
@@ -139,7 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--fill", type=float, default=0.6, help="share of the workspace used")
     parser.add_argument("--lead-in", type=int, default=LEAD_IN_STEPS)
     parser.add_argument("--closed-loop", action="store_true", help="use the mocap feedback")
-    parser.add_argument("--arm-config", help="arm YAML (default: the packaged arm)")
+    parser.add_argument(
+        "--arm", default="", help="simulator file or arm description (default: the packaged)"
+    )
     parser.add_argument(
         "--arm-seed", type=int, help="simulated arm seed (default: the training campaign's)"
     )
@@ -147,10 +148,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--plots", help="directory for one Figure-4 style PNG per trajectory")
     args = parser.parse_args(argv)
     model = runtime.load(args.model)
-    arm_config = ArmConfig.load(args.arm_config)
-    model.check_arm(arm_config)
-    workspace = Workspace.from_dict(model.workspace)
+    arm_config = SimulatorConfig.load(args.arm)
     seed = campaign_arm_seed(model.meta) if args.arm_seed is None else args.arm_seed
+    model.check_arm(arm_config.record(seed))
+    workspace = Workspace.from_dict(model.workspace)
     runs = evaluate(
         model,
         workspace,

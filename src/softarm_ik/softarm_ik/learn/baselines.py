@@ -27,7 +27,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from softarm_common.kinematics import arm_curvatures, tip_from_curvatures
+from softarm_common.arm import ArmDescription, description_of
+from softarm_common.kinematics import arm_curvatures, per_segment, tip_from_curvatures
 from softarm_ik.control.modelfile import Normalization
 from softarm_ik.control.runtime import numeric_jacobian
 from softarm_ik.data.windows import Frames
@@ -110,27 +111,28 @@ class ConstantCurvatureModel(MemorylessModel):
     """Constant-curvature kinematics with a fitted, hysteresis-free pressure-to-length map."""
 
     def __init__(self, arm_config: dict[str, Any], params: np.ndarray, mean_kpa: np.ndarray):
-        super().__init__(arm_config["max_pressure_kpa"])
-        self.arm = arm_config
+        self.arm = description_of(arm_config)
+        super().__init__(self.arm.max_pressure_kpa)
         self.params = np.asarray(params, dtype=float)
         self.mean_kpa = np.asarray(mean_kpa, dtype=float)
 
     @staticmethod
-    def predict(arm: dict[str, Any], params: np.ndarray, pressures_kpa: np.ndarray) -> np.ndarray:
+    def predict(arm: ArmDescription, params: np.ndarray, pressures_kpa: np.ndarray) -> np.ndarray:
         """Tip positions (B, 3) of the model with parameters ``params`` (8,)."""
         x = np.asarray(pressures_kpa, dtype=float) / _KPA_SCALE
         linear = np.repeat(params[0:2], 3)
         square = np.repeat(params[2:4], 3)
-        length = arm["segment_length_m"]
+        length = np.repeat(per_segment(arm.segment_lengths_m), 3)
         curvatures = arm_curvatures(
             length + linear * x + square * x * x,
-            length,
-            arm["actuator_offset_m"],
-            arm["actuator_angles_deg"],
-            arm["segment2_twist_deg"],
+            arm.segment_lengths_m,
+            arm.actuator_offsets_m,
+            arm.actuator_angles_deg,
         )
         curvatures = curvatures + params[4:8].reshape(2, 2)
-        return tip_from_curvatures(curvatures, length)[0]
+        return tip_from_curvatures(
+            curvatures, per_segment(arm.segment_lengths_m), arm.tool_length_m
+        )[0]
 
     @classmethod
     def fit(
@@ -141,8 +143,10 @@ class ConstantCurvatureModel(MemorylessModel):
         rows = rows[np.linspace(0, len(rows) - 1, min(max_points, len(rows))).astype(int)]
         u, p = frames.u_kpa[rows], frames.p_m[rows]
 
+        arm = description_of(arm_config)
+
         def residual(params: np.ndarray) -> np.ndarray:
-            return (cls.predict(arm_config, params, u) - p).ravel()
+            return (cls.predict(arm, params, u) - p).ravel()
 
         x0 = np.array([0.01, 0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
         params = _levenberg_marquardt(residual, x0, iterations=60, step=1e-6)

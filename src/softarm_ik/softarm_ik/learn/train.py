@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 import softarm_ik.data.dataset as dataset_io
-from softarm_common.arm import ArmConfig
+from softarm_common.arm import check_same_arm, description_of, load_arm
 from softarm_common.cli import command_main
 from softarm_ik.control.modelfile import (
     Normalization,
@@ -189,7 +189,7 @@ def train(
         p_np,
         train_t,
         history=config.window,
-        max_pressure_kpa=float(arm_config["max_pressure_kpa"]),
+        max_pressure_kpa=description_of(arm_config).max_pressure_kpa,
         norm=norm,
     )
     set_statistics(forward, inverse, stats)
@@ -346,23 +346,30 @@ def plot_history(history: Sequence[Mapping[str, float]], path: str | Path, title
 
 
 def load_inputs(
-    paths: Sequence[str | Path], arm_config: ArmConfig
+    paths: Sequence[str | Path], arm: Mapping[str, Any] | None = None
 ) -> tuple[list[Dataset], list[str]]:
     """Datasets from ``.npz`` files and bag directories (each bag directory is one input).
 
-    A bag without a recorded arm configuration is taken to be from ``arm_config``'s arm;
-    one that records another arm is an error.
+    Each input's arm is the one it records; ``arm`` (a record), if given, is checked
+    against every input.
     """
     datasets, names = [], []
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
-            datasets.append(dataset_io.from_bags([path], arm_config=arm_config))
+            datasets.append(dataset_io.from_bags([path]))
         elif path.is_file():
             datasets.append(Dataset.load(path))
         else:
             raise DatasetError(f"{path}: no such dataset file or bag directory")
         names.append(str(path))
+        if arm is not None:
+            check_same_arm(
+                arm,
+                datasets[-1].arm_config,
+                f"{path} records arm {{actual}}, but --arm names {{expected}}",
+                error=DatasetError,
+            )
     return datasets, names
 
 
@@ -398,20 +405,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="softarm_train", description=__doc__.split("\n")[0])
     parser.add_argument("inputs", nargs="+", help="dataset .npz files or bag directories")
     parser.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
-    parser.add_argument("--arm-config", help="arm configuration YAML (default: packaged arm)")
+    parser.add_argument(
+        "--arm",
+        default=None,
+        help="arm description (or record .json) to check the inputs' recorded arm against",
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--quiet", action="store_true", help="no per-epoch progress")
     add_config_arguments(parser)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     config = config_from_arguments(args)
-    arm_config = ArmConfig.load(args.arm_config)
-    datasets, names = load_inputs(args.inputs, arm_config)
+    datasets, names = load_inputs(args.inputs, load_arm(args.arm) if args.arm else None)
     trained = train(
         datasets,
         names,
         config,
-        arm_config.record(),
+        datasets[0].arm_config,
         log=(lambda _: None) if args.quiet else print,
     )
     path = save(trained, args.output)
