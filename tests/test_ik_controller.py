@@ -9,10 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 
 from harness import Probe
+from softarm_common.arm import ArmDescription
 from softarm_common.ros import COMMAND_QOS, STATE_QOS, to_stamp
 from softarm_ik.data.dataset import from_simulation
 from softarm_ik.learn import train
@@ -33,15 +35,23 @@ def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_a_model_of_another_arm_is_refused(launch, model_file: Path, tmp_path: Path) -> None:
     other = tmp_path / "other_arm.yaml"
-    other.write_text("segment_length_m: 0.18\n")
-    node = launch.node(
-        "softarm_ik",
-        "ik_controller",
-        params={"model": str(model_file), "arm_config": str(other), "trajectory": "circle"},
-        namespace="/softarm",
-    )
-    assert node.wait(30) == 2
-    assert "model trained on arm configuration" in node.log()
+    longer = ArmDescription.default().replace(segment_lengths_m=(0.15, 0.18))
+    other.write_text(yaml.safe_dump(longer.to_dict()))
+    old = tmp_path / "old_arm.yaml"
+    old.write_text("segment_length_m: 0.18\n")
+    for arm, message in [
+        (other, "but this arm is 'softarm-default' ("),
+        (other, "differ in segment_lengths_m [0.15, 0.15] vs [0.15, 0.18]"),
+        (old, f"softarm_arm convert {old}"),
+    ]:
+        node = launch.node(
+            "softarm_ik",
+            "ik_controller",
+            params={"model": str(model_file), "arm": str(arm), "trajectory": "circle"},
+            namespace="/softarm",
+        )
+        assert node.wait(30) == 2
+        assert message in node.log()
 
 
 def test_runs_a_trajectory_in_lock_step_and_exits(launch, probe: Probe, model_file: Path) -> None:
