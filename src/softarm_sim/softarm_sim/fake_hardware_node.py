@@ -184,10 +184,10 @@ class FakeHardware(Node):
         vrpn_up = declare(
             self,
             "vrpn_up_axis",
-            "z",
-            "devices: the streamed world's up axis, as the mocap node's up_axis",
-            choices=("z", "y"),
-        )
+            "z_up",
+            "devices: the streamed world's up axis, as the mocap node's up_axis (z_up, y_up)",
+            choices=("z_up", "y_up", "z", "y"),
+        )[0]
         if self._lockstep and safety.command_timeout_s <= period_s:
             raise ConfigError(
                 f"command_timeout_s {safety.command_timeout_s} must exceed lockstep_period_s "
