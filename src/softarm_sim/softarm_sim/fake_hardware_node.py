@@ -216,7 +216,8 @@ class FakeHardware(Node):
                 pose_reliable=pose_reliable,
             )
         else:
-            self._sim = HardwareSim(self._arm, **timing)
+            # The board applies what it is written, within the valves' limit.
+            self._sim = HardwareSim(self._arm, max_pressure_kpa=safety.max_pressure_kpa, **timing)
             self._interface = DevicesInterface(
                 self._sim,
                 registers,

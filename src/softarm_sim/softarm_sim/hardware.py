@@ -12,7 +12,8 @@ Two ways in for pressures:
 - ``command`` (the ``topics`` interface): a ``SafetyMachine``, the valve bridge's own
   rules, decides what is applied (clipping, rejection, watchdog, vent, enable);
 - ``set_setpoints`` (the ``devices`` interface): what a Modbus client wrote to the
-  board, applied as is (within ``[0, max_pressure_kpa]``) while the board is enabled.
+  board, applied as is (within ``[0, max_pressure_kpa]``: the arm's, or the lower
+  ``max_pressure_kpa`` given) while the board is enabled.
 
 Between two sample instants the setpoint is held; the gate is evaluated once per
 instant, for the interval that ends there (so a command takes effect from the
@@ -92,6 +93,7 @@ class HardwareSim:
         state_rate_hz: float = 2.0,
         pose_rate_hz: float = 2.0,
         safety: SafetyMachine | None = None,
+        max_pressure_kpa: float | None = None,
     ) -> None:
         if arm.batch != 1:
             raise ConfigError(f"fake hardware simulates one arm, not a batch of {arm.batch}")
@@ -107,6 +109,8 @@ class HardwareSim:
             raise ConfigError(f"start_time_s must not be negative, got {start_time_s}")
         self.arm = arm
         self.safety = safety
+        limit = arm.config.max_pressure_kpa
+        self._max_kpa = limit if max_pressure_kpa is None else min(limit, max_pressure_kpa)
         self.now_ns = seconds_to_ns(start_time_s)
         self._period_ns = {
             ClockTick: seconds_to_ns(clock_step_s),
@@ -135,7 +139,7 @@ class HardwareSim:
         """What the board's registers hold now (devices interface)."""
         values = np.asarray(values_kpa, dtype=float).reshape(N_CHANNELS)
         values = np.where(np.isfinite(values), values, 0.0)
-        self._setpoint = np.clip(values, 0.0, self.arm.config.max_pressure_kpa)
+        self._setpoint = np.clip(values, 0.0, self._max_kpa)
         self._device_enabled = bool(enabled)
 
     def _require_safety(self) -> SafetyMachine:
