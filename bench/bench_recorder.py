@@ -81,7 +81,7 @@ def main() -> None:
             "name": "bench",
             "topics": topics,
             "discovery_period_s": 0.2,
-            "arm_config": "none",
+            "arm": "none",
         },
     )
     exe = find_executable("softarm_bag", "recorder", prefixes=[ROOT / "install/softarm_bag"])
