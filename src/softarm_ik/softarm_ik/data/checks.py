@@ -65,12 +65,22 @@ def check_period(period_s: float | None) -> float | None:
 def reach_limit_m(arm: Mapping[str, Any]) -> float:
     """How far from the base a tracked tip may be: ``REACH_FACTOR`` times the arm's length.
 
-    The length is two segments at full extension; without that geometry in ``arm``,
+    The length is the segments, the tool and (for a simulated arm) each segment's
+    elongation at saturation, from the arm record; a record of the older single-file
+    format gives two segments of ``segment_length_m``; without either,
     ``DEFAULT_ARM_LENGTH_M``.
     """
+    description = arm.get("description", arm)
+    mechanics = arm.get("simulator", arm)
     try:
-        length = 2.0 * (float(arm["segment_length_m"]) + float(arm.get("extension_max_m", 0.0)))
-    except (KeyError, TypeError, ValueError):
+        if "segment_lengths_m" in description:
+            segments = [float(v) for v in description["segment_lengths_m"]]
+        else:
+            segments = [float(description["segment_length_m"])] * 2
+        extension = float(mechanics.get("extension_max_m", 0.0))
+        length = sum(segments) + len(segments) * extension
+        length += float(description.get("tool_length_m", 0.0))
+    except (KeyError, TypeError, ValueError, AttributeError):
         length = DEFAULT_ARM_LENGTH_M
     if not np.isfinite(length) or length <= 0:
         length = DEFAULT_ARM_LENGTH_M
