@@ -11,6 +11,7 @@ import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import numpy as np
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -96,3 +97,74 @@ def mcap_file(bag: Path) -> Path:
     """The one ``.mcap`` file of a bag written by ``write_bag``."""
     (file,) = sorted(bag.glob("*.mcap"))
     return file
+
+
+#: One frame of a synthetic campaign bag: what the valves and the mocap said in it.
+CAMPAIGN_NS = "/softarm"
+S = 1_000_000_000
+
+
+def _header(ns: int, frame: str = "softarm_base"):
+    t = TYPESTORE.types
+    return t["std_msgs/msg/Header"](
+        stamp=t["builtin_interfaces/msg/Time"](sec=ns // S, nanosec=ns % S), frame_id=frame
+    )
+
+
+def campaign_bag(
+    path: Path,
+    commands: Sequence[tuple[int, Sequence[float]]],
+    states: Sequence[tuple[int, Sequence[float], Sequence[float], bool, int]],
+    poses: Sequence[tuple[int, Sequence[float]]],
+    *,
+    report: Mapping | None = None,
+    arm: Mapping | None = None,
+) -> Path:
+    """A campaign bag: ``pressure_command`` (stamp, six kPa), ``valve_state`` (stamp,
+    applied, measured, enabled, status), ``tip_pose`` (stamp, xyz), and optionally the
+    collector's ``campaign_report`` (JSON in a String)."""
+    from softarm_bag import BagWriter, TopicInfo
+    from softarm_common.qos import qos_profile
+
+    t = TYPESTORE.types
+    custom = {"softarm_arm_config": json.dumps(dict(arm or {"fingerprint": "f00d"}))}
+    writer = BagWriter(path, custom_data=custom)
+    types = {
+        "pressure_command": "softarm_msgs/msg/PressureCommand",
+        "valve_state": "softarm_msgs/msg/ValveState",
+        "tip_pose": "geometry_msgs/msg/PoseStamped",
+        "campaign_report": STRING,
+    }
+    for topic, msgtype in types.items():
+        writer.add_topic(TopicInfo(f"{CAMPAIGN_NS}/{topic}", msgtype, [qos_profile()]))
+    messages = []
+    for ns, kpa in commands:
+        msg = t[types["pressure_command"]](header=_header(ns), pressure_kpa=np.asarray(kpa, float))
+        messages.append((ns, "pressure_command", msg))
+    for ns, applied, measured, enabled, status in states:
+        msg = t[types["valve_state"]](
+            header=_header(ns),
+            commanded_kpa=np.asarray(applied, float),
+            measured_kpa=np.asarray(measured, float),
+            enabled=enabled,
+            status=status,
+            detail="synthetic",
+        )
+        messages.append((ns, "valve_state", msg))
+    for ns, xyz in poses:
+        msg = t[types["tip_pose"]](
+            header=_header(ns),
+            pose=t["geometry_msgs/msg/Pose"](
+                position=t["geometry_msgs/msg/Point"](x=xyz[0], y=xyz[1], z=xyz[2]),
+                orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
+        )
+        messages.append((ns, "tip_pose", msg))
+    if report is not None:
+        end = max(ns for ns, _ in commands) + S
+        messages.append((end, "campaign_report", t[STRING](data=json.dumps(dict(report)))))
+    for ns, topic, msg in sorted(messages, key=lambda m: m[0]):
+        data = bytes(TYPESTORE.serialize_cdr(msg, types[topic]))
+        writer.write(f"{CAMPAIGN_NS}/{topic}", wire(data), ns, ns)
+    writer.close()
+    return path

@@ -200,7 +200,8 @@ def test_two_bags_are_two_episodes_and_save_load_keeps_them(tmp_path) -> None:
     synthetic_bag(tmp_path / "b", frames=5)
     data = from_bags([tmp_path / "a", tmp_path / "b"])
     assert list(data.episode) == [0] * 4 + [1] * 5
-    assert main([str(tmp_path / "a"), str(tmp_path / "b"), "-o", str(tmp_path / "d")]) == 0
+    bags = [str(tmp_path / "a"), str(tmp_path / "b")]
+    assert main([*bags, "-o", str(tmp_path / "d"), "--max-invalid", "0.25"]) == 0
     back = Dataset.load(tmp_path / "d.npz")
     assert np.array_equal(back.commanded_kpa, data.commanded_kpa)
     assert back.provenance["bags"] == [str((tmp_path / n).resolve()) for n in "ab"]
@@ -241,7 +242,13 @@ def test_softarm_dataset_prints_a_summary(tmp_path, capsys) -> None:
     from softarm_ik.data.dataset import main
 
     synthetic_bag(tmp_path / "bag")
-    assert main([str(tmp_path / "bag"), "-o", str(tmp_path / "out.npz")]) == 0
+    # One frame of six has no pose: more than the default 5 % invalid.
+    assert main([str(tmp_path / "bag"), "-o", str(tmp_path / "out.npz")]) == 2
+    captured = capsys.readouterr()
+    assert "invalid, pose_missing: 1 frames, 7.0 s to 7.0 s" in captured.out
+    assert "1 of 6 frames (16.7 %) did not happen" in captured.err
+    assert not (tmp_path / "out.npz").exists()
+    assert main([str(tmp_path / "bag"), "-o", str(tmp_path / "out.npz"), "--allow-invalid"]) == 0
     out = capsys.readouterr().out
     assert "frames 6, valid 5, episodes 1" in out
     assert "tip mm: x 0.0 to 5.0" in out

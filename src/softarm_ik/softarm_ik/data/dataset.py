@@ -3,8 +3,9 @@
 A ``Dataset`` holds numpy arrays with one row per frame: ``time_s`` (when the
 frame's command was applied), ``commanded_kpa`` and ``measured_kpa`` (N, 6),
 ``tip_position_m`` (N, 3) and ``tip_orientation_xyzw`` (N, 4) at the end of the
-frame, ``valid`` (False where the mocap lost the tip) and ``episode`` (one per bag
-or simulated run: sequence models must not run across a boundary). ``provenance``
+frame, ``valid`` (False where the frame did not happen: ``softarm_ik.data.validity``),
+``reason`` (why not, "" where valid) and ``episode`` (one per bag or simulated run:
+sequence models must not run across a boundary). ``provenance``
 says where the rows came from and ``arm_config`` which arm (with its
 ``fingerprint``), so a model trained on it can refuse another arm.
 
@@ -22,7 +23,7 @@ import json
 import struct
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -42,13 +43,16 @@ from softarm_common.channels import N_CHANNELS
 from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 from softarm_ik.data.campaign import simulate_campaign
+from softarm_ik.data.validity import REASONS, FrameRules, ValveStates, judge
 
 #: The alignment rule, recorded in every dataset's provenance.
 ALIGNMENT_RULE = (
     "frame k = the k-th pressure_command (t_k = its header stamp); frame end "
     "e_k = min(t_k + period_s, t_(k+1)); measured_kpa = the last valve_state stamped in "
     "(t_k, e_k]; tip pose = the last valid tip_pose stamped in (t_k, e_k] (closest to "
-    "e_k); no valid tip_pose: valid=False, pose NaN"
+    "e_k); no valid tip_pose: valid=False, pose NaN; a frame is valid only if it passes "
+    "softarm_ik.data.validity (valves enabled and at the command in [t_k + settle_s, e_k), "
+    "end pose fresh, stamps not collapsed) and the collector did not redo it"
 )
 
 FORMAT_VERSION = 1
@@ -81,6 +85,8 @@ class Dataset:
     episode: np.ndarray
     provenance: dict[str, Any] = field(default_factory=dict)
     arm_config: dict[str, Any] = field(default_factory=dict)
+    #: Why each row is invalid (a key of ``validity.REASONS``; "" where valid).
+    reason: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.time_s))
@@ -91,6 +97,13 @@ class Dataset:
                     f"dataset array {name!r} has shape {array.shape}, expected {(n, *shape)}"
                 )
             setattr(self, name, array)
+        if self.reason is None:
+            self.reason = np.where(self.valid, "", "pose_missing")
+        self.reason = np.asarray(self.reason, dtype=np.str_).reshape(-1)
+        if self.reason.shape != (n,):
+            raise DatasetError(
+                f"dataset array 'reason' has shape {self.reason.shape}, expected {(n,)}"
+            )
 
     def __len__(self) -> int:
         return len(self.time_s)
@@ -116,6 +129,7 @@ class Dataset:
             **{name: getattr(self, name)[rows] for name in _ARRAYS},
             provenance=dict(self.provenance),
             arm_config=dict(self.arm_config),
+            reason=self.reason[rows],
         )
 
     def save(self, path: str | Path) -> Path:
@@ -134,6 +148,7 @@ class Dataset:
                 np.savez(
                     stream,
                     metadata=np.array(json.dumps(metadata)),
+                    reason=self.reason,
                     **{name: getattr(self, name) for name in _ARRAYS},
                 )
         except OSError as error:
@@ -148,6 +163,7 @@ class Dataset:
             with np.load(path, allow_pickle=False) as data:
                 metadata = json.loads(str(data["metadata"]))
                 arrays = {name: data[name] for name in _ARRAYS}
+                reason = data["reason"] if "reason" in data.files else None
         except (OSError, KeyError, ValueError) as error:
             raise DatasetError(f"{path} is not a softarm dataset: {error}") from error
         if metadata.get("format_version") != FORMAT_VERSION:
@@ -155,7 +171,12 @@ class Dataset:
                 f"{path}: dataset format {metadata.get('format_version')!r}, "
                 f"this version reads {FORMAT_VERSION}"
             )
-        return cls(**arrays, provenance=metadata["provenance"], arm_config=metadata["arm_config"])
+        return cls(
+            **arrays,
+            provenance=metadata["provenance"],
+            arm_config=metadata["arm_config"],
+            reason=reason,
+        )
 
     @classmethod
     def concat(cls, datasets: Sequence[Dataset]) -> Dataset:
@@ -182,6 +203,7 @@ class Dataset:
         }
         return cls(
             **arrays,
+            reason=np.concatenate([d.reason for d in datasets]),
             episode=np.concatenate(episodes),
             provenance={
                 "concat": [d.provenance for d in datasets],
@@ -215,7 +237,19 @@ class Dataset:
                     + ", ".join(f"{a} {lo[i]:.1f} to {hi[i]:.1f}" for i, a in enumerate("xyz"))
                 )
             lines.append(f"time s: {self.time_s[0]:.1f} to {self.time_s[-1]:.1f}")
+        lines.extend(self.invalid_summary())
         return "\n".join(lines)
+
+    def invalid_summary(self) -> list[str]:
+        """One line per reason rows are invalid: count, first and last frame time."""
+        lines = []
+        for reason in sorted(set(self.reason.tolist()) - {""}):
+            times = self.time_s[self.reason == reason]
+            lines.append(
+                f"invalid, {reason}: {len(times)} frames, {times.min():.1f} s to "
+                f"{times.max():.1f} s ({REASONS.get(reason, reason)})"
+            )
+        return lines
 
 
 def from_simulation(
@@ -256,6 +290,8 @@ TOPIC_TYPES = {
     "pose": "geometry_msgs/msg/PoseStamped",
 }
 _TOPIC_NAMES = {"command": "pressure_command", "state": "valve_state", "pose": "tip_pose"}
+#: The collector's report (``std_msgs/String``, JSON), in the namespace of the topics.
+REPORT_TOPIC = "campaign_report"
 
 
 def from_bags(
@@ -264,8 +300,13 @@ def from_bags(
     namespace: str = "/softarm",
     period_s: float | None = None,
     arm_config: ArmConfig | None = None,
+    rules: FrameRules | None = None,
 ) -> Dataset:
     """Make a dataset from recorded bags, one episode per bag, by ``ALIGNMENT_RULE``.
+
+    Every frame is judged by ``rules`` (``softarm_ik.data.validity``; default thresholds
+    when None): a frame that did not happen is ``valid=False`` with its ``reason``, and
+    so is an attempt the collector's ``campaign_report`` says it redid.
 
     The topics are ``pressure_command``, ``valve_state`` and ``tip_pose`` under
     ``namespace``. ``period_s`` defaults to the median interval between commands.
@@ -277,7 +318,8 @@ def from_bags(
     if not paths:
         raise DatasetError("from_bags needs at least one bag")
     topics = {role: f"{namespace.rstrip('/')}/{name}" for role, name in _TOPIC_NAMES.items()}
-    parts = [_episode(Path(p), i, topics, period_s) for i, p in enumerate(paths)]
+    rules = rules or FrameRules()
+    parts = [_episode(Path(p), i, topics, period_s, rules) for i, p in enumerate(paths)]
     prints = {part.arm_config.get("fingerprint", "") for part in parts} - {""}
     given = None
     if arm_config is not None:
@@ -297,26 +339,39 @@ def from_bags(
     arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in _ARRAYS}
     return Dataset(
         **arrays,
+        reason=np.concatenate([p.reason for p in parts]),
         provenance={
             "source": "bags",
             "bags": [str(Path(p).resolve()) for p in paths],
             "topics": topics,
             "episodes": [p.provenance for p in parts],
             "alignment_rule": ALIGNMENT_RULE,
+            "frame_rules": asdict(rules),
             "created": _now(),
         },
         arm_config=dict(config),
     )
 
 
-def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | None) -> Dataset:
+def _episode(
+    bag: Path, episode: int, topics: dict[str, str], period_s: float | None, rules: FrameRules
+) -> Dataset:
     """One bag's frames (a dataset of one episode)."""
     wanted = {topic: role for role, topic in topics.items()}
+    report_topic = topics["command"].rsplit("/", 1)[0] + "/" + REPORT_TOPIC
+    wanted[report_topic] = "report"
     rows: dict[str, list[tuple[int, tuple[float, ...]]]] = {role: [] for role in topics}
-    doubles = {"command": (0, 6), "state": (6, 12), "pose": (0, 7)}
+    flags: list[tuple[bool, int]] = []
+    report: dict[str, Any] = {}
+    doubles = {"command": (0, 6), "state": (0, 12), "pose": (0, 7)}
     try:
         for message in read_messages(bag, wanted, strict=True):
             role = wanted[message.topic]
+            if role == "report":
+                report = _campaign_report(message.data, bag) or report
+                continue
+            if role == "state":
+                flags.append(_valve_flags(message.data, bag))
             if message.msgtype != TOPIC_TYPES[role]:
                 raise DatasetError(
                     f"{bag}: topic {message.topic} is {message.msgtype or 'untyped'}, "
@@ -343,9 +398,21 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
     period_ns = round(period_s * 1e9)
     end_ns = command_ns + period_ns
     end_ns[:-1] = np.minimum(end_ns[:-1], command_ns[1:])
-    measured = _last_in_frames(rows["state"], command_ns, end_ns, N_CHANNELS)
+    measured = _last_in_frames(
+        [(stamp, values[6:]) for stamp, values in rows["state"]], command_ns, end_ns, N_CHANNELS
+    )
     pose = _last_in_frames(rows["pose"], command_ns, end_ns, 7, valid=_valid_poses)
-    valid = np.isfinite(pose[:, 0])
+    reason, redone = _frame_reasons(
+        rules,
+        rows=rows,
+        flags=flags,
+        command_ns=command_ns,
+        commanded=commanded,
+        end_ns=end_ns,
+        period_ns=period_ns,
+        report=report,
+    )
+    valid = reason == ""
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
     arm = json.loads(metadata.custom_data.get(ARM_CONFIG_KEY, "{}"))
     return Dataset(
@@ -355,18 +422,104 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
         tip_position_m=pose[:, :3],
         tip_orientation_xyzw=pose[:, 3:],
         valid=valid,
+        reason=reason,
         episode=np.full(n, episode),
         provenance={
             "bag": str(bag),
             "episode": episode,
             "frames": n,
             "valid": int(valid.sum()),
+            "invalid": _by_reason(reason, command_ns),
+            "redone_by_collector": int(redone.sum()),
+            "unexplained_invalid": int((~valid & ~redone).sum()),
+            "campaign_report": report,
             "messages": {role: len(r) for role, r in rows.items()},
             "period_s": period_s,
             "lost_messages": json.loads(metadata.custom_data.get(LOST_MESSAGES_KEY, "{}")),
         },
         arm_config=arm,
     )
+
+
+def _frame_reasons(
+    rules: FrameRules,
+    *,
+    rows: dict[str, list[tuple[int, tuple[float, ...]]]],
+    flags: list[tuple[bool, int]],
+    command_ns: np.ndarray,
+    commanded: np.ndarray,
+    end_ns: np.ndarray,
+    period_ns: int,
+    report: dict[str, Any],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each frame's reason ("" where it happened), and which ones the collector redid."""
+    states = ValveStates.of(
+        [(r[0], f[0], f[1], r[1][:6], r[1][6:]) for r, f in zip(rows["state"], flags, strict=True)]
+    )
+    poses = np.array([r[1] for r in rows["pose"]], dtype=float).reshape(-1, 7)
+    stamps = np.array([r[0] for r in rows["pose"]], dtype=np.int64)
+    pose_ns = np.sort(stamps[_valid_poses(poses)]) if len(stamps) else stamps
+    reasons = []
+    for k in range(len(command_ns)):
+        verdict = judge(
+            rules,
+            start_ns=int(command_ns[k]),
+            end_ns=int(end_ns[k]),
+            period_ns=period_ns,
+            command_kpa=commanded[k],
+            states=states,
+            pose_stamps_ns=pose_ns,
+        )
+        reasons.append("" if verdict is None else verdict.reason)
+    reason = np.array(reasons, dtype=np.str_).reshape(-1)
+    failed = {int(f["command_stamp_ns"]) for f in report.get("failed", [])}
+    redone = np.isin(command_ns, np.array(sorted(failed), dtype=np.int64))
+    reason = np.where(redone & (reason == ""), "redone", reason)
+    return reason, redone
+
+
+def _by_reason(reason: np.ndarray, command_ns: np.ndarray) -> dict[str, dict[str, float]]:
+    """Invalid frames per reason: how many, and the first and last one's time (s)."""
+    out = {}
+    for key in sorted(set(reason.tolist()) - {""}):
+        times = command_ns[reason == key] / 1e9
+        out[key] = {
+            "frames": len(times),
+            "first_s": float(times.min()),
+            "last_s": float(times.max()),
+        }
+    return out
+
+
+def _cdr_body(data: bytes, bag: Path) -> tuple[str, int]:
+    """The byte order and the offset of what follows a leading ``std_msgs/Header``."""
+    try:
+        endian = "<" if data[1] == 1 else ">"
+        (length,) = struct.unpack_from(endian + "I", data, 12)
+    except (struct.error, IndexError) as error:
+        raise DatasetError(f"{bag}: a message too short for its type: {error}") from error
+    return endian, 12 + length  # CDR offsets count from after the 4-byte encapsulation
+
+
+def _valve_flags(data: bytes, bag: Path) -> tuple[bool, int]:
+    """``enabled`` and ``status`` of a ``ValveState``: the two bytes after its 12 float64s."""
+    _, body = _cdr_body(data, bag)
+    offset = 4 + body + (-body % 8) + 12 * 8
+    if len(data) < offset + 2:
+        raise DatasetError(f"{bag}: a valve_state too short for its type")
+    return bool(data[offset]), int(data[offset + 1])
+
+
+def _campaign_report(data: bytes, bag: Path) -> dict[str, Any]:
+    """The JSON of a ``campaign_report`` (``std_msgs/String``); {} if it is not JSON."""
+    try:
+        endian = "<" if data[1] == 1 else ">"
+        (length,) = struct.unpack_from(endian + "I", data, 4)
+        text = data[8 : 8 + length].rstrip(b"\x00").decode()
+        report = json.loads(text)
+    except (struct.error, IndexError, UnicodeDecodeError, ValueError):
+        return {}
+    return report if isinstance(report, dict) else {}
 
 
 def _header_and_doubles(
@@ -444,12 +597,57 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--namespace", default="/softarm", help="namespace of the topics")
     parser.add_argument("--period-s", type=float, default=None, help="frame period, s")
     parser.add_argument("--arm-config", type=Path, default=None, help="arm YAML for bags without")
+    rules = FrameRules()
+    parser.add_argument(
+        "--settle-s",
+        type=float,
+        default=rules.settle_s,
+        help="valves checked from this long after each command to the frame's end, s",
+    )
+    parser.add_argument(
+        "--tolerance-kpa",
+        type=float,
+        default=rules.tolerance_kpa,
+        help="largest applied-vs-commanded and measured-vs-applied pressure error, kPa",
+    )
+    parser.add_argument(
+        "--max-pose-age-s",
+        type=float,
+        default=rules.max_pose_age_s,
+        help="oldest a frame's end pose may be at the frame's end, s",
+    )
+    parser.add_argument(
+        "--max-invalid",
+        type=float,
+        default=0.05,
+        metavar="FRACTION",
+        help="fail when more than this fraction of frames is invalid (not counting attempts "
+        "the collector redid)",
+    )
+    parser.add_argument(
+        "--allow-invalid", action="store_true", help="write the dataset however many are invalid"
+    )
     args = parser.parse_args(argv)
     arm = ArmConfig.load(args.arm_config) if args.arm_config else None
-    dataset = from_bags(
-        args.bags, namespace=args.namespace, period_s=args.period_s, arm_config=arm
+    rules = FrameRules(
+        settle_s=args.settle_s,
+        tolerance_kpa=args.tolerance_kpa,
+        max_pose_age_s=args.max_pose_age_s,
     )
+    dataset = from_bags(
+        args.bags, namespace=args.namespace, period_s=args.period_s, arm_config=arm, rules=rules
+    )
+    episodes = dataset.provenance["episodes"]
+    unexplained = sum(e["unexplained_invalid"] for e in episodes)
+    counted = len(dataset) - sum(e["redone_by_collector"] for e in episodes)
+    fraction = unexplained / counted if counted else 0.0
+    print(dataset.summary())
+    if fraction > args.max_invalid and not args.allow_invalid:
+        raise DatasetError(
+            f"{unexplained} of {counted} frames ({100 * fraction:.1f} %) did not happen, more "
+            f"than --max-invalid {args.max_invalid:g} (reasons above); not written: pass "
+            "--allow-invalid to write it anyway"
+        )
     path = dataset.save(args.output)
     print(f"wrote {path}")
-    print(dataset.summary())
     return 0
