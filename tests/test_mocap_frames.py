@@ -119,6 +119,28 @@ def test_server_clock_offset_is_the_least_delay_and_follows_steps() -> None:
     assert offset.offset_ns is None
 
 
+def test_server_stamps_keep_their_spacing_through_a_stall() -> None:
+    """A stalled node reads a backlog at once: server stamps keep the capture spacing."""
+    ms = 1_000_000
+    offset = ServerClockOffset(window_s=10.0, jump_s=1.0, persist_s=2.0)
+    base = 5 * 10**12
+    stamps = []
+    for i in range(3000):  # 30 s at 100 Hz; the node stalls 15 s from 10 s on
+        server = i * 10 * ms
+        arrival = base + server + 2 * ms
+        if 1000 <= i < 2500:
+            arrival = base + 25_000 * ms + (i - 1000) * 10_000  # the backlog, 10 us apart
+        stamps.append(offset.stamp(server, arrival))
+        assert stamps[-1] <= arrival
+    # Every report keeps its server spacing, the backlog included: no burst of one time.
+    assert np.diff(stamps).tolist() == [10 * ms] * 2999
+    assert offset.offset_ns == base + 2 * ms
+    # Our clock steps forward by 5 s for good: after persist_s the estimate follows.
+    for i in range(3000, 3400):
+        last = offset.stamp(i * 10 * ms, base + 5_000 * ms + i * 10 * ms + 2 * ms)
+    assert last == base + 5_000 * ms + 3399 * 10 * ms + 2 * ms
+
+
 def test_body_tracker_drops_counts_and_goes_stale() -> None:
     tracker = BodyTracker(WorldFrame(0.001), "Tip@xingying", "Base", stale_timeout_s=0.5)
     ident = (0, 0, 0, 1)

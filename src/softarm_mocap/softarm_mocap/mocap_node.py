@@ -96,9 +96,9 @@ class MocapNode(Node):
         stamp_source = declare(
             self,
             "stamp_source",
-            "arrival",
-            "pose stamps: 'arrival' (node clock at receipt) or 'server' "
-            "(server time mapped onto the node clock by the least observed delay)",
+            "server",
+            "pose stamps: 'server' (server time mapped onto the node clock by the least "
+            "observed delay: a stall keeps the spacing) or 'arrival' (node clock at receipt)",
             choices=["arrival", "server"],
         )
         self._world_poses = declare(
