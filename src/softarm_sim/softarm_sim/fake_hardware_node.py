@@ -14,7 +14,10 @@ With ``lockstep:=false`` the clock runs at ``real_time_factor``.
 ``interface:=devices`` serves the hardware's own protocols on 127.0.0.1 instead: a
 Modbus TCP valve board (``softarm_sim.valve_board``) that ``valve_bridge`` drives,
 and a VRPN server (``softarm_mocap.vrpn``) streaming the base and tip bodies in the
-mocap ``world`` frame for the mocap node; the clock runs at ``real_time_factor``.
+mocap ``world`` frame for the mocap node, stamped with simulated time (as XINGYING
+stamps with its own clock); the clock runs at ``real_time_factor``. For fault
+injection it offers ``~/board_power`` (std_srvs/SetBool: false cuts the board's power,
+true restores it on the same port) and ``~/mocap_dropout`` (true: VRPN streams nothing).
 
 The two are ``TopicsInterface`` (here) and ``softarm_sim.interfaces.DevicesInterface``,
 one interface chosen at start; the diagnostics are ``softarm_sim.interfaces``'s.
@@ -176,6 +179,7 @@ class FakeHardware(Node):
             "pose_rate_hz": pose_rate_hz,
         }
         self._interface: HardwareInterface
+        self._devices: DevicesInterface
         if topics:
             # The valve bridge's rules run inside the simulation.
             gate = SafetyMachine(safety, enabled=start_enabled)
@@ -190,7 +194,7 @@ class FakeHardware(Node):
             )
         else:
             self._sim = HardwareSim(self._arm, **timing)
-            self._interface = DevicesInterface(
+            devices = DevicesInterface(
                 self._sim,
                 registers,
                 modbus_port=modbus_port,
@@ -198,6 +202,9 @@ class FakeHardware(Node):
                 base_tracker=base_tracker,
                 tip_tracker=tip_tracker,
             )
+            self._interface = self._devices = devices
+            self.create_service(SetBool, "~/board_power", self._on_board_power)
+            self.create_service(SetBool, "~/mocap_dropout", self._on_mocap_dropout)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
         self._diagnostics = Diagnostics(self, hardware_id=f"simulated arm {config.fingerprint()}")
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -220,6 +227,31 @@ class FakeHardware(Node):
             f"clock from {start_time_s} s; "
             f"seed {seed}; arm {config.fingerprint()}; max {config.max_pressure_kpa} kPa"
         )
+
+    # ----- fault injection (devices)
+    def _on_board_power(
+        self, request: SetBool.Request, response: SetBool.Response
+    ) -> SetBool.Response:
+        devices = self._devices
+        devices.set_board_power(request.data)
+        response.success = True
+        response.message = (
+            f"valve board powered on (port {devices.board.port})"
+            if request.data
+            else "valve board powered off"
+        )
+        self.get_logger().warning(f"fault injection: {response.message}")
+        return response
+
+    def _on_mocap_dropout(
+        self, request: SetBool.Request, response: SetBool.Response
+    ) -> SetBool.Response:
+        devices = self._devices
+        devices.mocap_dropout = request.data
+        response.success = True
+        response.message = "VRPN streams nothing" if request.data else "VRPN streams again"
+        self.get_logger().warning(f"fault injection: {response.message}")
+        return response
 
     # ----- timers
     def _on_free_run(self) -> None:

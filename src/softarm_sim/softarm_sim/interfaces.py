@@ -120,6 +120,8 @@ class DevicesInterface:
     ) -> None:
         self._sim = sim
         self._arm = sim.arm
+        #: Fault injection: while true, VRPN streams nothing (the bodies are occluded).
+        self.mocap_dropout = False
         self._base_tracker = base_tracker
         self._tip_tracker = tip_tracker
         self.board = ValveBoard(registers, port=modbus_port).start()
@@ -144,7 +146,15 @@ class DevicesInterface:
 
     def after_free_run(self) -> None:
         """The pressure sensors' readings into the board's input registers."""
-        self.board.set_measured_kpa(self._arm.measured_kpa[0])
+        if self.board.serving:
+            self.board.set_measured_kpa(self._arm.measured_kpa[0])
+
+    def set_board_power(self, on: bool) -> None:
+        """Fault injection: cut the valve board's power (it stops answering) or restore it."""
+        if on:
+            self.board.power_on()
+        else:
+            self.board.power_off()
 
     def publish_valve(self, event: ValveSample) -> None:
         """Nothing: the valve bridge reads the board and publishes the valve state itself."""
@@ -152,20 +162,24 @@ class DevicesInterface:
     def publish_pose(self, event: PoseSample) -> None:
         """Stream the base and the tip in the mocap world frame (a dropout streams nothing)."""
         sample = event.sample
-        if not sample.valid[0]:
+        if not sample.valid[0] or self.mocap_dropout:
             return
+        # Stamped with the simulated world's clock, as XINGYING stamps with its own.
+        time_s = event.stamp_ns / 1e9
         base_position, base_orientation = self._arm.base_pose_world()
         position, orientation = self._arm.to_world(
             sample.position_m[0], sample.orientation_xyzw[0]
         )
-        self.vrpn.publish(self._base_tracker, base_position[0], base_orientation[0])
-        self.vrpn.publish(self._tip_tracker, position, orientation)
+        self.vrpn.publish(self._base_tracker, base_position[0], base_orientation[0], time_s=time_s)
+        self.vrpn.publish(self._tip_tracker, position, orientation, time_s=time_s)
 
     def report(self) -> InterfaceReport:
         """The board's coil and write count and the VRPN clients connected."""
         return InterfaceReport(
             {
                 "board_enabled": self.board.enabled(),
+                "board_powered": self.board.serving,
+                "mocap_dropout": self.mocap_dropout,
                 "board_writes": self.board.write_count,
                 "vrpn_clients": self.vrpn.client_count,
             }

@@ -124,6 +124,26 @@ class ValveBoard:
         with self._lock:
             self._coil = False
 
+    def power_off(self) -> None:
+        """Cut the board's power: stop serving; the coil and setpoints are lost (zero)."""
+        self.stop()
+        with self._lock:
+            self._coil = False
+            self._setpoints = [0] * N_CHANNELS
+            self._measured = [self.register_map.no_reading] * N_CHANNELS
+
+    def power_on(self) -> None:
+        """Power the board again: serve on the same port, vented until a client enables."""
+        if self._thread is not None:
+            return
+        self._requested_port = self._port or self._requested_port
+        self.start()
+
+    @property
+    def serving(self) -> bool:
+        """True while the board answers on its port."""
+        return self._thread is not None
+
     # ----- lifecycle
     def start(self) -> ValveBoard:
         """Start serving on a background thread; return once the port is bound."""
