@@ -60,7 +60,13 @@ def run_campaign(launch, tmp_path, frames: int) -> None:
         "softarm_ik",
         "collector",
         namespace=NS,
-        params={"use_sim_time": True, "n_frames": frames, "seed": 5, "min_subscribers": 2},
+        params={
+            "use_sim_time": True,
+            "n_frames": frames,
+            "seed": 5,
+            "min_subscribers": 2,
+            "wait_for_data": False,  # lock-step: nothing moves before the first command
+        },
     )
     assert collector.wait(30 + frames * 0.5) == 0
     log = collector.log()

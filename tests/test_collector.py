@@ -18,7 +18,16 @@ def run_collector(launch, probe: Probe, topic: str, **params) -> list:
         "collector",
         namespace="/softarm",
         remap={"pressure_command": topic},
-        params={"period_s": 0.1, "seed": 3, "mode": "independent", **params},
+        # Nothing to watch here: no valves, no mocap, no recorder.
+        params={
+            "period_s": 0.1,
+            "seed": 3,
+            "mode": "independent",
+            "recorder": "",
+            "watch_valves": False,
+            "watch_pose": False,
+            **params,
+        },
     )
     assert collector.wait(30) == 0
     assert "campaign done" in collector.log()

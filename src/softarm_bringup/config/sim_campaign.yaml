@@ -31,3 +31,4 @@ nodes:
       n_frames: 13000
       seed: 0
       min_subscribers: 2        # fake_hardware and the recorder
+      wait_for_data: false      # lock-step: nothing moves before the first command

@@ -1,34 +1,84 @@
-"""``collector``: publish the paper's data collection campaign on ``pressure_command``.
+"""``collector``: run the paper's data collection campaign, and know which frames happened.
 
 One frame every ``period_s`` of the node clock: frame ``k`` of the seeded schedule
-(``softarm_ik.data.campaign``) is published when the clock reaches
-``first_time + (k - start_frame) * period_s``. The first one goes out as soon as
-``min_subscribers`` subscriptions are matched and discovery has settled
-(``softarm_common.ros.gate``; and, under ``use_sim_time``, once a ``/clock`` has
-arrived), so in lock-step with ``fake_hardware`` every command
-starts the next simulated period (contract 2). After the last frame's period the
-node finishes and exits 0. Resume an interrupted campaign with ``start_frame``.
+(``softarm_ik.data.campaign``) goes out on ``pressure_command`` at the next slot,
+``first_time + i * period_s`` (contract 2 of lock-step: in lock-step with
+``fake_hardware`` every command starts the next simulated period).
+
+Frame 0 waits until ``min_subscribers`` subscribe to ``pressure_command``, the node
+named ``recorder`` subscribes to every campaign topic (``pressure_command``,
+``valve_state``, ``tip_pose``) and, with ``wait_for_data``, the valves are enabled and
+poses arrive; the waiting line says for what.
+
+The node watches ``valve_state`` and ``tip_pose`` and judges every frame by the
+dataset's rules (``softarm_ik.data.validity``); the bookkeeping, pause reasons and redo
+list are ``softarm_ik.data.progress``. On a vent, a device error, a silent bridge or
+stale mocap it stops sending, logs one WARN/ERROR line with the reason and since when,
+reports it on ``/diagnostics`` and waits for the rig (``softarm valves enable`` on the
+real arm; with ``auto_enable`` it enables the valves itself: simulation only), then
+redoes the frames that did not happen, from the same schedule. ``on_fault: stop``, more
+than ``max_pause_s`` paused, or ``max_attempts`` failures of one frame end the campaign
+with exit code 2 and the reason. The campaign report (JSON) goes out on
+``campaign_report`` (transient local, so the recorder keeps it) at every change and at
+the end, and is logged. Resume an interrupted campaign with ``start_frame`` and
+``redo_frames`` (the report's ``resume``).
 """
 
 from __future__ import annotations
 
+import json
+import math
 import time
 
+from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import SetBool
 
+from softarm_common.cli import EXIT_ERROR
 from softarm_common.periodic import PeriodicSchedule
-from softarm_common.ros import COMMAND_QOS, declare, run_node
-from softarm_common.ros.gate import SubscriberGate
+from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
+from softarm_common.ros.diagnostics import ERROR, OK, WARN
+from softarm_common.ros.gate import SETTLE_S
+from softarm_common.ros.time import from_stamp
 from softarm_ik.data.campaign import MODES, CollectionConfig, Schedule
-from softarm_msgs.msg import PressureCommand
+from softarm_ik.data.progress import (
+    Campaign,
+    CampaignStoppedError,
+    Evidence,
+    HealthLimits,
+    Problem,
+    StateSample,
+    assess,
+)
+from softarm_ik.data.validity import FrameRules
+from softarm_msgs.msg import PressureCommand, ValveState
 
 #: How often the node looks at its clock (wall time), s.
 _POLL_S = 0.002
+#: A problem must last this long (wall) before it pauses the campaign: in lock-step the
+#: messages of a period may arrive a moment after the clock tick that ends it.
+_CONFIRM_S = 0.05
+#: Wall seconds between progress lines, between "waiting for" repeats, between enables.
+_PROGRESS_S = 10.0
+_WAITING_S = 30.0
+_ENABLE_EVERY_S = 1.0
+#: A simulated clock that has not moved for this long (wall) is held (lock-step).
+_HELD_S = 1.0
+_REPORT_QOS = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+_NS = 1_000_000_000
 
 
 class Collector(Node):
-    """Publishes frames ``start_frame`` to ``n_frames - 1`` of a collection campaign."""
+    """Publishes frames ``start_frame`` to ``n_frames - 1`` and redoes the ones that failed."""
 
     def __init__(self) -> None:
         super().__init__("collector")
@@ -36,6 +86,12 @@ class Collector(Node):
         self.n_frames = declare(self, "n_frames", 13000, "frames in the campaign", lo=1, hi=10**7)
         self.start_frame = declare(
             self, "start_frame", 0, "first frame to publish (resume)", lo=0, hi=10**7
+        )
+        redo = declare(
+            self,
+            "redo_frames",
+            Parameter.Type.INTEGER_ARRAY,
+            "frames before start_frame to do first (resume: the report's redo_frames)",
         )
         seed = declare(self, "seed", 0, "seed of the schedule", lo=0, hi=2**31 - 1)
         total = declare(
@@ -69,6 +125,114 @@ class Collector(Node):
             lo=0,
             hi=100,
         )
+        self.recorder = declare(
+            self,
+            "recorder",
+            "recorder",
+            "node name of the recorder that must record every campaign topic before frame 0 "
+            "(empty: none)",
+        )
+        self.wait_for_data = declare(
+            self,
+            "wait_for_data",
+            True,
+            "before frame 0 wait for valves enabled and poses arriving (false in lock-step: "
+            "nothing moves before the first command)",
+        )
+        self.watch_valves = declare(
+            self,
+            "watch_valves",
+            True,
+            "judge frames by valve_state and pause when the valves are not following",
+        )
+        self.watch_pose = declare(
+            self, "watch_pose", True, "judge frames by tip_pose and pause when mocap is stale"
+        )
+        defaults = FrameRules()
+        self.rules = FrameRules(
+            settle_s=declare(
+                self,
+                "settle_s",
+                defaults.settle_s,
+                "valves must follow from this long after a command to the frame's end, s",
+                lo=0.0,
+                hi=3600.0,
+            ),
+            tolerance_kpa=declare(
+                self,
+                "tolerance_kpa",
+                defaults.tolerance_kpa,
+                "largest applied-vs-commanded and measured-vs-applied error, kPa",
+                lo=0.0,
+                hi=250.0,
+            ),
+            max_pose_age_s=declare(
+                self,
+                "max_pose_age_s",
+                defaults.max_pose_age_s,
+                "oldest a frame's end pose may be at its end, s",
+                lo=0.0,
+                hi=3600.0,
+            ),
+            max_state_gap_s=declare(
+                self,
+                "state_timeout_s",
+                defaults.max_state_gap_s,
+                "no valve_state for this long (node clock): the bridge is silent (pause; "
+                "a frame with such a gap did not happen), s",
+                lo=0.01,
+                hi=3600.0,
+            ),
+        )
+        self.limits = HealthLimits(
+            state_timeout_s=self.rules.max_state_gap_s,
+            pose_timeout_s=declare(
+                self,
+                "pose_timeout_s",
+                1.0,
+                "no tip pose for this long (node clock): mocap is stale, pause",
+                lo=0.01,
+                hi=3600.0,
+            ),
+        )
+        max_attempts = declare(
+            self,
+            "max_attempts",
+            3,
+            "a frame that fails this many times ends the campaign",
+            lo=1,
+            hi=1000,
+        )
+        self.on_fault = declare(
+            self,
+            "on_fault",
+            "pause",
+            "on a fault: pause until the rig is back, or stop (exit 2)",
+            choices=("pause", "stop"),
+        )
+        self.max_pause_s = declare(
+            self,
+            "max_pause_s",
+            0.0,
+            "a pause longer than this (wall time) ends the campaign, s (0: wait for ever)",
+            lo=0.0,
+            hi=1e7,
+        )
+        self.auto_enable = declare(
+            self,
+            "auto_enable",
+            False,
+            "while paused, enable the valves itself once the cause is gone (simulation only: "
+            "on the real arm a person enables)",
+        )
+        self.evidence_wait_s = declare(
+            self,
+            "evidence_wait_s",
+            0.5,
+            "wall time to wait after a frame's end for its last valve_state and pose, s",
+            lo=0.0,
+            hi=60.0,
+        )
         self.frame_id = declare(self, "frame_id", "softarm_base", "header frame_id")
         config = CollectionConfig(
             total_kpa=total,
@@ -79,62 +243,456 @@ class Collector(Node):
             period_s=period,
         )
         self.schedule = Schedule(config, seed)
-        self.frames = PeriodicSchedule.every(
-            period, start_step=self.start_frame, stop_step=self.n_frames
+        self.period_ns = round(period * _NS)
+        self.campaign = Campaign(
+            self.start_frame,
+            self.n_frames,
+            self.period_ns,
+            rules=self.rules,
+            redo=list(redo or []),
+            max_attempts=max_attempts,
+            evidence_wait_s=self.evidence_wait_s,
         )
+        self.evidence = Evidence()
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.publisher = self.create_publisher(PressureCommand, "pressure_command", COMMAND_QOS)
-        self.listeners = SubscriberGate(self, {"pressure_command": self.min_subscribers})
+        self.report_pub = self.create_publisher(String, "campaign_report", _REPORT_QOS)
+        self.diagnostics = Diagnostics(self)
+        if self.watch_valves:
+            self.create_subscription(ValveState, "valve_state", self._on_state, STATE_QOS)
+        if self.watch_pose:
+            # Reliable or best effort, whatever the mocap offers (a sensor-data reader
+            # matches both).
+            self.create_subscription(PoseStamped, "tip_pose", self._on_pose, POSE_QOS)
+        self.enable_client = self.create_client(SetBool, "enable")
+        self.slots: PeriodicSchedule | None = None
+        self.finished = self.campaign.finished
+        self.exit_code = 0
+        self._watch_since_ns = 0
+        self._gate_ok_wall: float | None = None
+        self._waiting: tuple[str, ...] = ()
+        self._waiting_logged = 0.0
+        self._suspect_wall: float | None = None
+        self._paused_wall: float | None = None
+        self._enable_wall = 0.0
+        self._clock_seen = (0, time.monotonic())
         self._wall_start = 0.0
+        self._arm_start_ns = 0
         self._last_log = 0.0
-        self.finished = self.frames.exhausted
-        self.create_timer(_POLL_S, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(_POLL_S, self._tick, clock=steady)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(
-            f"campaign: frames {self.start_frame} to {self.n_frames - 1}, one every {period} s "
-            f"({'sim' if self.sim_time else 'system'} time), seed {seed}, {config}"
+            f"campaign: frames {self.start_frame} to {self.n_frames - 1}"
+            + (f" after redoing {self.campaign.redo}" if self.campaign.redo else "")
+            + f", one every {period} s ({'sim' if self.sim_time else 'system'} time), seed "
+            f"{seed}, {config}; watching {self._watched() or 'nothing'}, on a fault: "
+            f"{self.on_fault}" + (", enabling the valves itself" if self.auto_enable else "")
         )
 
+    # ----- inputs
+    def _on_state(self, msg: ValveState) -> None:
+        self.evidence.add_state(
+            StateSample(
+                from_stamp(msg.header.stamp),
+                bool(msg.enabled),
+                int(msg.status),
+                msg.detail,
+                tuple(msg.commanded_kpa),
+                tuple(msg.measured_kpa),
+            )
+        )
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        p, q = msg.pose.position, msg.pose.orientation
+        values = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+        if all(math.isfinite(v) for v in values) and any(abs(v) > 1e-6 for v in values[3:]):
+            self.evidence.add_pose(from_stamp(msg.header.stamp))
+
+    # ----- the loop
     def _tick(self) -> None:
         if self.finished:
             return
         now = self.get_clock().now().nanoseconds
-        if not self.frames.started:
+        wall = time.monotonic()
+        if now != self._clock_seen[0]:
+            self._clock_seen = (now, wall)
+        if self.slots is None:
             if self.sim_time and now == 0:
                 return
-            if not self.listeners.check():
+            if not self._gate(now, wall):
                 return
-            self.frames.start(now)
-            self._wall_start = time.monotonic()
-        if self.frames.finished(now):
-            self.finished = True
-            self.get_logger().info(f"campaign done: {self.frames.sent} frames published")
+            self._start(now, wall)
+        try:
+            self._judge(now, wall)
+        except CampaignStoppedError as error:
+            self._stop(str(error), now, wall)
             return
-        frame = self.frames.due(now)
-        if frame is None:
+        problems = self._problems(now)
+        if not problems:
+            self._suspect_wall = None
+        elif not self._pause_on(problems, now, wall):
             return
-        message = PressureCommand()
-        message.header.stamp = self.get_clock().now().to_msg()
-        message.header.frame_id = self.frame_id
-        message.pressure_kpa = self.schedule.frame(frame).tolist()
-        self.publisher.publish(message)
-        self.frames.advance()
-        self._progress(frame)
+        if self.campaign.is_paused and not self._resume(problems, now, wall):
+            return
+        if self.campaign.finished:
+            self._finish(now, wall)
+            return
+        frame = self.campaign.next_frame()
+        if frame is None or self.slots.due(now) is None:
+            return
+        self._send(frame)
 
-    def _progress(self, frame: int) -> None:
-        done, left = self.frames.sent, self.frames.remaining or 0
-        total = done + left
-        wall = time.monotonic() - self._wall_start
-        if done not in (1, total) and wall - self._last_log < 10.0:
+    def _start(self, now: int, wall: float) -> None:
+        ready = [f"{self.min_subscribers} subscribers on pressure_command"]
+        if self.recorder:
+            ready.append(f"recorder {self.recorder!r} recording the campaign topics")
+        if self.wait_for_data and self._watched():
+            ready.append(f"fresh {self._watched()}, valves enabled")
+        self.get_logger().info(
+            f"frame {self.campaign.next_frame()} goes out at arm time {now / _NS:.3f} s: "
+            + "; ".join(ready)
+        )
+        self.slots = PeriodicSchedule(self.period_ns)
+        self.slots.start(now)
+        self._watch_since_ns = now
+        self._wall_start, self._arm_start_ns = wall, now
+        self._publish_report("running", now, wall)
+
+    def _send(self, frame: int) -> None:
+        message = PressureCommand()
+        stamp = self.get_clock().now()
+        message.header.stamp = stamp.to_msg()
+        message.header.frame_id = self.frame_id
+        command = self.schedule.frame(frame)
+        message.pressure_kpa = command.tolist()
+        self.publisher.publish(message)
+        self.campaign.begin(frame, stamp.nanoseconds, command)
+        self.slots.advance()
+        if not (self.watch_valves or self.watch_pose):
+            self._progress(frame, force=len(self.campaign.attempts) == 1)
+
+    def _judge(self, now: int, wall: float) -> None:
+        """Resolve every attempt whose evidence is in; raises CampaignStoppedError."""
+        watched = self.watch_valves or self.watch_pose
+        judgeable = self.campaign.judgeable(
+            now, wall, self.evidence, valves=self.watch_valves, pose=self.watch_pose
+        )
+        for attempt in judgeable:
+            verdict = (
+                self.evidence.judge(
+                    self.rules,
+                    attempt,
+                    self.period_ns,
+                    valves=self.watch_valves,
+                    pose=self.watch_pose,
+                )
+                if watched
+                else None
+            )
+            self.campaign.resolve(attempt, verdict)
+            if verdict is None:
+                if watched:
+                    self._progress(attempt.frame, force=len(self.campaign.done) == 1)
+                continue
+            self.get_logger().warning(
+                f"frame {attempt.frame} (attempt {attempt.number}, commanded at "
+                f"{attempt.start_ns / _NS:.3f} s) did not happen: {verdict.reason}: "
+                f"{verdict.detail}; it will be redone"
+            )
+            self._publish_report("running", now, wall)
+        settling = self.campaign.settling
+        oldest = settling[0].start_ns if settling else now
+        self.evidence.forget_before(oldest - self.period_ns)
+
+    # ----- faults
+    def _problems(self, now: int) -> list[Problem]:
+        return assess(
+            now,
+            self.limits,
+            self.evidence.last_state,
+            self.evidence.last_pose_ns,
+            self._watch_since_ns,
+            watch_valves=self.watch_valves,
+            watch_pose=self.watch_pose,
+        )
+
+    def _pause_on(self, problems: list[Problem], now: int, wall: float) -> bool:
+        """Pause on ``problems`` once confirmed; True when the loop may go on."""
+        if not self.campaign.is_paused:
+            if self._suspect_wall is None:
+                self._suspect_wall = wall
+            if wall - self._suspect_wall < _CONFIRM_S:
+                return False  # not confirmed yet: send nothing meanwhile
+            self._paused_wall = wall
+        for fault in self.campaign.pause(problems, _wall_clock()):
+            line = (
+                f"campaign paused at frame {self.campaign.next_frame()}: {fault.line()}; "
+                + self._what_next(fault.reason)
+            )
+            # rclpy wants one severity per call site.
+            if fault.level == "ERROR":
+                self.get_logger().error(line)
+            else:
+                self.get_logger().warning(line)
+            if fault.reason == "vented_command":
+                self._call_enable(False, wall)  # the operator's vent holds until enable
+            self._publish_report("paused", now, wall)
+            if self.on_fault == "stop":
+                self._stop(f"on_fault is stop: {fault.line()}", now, wall)
+                return False
+        self._clear(problems, now, wall)
+        if self.max_pause_s and wall - (self._paused_wall or wall) > self.max_pause_s:
+            reasons = ", ".join(self.campaign.paused)
+            self._stop(
+                f"paused for more than max_pause_s {self.max_pause_s} s ({reasons})", now, wall
+            )
+            return False
+        if (
+            self.auto_enable
+            and self._valves_need_enable(problems)
+            and wall - self._enable_wall >= _ENABLE_EVERY_S
+        ):
+            self._call_enable(True, wall)
+        held = self.sim_time and wall - self._clock_seen[1] > _HELD_S
+        if held and {p.reason for p in problems} == {"mocap_stale"}:
+            # Nothing moves while a lock-step clock holds: try the frame again.
+            self.get_logger().warning(
+                "the clock is held (lock-step): retrying despite stale mocap"
+            )
+            self.campaign.clear([], now, _wall_clock())
+            return True
+        return False
+
+    def _resume(self, problems: list[Problem], now: int, wall: float) -> bool:
+        """Close the pause once nothing is wrong; True when frames may go out again."""
+        self._clear(problems, now, wall)
+        if self.campaign.is_paused:
+            return False
+        paused_s = wall - (self._paused_wall or wall)
+        self._paused_wall = self._suspect_wall = None
+        self.slots = PeriodicSchedule(self.period_ns)
+        self.slots.start(now)
+        redo = self.campaign.redo
+        self.get_logger().info(
+            f"campaign resumed at arm time {now / _NS:.3f} s after {paused_s:.1f} s of wall "
+            f"time; " + (f"redoing frames {redo}" if redo else "nothing to redo")
+        )
+        self._publish_report("running", now, wall)
+        return True
+
+    def _clear(self, problems: list[Problem], now: int, _wall: float) -> None:
+        for fault in self.campaign.clear(problems, now, _wall_clock()):
+            self.get_logger().info(f"cleared: {fault.line()}")
+
+    def _valves_need_enable(self, problems: list[Problem]) -> bool:
+        reasons = {p.reason for p in problems}
+        valve = reasons & {
+            "valves_disabled",
+            "vented_watchdog",
+            "vented_command",
+            "device_error",
+            "estop",
+        }
+        return bool(valve) and "valve_state_silent" not in reasons
+
+    def _call_enable(self, on: bool, wall: float) -> None:
+        self._enable_wall = wall
+        if not self.enable_client.service_is_ready():
+            self.get_logger().warning(
+                f"cannot {'enable' if on else 'disable'} the valves: no enable service",
+                throttle_duration_sec=10.0,
+            )
+            return
+        future = self.enable_client.call_async(SetBool.Request(data=on))
+
+        def done(result) -> None:
+            response = result.result()
+            if response is not None:
+                self.get_logger().info(
+                    f"valves {'enable' if on else 'disable'}: {response.message}"
+                )
+
+        future.add_done_callback(done)
+
+    def _what_next(self, reason: str) -> str:
+        if reason == "mocap_stale":
+            return "waiting for tip poses (softarm mocap check; is the tip body tracked?)"
+        if reason == "valve_state_silent":
+            return "waiting for the valve bridge (is valve_bridge running?)"
+        if self.auto_enable:
+            return "enabling the valves once they can be (auto_enable)"
+        return "waiting for the operator: softarm valves enable"
+
+    def _stop(self, why: str, now: int, wall: float) -> None:
+        self.campaign.stop(why)
+        self.get_logger().error(
+            f"campaign stopped: {why}; resume with {self.campaign.resume_hint()}"
+        )
+        self._end("stopped", now, wall)
+        self.exit_code = EXIT_ERROR
+
+    def _finish(self, now: int, wall: float) -> None:
+        self.get_logger().info(
+            f"campaign done: {len(self.campaign.attempts)} frames published, "
+            f"{len(self.campaign.done)} done"
+        )
+        self._end("complete", now, wall)
+
+    def _end(self, outcome: str, now: int, wall: float) -> None:
+        self.finished = True
+        report = self._publish_report(outcome, now, wall)
+        self.report_pub.wait_for_all_acked(Duration(seconds=1.0))
+        self.get_logger().info(
+            f"campaign report: {outcome}; {report['frames']['done']}/{report['frames']['total']} "
+            f"frames done, {report['attempts']} attempts, {report['redone_frames']} frames "
+            f"redone, failed attempts by reason {report['failed_by_reason']}, "
+            f"{report['arm_time_lost_s']} s of arm time lost, {len(report['faults'])} faults"
+        )
+        for fault in self.campaign.faults:
+            self.get_logger().info(f"campaign report: fault {fault.line()}")
+
+    def close(self) -> None:
+        """Interrupted (Ctrl-C): report what is left and how to resume."""
+        if self.finished or self.slots is None:
+            return
+        now = self.get_clock().now().nanoseconds
+        self.get_logger().warning(
+            f"campaign interrupted: resume with {self.campaign.resume_hint()}"
+        )
+        self._end("interrupted", now, time.monotonic())
+
+    # ----- output
+    def _publish_report(self, outcome: str, now: int, wall: float) -> dict:
+        report = self.campaign.report(outcome, now_ns=now, wall_s=wall - self._wall_start)
+        self.report_pub.publish(String(data=json.dumps(report, sort_keys=True)))
+        return report
+
+    def _publish_diagnostics(self) -> None:
+        campaign = self.campaign
+        values = {
+            "done": len(campaign.done),
+            "total": campaign.total,
+            "attempts": len(campaign.attempts),
+            "redo": campaign.redo,
+            "paused": ", ".join(campaign.paused) or "no",
+        }
+        if campaign.stopped is not None:
+            level, message = ERROR, f"stopped: {campaign.stopped}"
+        elif campaign.is_paused:
+            errors = any(f.level == "ERROR" for f in campaign.paused.values())
+            level = ERROR if errors else WARN
+            message = "paused: " + "; ".join(f.line() for f in campaign.paused.values())
+        elif self.slots is None:
+            level, message = OK, "waiting before frame 0 for: " + ", ".join(self._waiting)
+        else:
+            level, message = OK, f"running: {len(campaign.done)}/{campaign.total} done"
+        self.diagnostics.publish(level, message, values)
+
+    def _progress(self, frame: int, *, force: bool = False) -> None:
+        campaign = self.campaign
+        done, total = len(campaign.done), campaign.total
+        if not self.watch_valves and not self.watch_pose:
+            done = len(campaign.attempts)
+        wall = time.monotonic()
+        if not force and done != total and wall - self._last_log < _PROGRESS_S:
             return
         self._last_log = wall
-        arm_left = left * self.frames.period_ns / 1e9
-        wall_left = wall / done * left if done else float("nan")
+        now = self.get_clock().now().nanoseconds
+        arm_s = (now - self._arm_start_ns) / _NS
+        left = total - done
+        arm_left = left * self.period_ns / _NS
+        wall_s = wall - self._wall_start
+        if not self.sim_time:
+            estimate = f"about {arm_left:.0f} s of wall time"
+        elif arm_s > 0 and wall_s > 0:
+            estimate = (
+                f"about {arm_left * wall_s / arm_s:.0f} s of wall time at {arm_s / wall_s:.1f}x"
+            )
+        else:
+            estimate = "wall time not known yet"
+        redone = len({a.frame for a in campaign.attempts if a.verdict is not None})
         self.get_logger().info(
-            f"frame {frame}: {done}/{total} done, left {arm_left:.0f} s of arm "
-            f"time, about {wall_left:.0f} s of wall time"
+            f"frame {frame}: {done}/{total} done"
+            + (f" ({redone} redone)" if redone else "")
+            + f", arm time {arm_s:.0f} s, left {arm_left:.0f} s of arm time, {estimate}"
         )
+
+    # ----- the gate
+    def _watched(self) -> str:
+        return ", ".join(
+            t
+            for t, on in (("valve_state", self.watch_valves), ("tip_pose", self.watch_pose))
+            if on
+        )
+
+    def _gate(self, now: int, wall: float) -> bool:
+        """Whether frame 0 may go out; logs what it waits for when that changes."""
+        missing = self._gate_missing(now)
+        if missing:
+            self._gate_ok_wall = None
+        elif self._gate_ok_wall is None:
+            self._gate_ok_wall = wall
+        # Log when what is missing changes (not its details), and now and then.
+        keys = tuple(m.split(" (")[0] for m in missing)
+        if keys != self._waiting or (missing and wall - self._waiting_logged > _WAITING_S):
+            self._waiting, self._waiting_logged = keys, wall
+            if missing:
+                self.get_logger().info("waiting before frame 0 for: " + "; ".join(missing))
+        disabled = any(m.startswith("valves enabled") for m in missing)
+        if self.auto_enable and disabled and wall - self._enable_wall >= _ENABLE_EVERY_S:
+            self._call_enable(True, wall)
+        return not missing and wall - self._gate_ok_wall >= SETTLE_S
+
+    def _gate_missing(self, now: int) -> list[str]:
+        missing = []
+        have = self.count_subscribers(self.resolve_topic_name("pressure_command"))
+        if have < self.min_subscribers:
+            missing.append(f"{self.min_subscribers} subscribers on pressure_command (have {have})")
+        if self.recorder:
+            topics = ["pressure_command"]
+            topics += ["valve_state"] if self.watch_valves else []
+            topics += ["tip_pose"] if self.watch_pose else []
+            absent = [t for t in topics if not self._recorded(t)]
+            if absent:
+                missing.append(f"recorder {self.recorder!r} recording {', '.join(absent)}")
+        if self.wait_for_data:
+            state, pose_ns = self.evidence.last_state, self.evidence.last_pose_ns
+            if self.watch_valves and state is None:
+                missing.append("a valve_state (none yet)")
+            if self.watch_pose and pose_ns is None:
+                missing.append("tip poses (none yet)")
+            problems = assess(
+                now,
+                self.limits,
+                state,
+                pose_ns,
+                0,
+                watch_valves=self.watch_valves and state is not None,
+                watch_pose=self.watch_pose and pose_ns is not None,
+            )
+            for problem in problems:
+                if problem.reason == "mocap_stale":
+                    missing.append(f"fresh tip poses ({problem.detail})")
+                elif problem.reason == "valve_state_silent":
+                    missing.append(f"a fresh valve_state ({problem.detail})")
+                else:
+                    missing.append(f"valves enabled ({problem.detail}): softarm valves enable")
+        return missing
+
+    def _recorded(self, topic: str) -> bool:
+        name = self.resolve_topic_name(topic)
+        for info in self.get_subscriptions_info_by_topic(name):
+            full = info.node_namespace.rstrip("/") + "/" + info.node_name
+            if self.recorder in (info.node_name, full):
+                return True
+        return False
+
+
+def _wall_clock() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime())
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the campaign; exit 0 once its last frame's period has passed."""
+    """Run the campaign; exit 0 once every frame happened, 2 when it cannot go on."""
     return run_node(Collector, args)

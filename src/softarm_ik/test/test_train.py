@@ -145,15 +145,17 @@ def _write_bag(path: Path, data: Dataset, arm_config: dict) -> None:
     for k in range(len(data)):
         start, end = (10 + 3 * k) * 10**9, (13 + 3 * k) * 10**9
         put("pressure_command", start, pressure_kpa=data.commanded_kpa[k])
-        put(
-            "valve_state",
-            end,
-            commanded_kpa=data.commanded_kpa[k],
-            measured_kpa=data.measured_kpa[k],
-            enabled=True,
-            status=0,
-            detail="",
-        )
+        # Inside the settle window (the frame happened) and at the frame's end.
+        for ns in (start + 2 * 10**9, end):
+            put(
+                "valve_state",
+                ns,
+                commanded_kpa=data.commanded_kpa[k],
+                measured_kpa=data.measured_kpa[k],
+                enabled=True,
+                status=0,
+                detail="",
+            )
         if data.valid[k]:
             x, y, z = data.tip_position_m[k]
             qx, qy, qz, qw = data.tip_orientation_xyzw[k]

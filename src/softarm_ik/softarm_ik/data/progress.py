@@ -185,20 +185,31 @@ class Evidence:
         self.pose_ns.append(int(stamp_ns))
 
     def forget_before(self, stamp_ns: int) -> None:
-        """Drop what no attempt still settling can need (stamped before ``stamp_ns``)."""
-        while self.states and self.states[0].stamp_ns < stamp_ns:
+        """Drop what no attempt still settling can need (stamped before ``stamp_ns``).
+
+        The newest of each is kept: it says how fresh the stream is.
+        """
+        while len(self.states) > 1 and self.states[0].stamp_ns < stamp_ns:
             self.states.popleft()
-        while self.pose_ns and self.pose_ns[0] < stamp_ns:
+        while len(self.pose_ns) > 1 and self.pose_ns[0] < stamp_ns:
             self.pose_ns.popleft()
 
-    def complete(self, attempt: Attempt) -> bool:
+    def complete(self, attempt: Attempt, *, valves: bool = True, pose: bool = True) -> bool:
         """Whether a state and a pose stamped at or after the attempt's end have come."""
         end = attempt.end_ns
-        return any(s.stamp_ns >= end for s in reversed(self.states)) and any(
-            p >= end for p in reversed(self.pose_ns)
-        )
+        state_in = not valves or any(s.stamp_ns >= end for s in reversed(self.states))
+        pose_in = not pose or any(p >= end for p in reversed(self.pose_ns))
+        return state_in and pose_in
 
-    def judge(self, rules: FrameRules, attempt: Attempt, period_ns: int) -> Verdict | None:
+    def judge(
+        self,
+        rules: FrameRules,
+        attempt: Attempt,
+        period_ns: int,
+        *,
+        valves: bool = True,
+        pose: bool = True,
+    ) -> Verdict | None:
         """``validity.judge`` on what was received."""
         states = ValveStates.of(
             [
@@ -215,6 +226,8 @@ class Evidence:
             command_kpa=attempt.command_kpa,
             states=states,
             pose_stamps_ns=poses,
+            check_valves=valves,
+            check_pose=pose,
         )
 
 
@@ -313,15 +326,27 @@ class Campaign:
         """Attempts sent and not judged yet, oldest first."""
         return [a for a in self.attempts if a.state is FrameState.SETTLING]
 
-    def judgeable(self, now_ns: int, wall_s: float, evidence: Evidence) -> list[Attempt]:
-        """Settling attempts whose end has passed and whose evidence is in (or waited for)."""
+    def judgeable(
+        self,
+        now_ns: int,
+        wall_s: float,
+        evidence: Evidence,
+        *,
+        valves: bool = True,
+        pose: bool = True,
+    ) -> list[Attempt]:
+        """Settling attempts whose end has passed and whose evidence is in (or waited for).
+
+        ``valves`` and ``pose`` say which evidence is watched (none: judge at the end).
+        """
         out = []
         for attempt in self.settling:
             if now_ns < attempt.end_ns:
                 break
             if attempt.ended_wall_s is None:
                 attempt.ended_wall_s = wall_s
-            if evidence.complete(attempt) or wall_s - attempt.ended_wall_s >= self.evidence_wait_s:
+            waited = wall_s - attempt.ended_wall_s >= self.evidence_wait_s
+            if evidence.complete(attempt, valves=valves, pose=pose) or waited:
                 out.append(attempt)
             else:
                 break  # judge in order

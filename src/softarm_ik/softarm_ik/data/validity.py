@@ -7,8 +7,9 @@ and is a training row, only if all of these hold:
 - its timestamps did not collapse: it lasted at least ``min_frame_fraction`` of the
   period, and no other pose carries its end pose's stamp (arrival stamps after a stall
   give a burst of poses one time);
-- at least one ``valve_state`` is stamped in its settle window
-  ``[start + settle_s, end)``, and in every one of them the valves were enabled with
+- ``valve_state`` covers its settle window ``[start + settle_s, end)`` (no gap longer
+  than ``max_state_gap_s``, counting from the window's start and to its end), and in
+  every one of them the valves were enabled with
   status OK, the setpoint applied was the command (within ``tolerance_kpa``) and the
   measured pressure was the setpoint (within ``tolerance_kpa``; no reading is a miss);
 - it has a valid tip pose stamped in ``(start, end]`` (the last one is the frame's end
@@ -34,7 +35,7 @@ from softarm_common.errors import ConfigError
 #: Why a frame did not happen, most basic first (a frame gets the first that applies).
 REASONS: dict[str, str] = {
     "stamps_collapsed": "timestamps collapsed (frame too short, or poses sharing one stamp)",
-    "valve_state_missing": "no valve_state in the settle window",
+    "valve_state_missing": "valve_state missing in the settle window (none, or a gap)",
     "valves_not_enabled": "valves vented or disabled in the settle window",
     "pressure_off_command": "pressure not at the command (beyond tolerance) in the settle window",
     "pose_missing": "no valid tip pose in the frame",
@@ -53,16 +54,18 @@ class FrameRules:
     """The thresholds of the rules (collector parameters and dataset options alike)."""
 
     #: From the command to the start of the settle window, s.
-    settle_s: float = 1.0
+    settle_s: float = 1.5
     #: Largest |applied - command| and |measured - applied| in the settle window, kPa.
     tolerance_kpa: float = 15.0
     #: Oldest the end pose may be at the frame's end, s.
     max_pose_age_s: float = 1.0
     #: A frame shorter than this share of the period has collapsed stamps.
     min_frame_fraction: float = 0.5
+    #: Longest gap in ``valve_state`` inside the settle window, s.
+    max_state_gap_s: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("settle_s", "tolerance_kpa", "max_pose_age_s"):
+        for name in ("settle_s", "tolerance_kpa", "max_pose_age_s", "max_state_gap_s"):
             if not float(getattr(self, name)) >= 0.0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.min_frame_fraction <= 1.0:
@@ -128,10 +131,13 @@ def judge(
     command_kpa: np.ndarray,
     states: ValveStates,
     pose_stamps_ns: np.ndarray,
+    check_valves: bool = True,
+    check_pose: bool = True,
 ) -> Verdict | None:
     """Check one frame against the rules; ``None`` when it happened.
 
     ``pose_stamps_ns`` are the stamps of the *valid* tip poses, sorted (duplicates kept).
+    ``check_valves`` or ``check_pose`` false skips those rules (nothing watched them).
     """
     length = end_ns - start_ns
     if length < rules.min_frame_fraction * period_ns:
@@ -139,10 +145,13 @@ def judge(
             "stamps_collapsed",
             f"frame lasted {length / _NS:.3f} s of a {period_ns / _NS:g} s period",
         )
-    verdict = _judge_valves(rules, start_ns, end_ns, np.asarray(command_kpa, float), states)
-    if verdict is not None:
-        return verdict
-    return _judge_pose(rules, start_ns, end_ns, np.asarray(pose_stamps_ns, dtype=np.int64))
+    if check_valves:
+        verdict = _judge_valves(rules, start_ns, end_ns, np.asarray(command_kpa, float), states)
+        if verdict is not None:
+            return verdict
+    if check_pose:
+        return _judge_pose(rules, start_ns, end_ns, np.asarray(pose_stamps_ns, dtype=np.int64))
+    return None
 
 
 def _judge_valves(
@@ -157,6 +166,15 @@ def _judge_valves(
         )
     window = slice(lo, hi)
     stamps = states.stamp_ns[window]
+    edges = np.concatenate([[start_ns + rules.settle_ns], stamps, [end_ns]])
+    gaps = np.diff(edges)
+    if gaps.max() > rules.max_state_gap_s * _NS:
+        i = int(np.argmax(gaps))
+        return Verdict(
+            "valve_state_missing",
+            f"no valve_state for {gaps[i] / _NS:.3f} s from {edges[i] / _NS:.3f} s "
+            f"(max_state_gap_s {rules.max_state_gap_s:g})",
+        )
     off = ~states.enabled[window] | (states.status[window] != 0)
     if off.any():
         i = int(np.argmax(off))

@@ -1,0 +1,255 @@
+"""A campaign through the real-arm path that survives faults: no frame without the valves.
+
+The simulated arm behind a Modbus board and a VRPN server (``fake_hardware`` devices,
+a free-running clock at 10x), driven by ``valve_bridge`` and watched by ``mocap_node``
+exactly as on the real arm, recorded by ``recorder``. Mid-campaign a fault is
+injected: the bridge stopped (SIGSTOP) past its watchdog, the valve board's power cut
+and restored, a 10-s (arm time) mocap dropout. Each time the collector pauses, says
+why, enables the valves again itself (``auto_enable``, simulation only), redoes what
+did not happen, and finishes its N frames; the dataset holds exactly N valid frames,
+none with the valves vented, and the log and the report name the fault.
+
+The last test is the start gate: frame 0 waits until the recorder records tip_pose.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import time
+
+import numpy as np
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+from std_srvs.srv import SetBool
+
+from harness import Probe, wait_until
+from softarm_bag import read_messages
+from softarm_common.ros import COMMAND_QOS, from_stamp
+from softarm_ik.data.campaign import CollectionConfig, Schedule
+from softarm_ik.data.dataset import _header_and_doubles, _valve_flags, from_bags
+from softarm_ik.data.validity import FrameRules
+from softarm_msgs.msg import PressureCommand
+
+NS = "/softarm"
+N = 24
+SEED = 3
+S = 1_000_000_000
+TOPICS = ["pressure_command", "valve_state", "tip_pose", "campaign_report"]
+RULES = FrameRules(max_pose_age_s=1.5)
+
+
+def start_rig(launch, tmp_path, **collector):
+    """fake_hardware (devices), recorder, valve_bridge, mocap_node, collector."""
+    fake = launch.node(
+        "softarm_sim",
+        "fake_hardware",
+        namespace=NS,
+        params={
+            "interface": "devices",
+            "real_time_factor": 10.0,
+            "clock_step_s": 0.05,
+            "pose_rate_hz": 20.0,
+            "seed": 1,
+        },
+    )
+    log = fake.wait_for_log("VRPN on", timeout=30)
+    modbus, vrpn = (
+        int(p) for p in re.search(r"127\.0\.0\.1:(\d+), VRPN on 127\.0\.0\.1:(\d+)", log).groups()
+    )
+    recorder = launch.node(
+        "softarm_bag",
+        "recorder",
+        namespace=NS,
+        params={
+            "use_sim_time": True,
+            "output_dir": str(tmp_path),
+            "name": "campaign",
+            "topics": TOPICS,
+            "discovery_period_s": 0.2,
+        },
+    )
+    recorder.wait_for_log("recording into", timeout=30)
+    bridge = launch.node(
+        "softarm_driver",
+        "valve_bridge",
+        namespace=NS,
+        params={
+            "use_sim_time": True,
+            "port": modbus,
+            "start_enabled": False,  # as on the real arm: the collector must wait
+            "rate_hz": 10.0,
+            "io_timeout_s": 0.5,
+            "reconnect_backoff_max_s": 0.5,
+        },
+    )
+    mocap = launch.node(
+        "softarm_mocap",
+        "mocap_node",
+        namespace=NS,
+        params={"use_sim_time": True, "port": vrpn, "expected_rate_hz": 0.0},
+    )
+    collector_node = launch.node(
+        "softarm_ik",
+        "collector",
+        namespace=NS,
+        params={
+            "use_sim_time": True,
+            "n_frames": N,
+            "seed": SEED,
+            "min_subscribers": 2,
+            "auto_enable": True,  # simulation only: on the real arm a person enables
+            "max_pause_s": 60.0,
+            "max_attempts": 5,
+            # Simulated time reaches each node over /clock, a little late and unevenly:
+            # pose stamps mapped from the server's clock come out a few tenths early.
+            "max_pose_age_s": RULES.max_pose_age_s,
+            "pose_timeout_s": 2.0,
+            **collector,
+        },
+    )
+    return fake, recorder, bridge, mocap, collector_node
+
+
+def finish(launch, tmp_path, rig, timeout: float = 90.0):
+    """Wait for the collector, stop the rest; return the dataset, the bag's last report."""
+    fake, recorder, bridge, mocap, collector = rig
+    code = collector.wait(timeout)
+    assert code == 0, collector.log()
+    assert recorder.stop() == 0
+    for node in (bridge, mocap, fake):
+        node.stop()
+    bag = tmp_path / "campaign"
+    data = from_bags([bag], rules=RULES)
+    reports = [m.data for m in read_messages(bag, {f"{NS}/campaign_report": "r"}, strict=True)]
+    report = json.loads(reports[-1][8:].rstrip(b"\x00").decode())
+    return data, report, bag
+
+
+def check_dataset(data, report, bag) -> None:
+    """Exactly N valid frames, each of the schedule's once, none with the valves vented."""
+    assert int(data.valid.sum()) == N, data.summary()
+    expected = Schedule(CollectionConfig(), SEED).frames(0, N)
+    # A redone frame goes out at the next slot: the rows need not be in schedule order.
+    got = data.commanded_kpa[data.valid]
+    assert all(int((got == row).all(axis=1).sum()) == 1 for row in expected)
+    states = [
+        (_header_and_doubles(m.data, bag, 0, 12)[0], _valve_flags(m.data, bag))
+        for m in read_messages(bag, {f"{NS}/valve_state": "s"}, strict=True)
+    ]
+    starts = (data.time_s * S).astype(np.int64)
+    ends = np.minimum(np.append(starts[1:], starts[-1] + 3 * S), starts + 3 * S)
+    for start, end in zip(starts[data.valid], ends[data.valid], strict=True):
+        inside = [flags for stamp, flags in states if start < stamp < end]
+        assert inside and all(enabled and status == 0 for enabled, status in inside)
+    assert report["outcome"] == "complete"
+    assert report["frames"]["done"] == N
+    assert report["redone_frames"] >= 1 and report["arm_time_lost_s"] > 0
+
+
+def wait_commands(probe_queue, count: int, timeout: float = 60.0) -> None:
+    probe_queue.wait_for(count=count, timeout=timeout)
+
+
+def test_a_stalled_bridge_vents_and_the_campaign_redoes_its_frames(launch, probe, tmp_path):
+    commands = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    rig = start_rig(launch, tmp_path)
+    bridge, collector = rig[2], rig[4]
+    wait_commands(commands, 8)
+    bridge.send(signal.SIGSTOP)
+    time.sleep(2.0)  # 20 s of arm time: past the 7-s watchdog
+    bridge.send(signal.SIGCONT)
+    data, report, bag = finish(launch, tmp_path, rig)
+    check_dataset(data, report, bag)
+    log = collector.log()
+    assert "campaign paused" in log and "valve_state_silent" in log
+    assert "vented_watchdog" in log and "campaign resumed" in log
+    reasons = {f["reason"] for f in report["faults"]}
+    assert {"valve_state_silent", "vented_watchdog"} <= reasons
+
+
+def test_a_valve_board_power_cut_pauses_until_the_board_is_back(launch, probe, tmp_path):
+    commands = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    rig = start_rig(launch, tmp_path)
+    collector = rig[4]
+    wait_commands(commands, 8)
+    power = f"{NS}/fake_hardware/board_power"
+    assert probe.call(SetBool, power, SetBool.Request(data=False)).success
+    time.sleep(1.5)
+    assert probe.call(SetBool, power, SetBool.Request(data=True)).success
+    data, report, bag = finish(launch, tmp_path, rig)
+    check_dataset(data, report, bag)
+    log = collector.log()
+    assert "campaign paused" in log and "device_error" in log
+    assert "device_error" in {f["reason"] for f in report["faults"]}
+
+
+def test_a_ten_second_mocap_dropout_pauses_and_is_redone(launch, probe: Probe, tmp_path):
+    commands = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    clock = probe.subscribe(Clock, "/clock", 10)
+    rig = start_rig(launch, tmp_path)
+    collector = rig[4]
+    wait_commands(commands, 8)
+    dropout = f"{NS}/fake_hardware/mocap_dropout"
+    assert probe.call(SetBool, dropout, SetBool.Request(data=True)).success
+    began = from_stamp(clock.messages[-1].clock)
+    clock.wait(lambda m: from_stamp(m.clock) >= began + 10 * S, timeout=30)
+    assert probe.call(SetBool, dropout, SetBool.Request(data=False)).success
+    data, report, bag = finish(launch, tmp_path, rig)
+    check_dataset(data, report, bag)
+    log = collector.log()
+    assert "campaign paused" in log and "mocap_stale" in log
+    assert "mocap_stale" in {f["reason"] for f in report["faults"]}
+    assert report["failed_by_reason"]
+
+
+def test_frame_zero_waits_until_the_recorder_records_tip_pose(launch, probe, tmp_path):
+    commands = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    launch.node(
+        "softarm_sim", "fake_hardware", namespace=NS, params={"pose_reliable": True, "seed": 2}
+    )
+    partial = launch.node(
+        "softarm_bag",
+        "recorder",
+        namespace=NS,
+        params={
+            "use_sim_time": True,
+            "output_dir": str(tmp_path),
+            "name": "partial",
+            "topics": ["pressure_command", "valve_state"],
+            "discovery_period_s": 0.2,
+        },
+    )
+    partial.wait_for_log(f"recording {NS}/valve_state", timeout=30)
+    collector = launch.node(
+        "softarm_ik",
+        "collector",
+        namespace=NS,
+        params={"use_sim_time": True, "n_frames": 5, "min_subscribers": 2, "wait_for_data": False},
+    )
+    collector.wait_for_log("recording tip_pose", timeout=30)
+    time.sleep(2.0)
+    assert not commands.messages  # nothing went out while tip_pose was not recorded
+    assert "waiting before frame 0 for: recorder 'recorder' recording tip_pose" in collector.log()
+    assert partial.stop() == 0
+    full = launch.node(
+        "softarm_bag",
+        "recorder",
+        namespace=NS,
+        params={
+            "use_sim_time": True,
+            "output_dir": str(tmp_path),
+            "name": "full",
+            "discovery_period_s": 0.2,
+            "exclude": ["/clock"],
+        },
+    )
+    assert collector.wait(60) == 0
+    assert full.stop() == 0
+    assert "frame 0 goes out" in collector.log()
+    data = from_bags([tmp_path / "full"])
+    assert len(data) == 5 and int(data.valid.sum()) == 5
+    wait_until(lambda: len(commands.messages) == 5, 5, "five commands")
+    reports = list(read_messages(tmp_path / "full", {f"{NS}/campaign_report": "r"}))
+    assert reports and String  # the report went into the bag too
