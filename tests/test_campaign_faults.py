@@ -20,6 +20,7 @@ import signal
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
@@ -154,6 +155,7 @@ def wait_commands(probe_queue, count: int, timeout: float = 60.0) -> None:
 
 def test_a_stalled_bridge_vents_and_the_campaign_redoes_its_frames(launch, probe, tmp_path):
     commands = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics", 50)
     rig = start_rig(launch, tmp_path)
     bridge, collector = rig[2], rig[4]
     wait_commands(commands, 8)
@@ -167,6 +169,14 @@ def test_a_stalled_bridge_vents_and_the_campaign_redoes_its_frames(launch, probe
     assert "vented_watchdog" in log and "campaign resumed" in log
     reasons = {f["reason"] for f in report["faults"]}
     assert {"valve_state_silent", "vented_watchdog"} <= reasons
+    # The pause was on /diagnostics too, at ERROR (the bridge silent) or WARN.
+    paused = [
+        status
+        for array in diagnostics.messages
+        for status in array.status
+        if status.name.endswith("collector") and status.message.startswith("paused")
+    ]
+    assert paused and all(ord(status.level) >= 1 for status in paused)
 
 
 def test_a_valve_board_power_cut_pauses_until_the_board_is_back(launch, probe, tmp_path):

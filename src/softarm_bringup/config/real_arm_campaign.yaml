@@ -2,8 +2,11 @@
 # over VRPN, real time. Edit the addresses, body names and limits, then
 #   bringup real_arm_campaign.yaml            (here)
 #   ros2 run softarm_bringup bringup real_arm_campaign.yaml   (Jazzy install)
-# and enable the valves by hand when the wearer is ready:
+# and enable the valves by hand when the wearer is ready (frame 0 waits for it):
+#   softarm valves enable
 #   (Jazzy) ros2 service call /softarm/enable std_srvs/srv/SetBool "{data: true}"
+# On a fault (vent, e-stop, board error, stale mocap) the collector pauses, says why and
+# waits; `softarm valves enable` resumes it (docs/collection.md#faults).
 # Ctrl-C stops the collector, then the bridge vents, then the recorder closes the bag.
 namespace: /softarm
 nodes:
@@ -13,8 +16,9 @@ nodes:
     parameters:
       output_dir: bags
       name: campaign
-      # The campaign's topics only (not /rosout, /parameter_events, /diagnostics).
-      topics: [pressure_command, valve_state, tip_pose]
+      # The campaign's topics only (not /rosout, /parameter_events, /diagnostics), and
+      # the collector's report (frames done, redone, faults).
+      topics: [pressure_command, valve_state, tip_pose, campaign_report]
   - package: softarm_driver
     executable: valve_bridge
     ready: "valve bridge to"
@@ -38,13 +42,23 @@ nodes:
       position_scale: 0.001      # XINGYING VRPN in mm: check once with a ruler
       up_axis: z_up
       reliable: true             # a campaign wants every pose in the bag
+      stamp_source: server       # XINGYING's capture time: a stall keeps the spacing
   - package: softarm_ik
     executable: collector
     ends_run: true
     parameters:
       period_s: 3.0
       n_frames: 13000            # about 10.8 h at one frame every 3 s
-      start_frame: 0             # resume an interrupted campaign here
+      start_frame: 0             # resume an interrupted campaign here, and add
+      # redo_frames: [...]       # the report's redo_frames (its "resume" line)
       seed: 0
       max_pressure_kpa: 250.0
       min_subscribers: 2         # the bridge and the recorder
+      recorder: recorder         # frame 0 waits until it records every campaign topic
+      wait_for_data: true        # ... and the valves are enabled and poses arrive
+      on_fault: pause            # or stop: end the campaign (exit 2) at the first fault
+      auto_enable: false         # a person enables the valves, never the collector
+      max_pause_s: 0.0           # wait for the operator as long as it takes
+      settle_s: 1.5              # valves must follow from 1.5 s after a command ...
+      tolerance_kpa: 15.0        # ... within 15 kPa of the command ...
+      max_pose_age_s: 1.0        # ... and the end pose be at most 1 s old

@@ -60,8 +60,9 @@ from softarm_msgs.msg import PressureCommand, ValveState
 
 #: How often the node looks at its clock (wall time), s.
 _POLL_S = 0.002
-#: A problem must last this long (wall) before it pauses the campaign: in lock-step the
-#: messages of a period may arrive a moment after the clock tick that ends it.
+#: A problem must last this long (wall) with the clock moving, or ``_HELD_S`` with the
+#: clock held, before it pauses the campaign: in lock-step the messages of a period may
+#: arrive a moment after the clock tick that ends it, later on a busy machine.
 _CONFIRM_S = 0.05
 #: Wall seconds between progress lines, between "waiting for" repeats, between enables.
 _PROGRESS_S = 10.0
@@ -273,6 +274,7 @@ class Collector(Node):
         self._waiting: tuple[str, ...] = ()
         self._waiting_logged = 0.0
         self._suspect_wall: float | None = None
+        self._suspect_ns = 0
         self._paused_wall: float | None = None
         self._enable_wall = 0.0
         self._clock_seen = (0, time.monotonic())
@@ -421,8 +423,10 @@ class Collector(Node):
         """Pause on ``problems`` once confirmed; True when the loop may go on."""
         if not self.campaign.is_paused:
             if self._suspect_wall is None:
-                self._suspect_wall = wall
-            if wall - self._suspect_wall < _CONFIRM_S:
+                self._suspect_wall, self._suspect_ns = wall, now
+            waited = wall - self._suspect_wall
+            moved = now > self._suspect_ns
+            if not ((moved and waited >= _CONFIRM_S) or waited >= _HELD_S):
                 return False  # not confirmed yet: send nothing meanwhile
             self._paused_wall = wall
         for fault in self.campaign.pause(problems, _wall_clock()):

@@ -283,6 +283,7 @@ class Campaign:
         self._next_new = self.start_frame
         self.done: set[int] = set()
         self.attempts: list[Attempt] = []
+        self._settling: list[Attempt] = []
         self.tries: Counter[int] = Counter()
         self.faults: list[Fault] = []
         self.paused: dict[str, Fault] = {}
@@ -318,13 +319,14 @@ class Campaign:
             np.asarray(command_kpa, dtype=float),
         )
         self.attempts.append(attempt)
+        self._settling.append(attempt)
         return attempt
 
     # ----- judging
     @property
     def settling(self) -> list[Attempt]:
         """Attempts sent and not judged yet, oldest first."""
-        return [a for a in self.attempts if a.state is FrameState.SETTLING]
+        return list(self._settling)
 
     def judgeable(
         self,
@@ -355,6 +357,7 @@ class Campaign:
     def resolve(self, attempt: Attempt, verdict: Verdict | None) -> None:
         """Mark ``attempt`` DONE (no verdict) or FAILED (redo it, or stop after too many)."""
         attempt.verdict = verdict
+        self._settling.remove(attempt)
         if verdict is None:
             attempt.state = FrameState.DONE
             self.done.add(attempt.frame)
