@@ -158,9 +158,12 @@ def test_a_stalled_bridge_vents_and_the_campaign_redoes_its_frames(launch, probe
     diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics", 50)
     rig = start_rig(launch, tmp_path)
     bridge, collector = rig[2], rig[4]
+    clock = probe.subscribe(Clock, "/clock", 10)
     wait_commands(commands, 8)
     bridge.send(signal.SIGSTOP)
-    time.sleep(2.0)  # 20 s of arm time: past the 7-s watchdog
+    began = from_stamp(clock.wait(timeout=10).clock)
+    # 12 s of arm time, past the 7-s watchdog (the stopped reader may slow the clock down).
+    clock.wait(lambda m: from_stamp(m.clock) >= began + 12 * S, timeout=60)
     bridge.send(signal.SIGCONT)
     data, report, bag = finish(launch, tmp_path, rig)
     check_dataset(data, report, bag)
@@ -263,3 +266,22 @@ def test_frame_zero_waits_until_the_recorder_records_tip_pose(launch, probe, tmp
     wait_until(lambda: len(commands.messages) == 5, 5, "five commands")
     reports = list(read_messages(tmp_path / "full", {f"{NS}/campaign_report": "r"}))
     assert reports and String  # the report went into the bag too
+
+
+def test_on_fault_stop_ends_the_campaign_with_exit_2_and_how_to_resume(launch, probe, tmp_path):
+    from std_srvs.srv import Trigger
+
+    commands = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    _fake, recorder, _bridge, _mocap, collector = start_rig(launch, tmp_path, on_fault="stop")
+    wait_commands(commands, 5)
+    assert probe.call(Trigger, f"{NS}/vent", Trigger.Request()).success
+    assert collector.wait(30) == 2
+    log = collector.log()
+    assert "campaign stopped: on_fault is stop: vented_command" in log
+    assert re.search(r"resume with start_frame:=\d+ redo_frames:=\[", log)
+    recorder.stop()
+    reports = [
+        m.data for m in read_messages(tmp_path / "campaign", {f"{NS}/campaign_report": "r"})
+    ]
+    report = json.loads(reports[-1][8:].rstrip(b"\x00").decode())
+    assert report["outcome"] == "stopped" and report["resume"].startswith("start_frame:=")

@@ -475,8 +475,11 @@ class Collector(Node):
             return False
         paused_s = wall - (self._paused_wall or wall)
         self._paused_wall = self._suspect_wall = None
+        # The next slot stays where it was if it is still ahead (a pause shorter than a
+        # slot, or a held lock-step clock): never two commands at one time.
+        anchor = max(now, self.slots.next_due_ns or now)
         self.slots = PeriodicSchedule(self.period_ns)
-        self.slots.start(now)
+        self.slots.start(anchor)
         redo = self.campaign.redo
         self.get_logger().info(
             f"campaign resumed at arm time {now / _NS:.3f} s after {paused_s:.1f} s of wall "
