@@ -16,7 +16,10 @@ Modbus TCP valve board (``softarm_sim.valve_board``) that ``valve_bridge`` drive
 and a VRPN server (``softarm_mocap.vrpn``) streaming the base and tip bodies in the
 mocap ``world`` frame for the mocap node (in the units and with the up axis a
 ``mocap_node`` with ``position_scale:=vrpn_position_scale`` and
-``up_axis:=vrpn_up_axis`` reads back); the clock runs at ``real_time_factor``.
+``up_axis:=vrpn_up_axis`` reads back), stamped with simulated time (as XINGYING
+stamps with its own clock); the clock runs at ``real_time_factor``. For fault
+injection it offers ``~/board_power`` (std_srvs/SetBool: false cuts the board's power,
+true restores it on the same port) and ``~/mocap_dropout`` (true: VRPN streams nothing).
 
 The arm simulated is ``arm`` (a simulator file, or an arm description played with
 the packaged mechanics) with ``seed``: one simulated arm instance.
@@ -203,6 +206,7 @@ class FakeHardware(Node):
             "pose_rate_hz": pose_rate_hz,
         }
         self._interface: HardwareInterface
+        self._devices: DevicesInterface
         if topics:
             # The valve bridge's rules run inside the simulation.
             gate = SafetyMachine(safety, enabled=start_enabled)
@@ -218,7 +222,7 @@ class FakeHardware(Node):
         else:
             # The board applies what it is written, within the valves' limit.
             self._sim = HardwareSim(self._arm, max_pressure_kpa=safety.max_pressure_kpa, **timing)
-            self._interface = DevicesInterface(
+            devices = DevicesInterface(
                 self._sim,
                 registers,
                 modbus_port=modbus_port,
@@ -228,6 +232,9 @@ class FakeHardware(Node):
                 position_scale=vrpn_scale,
                 up_axis=vrpn_up,
             )
+            self._interface = self._devices = devices
+            self.create_service(SetBool, "~/board_power", self._on_board_power)
+            self.create_service(SetBool, "~/mocap_dropout", self._on_mocap_dropout)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
         self._diagnostics = Diagnostics(self, hardware_id=f"simulated arm {self._arm.fingerprint}")
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -251,6 +258,31 @@ class FakeHardware(Node):
             f"arm {arm_label(self._arm.record())}; arm max {config.max_pressure_kpa} kPa, "
             f"valves max {safety.max_pressure_kpa} kPa"
         )
+
+    # ----- fault injection (devices)
+    def _on_board_power(
+        self, request: SetBool.Request, response: SetBool.Response
+    ) -> SetBool.Response:
+        devices = self._devices
+        devices.set_board_power(request.data)
+        response.success = True
+        response.message = (
+            f"valve board powered on (port {devices.board.port})"
+            if request.data
+            else "valve board powered off"
+        )
+        self.get_logger().warning(f"fault injection: {response.message}")
+        return response
+
+    def _on_mocap_dropout(
+        self, request: SetBool.Request, response: SetBool.Response
+    ) -> SetBool.Response:
+        devices = self._devices
+        devices.mocap_dropout = request.data
+        response.success = True
+        response.message = "VRPN streams nothing" if request.data else "VRPN streams again"
+        self.get_logger().warning(f"fault injection: {response.message}")
+        return response
 
     # ----- timers
     def _on_free_run(self) -> None:

@@ -3,8 +3,9 @@
 A ``Dataset`` holds numpy arrays with one row per frame: ``time_s`` (when the
 frame's command was applied), ``commanded_kpa`` and ``measured_kpa`` (N, 6),
 ``tip_position_m`` (N, 3) and ``tip_orientation_xyzw`` (N, 4) at the end of the
-frame, ``valid`` (False where the mocap lost the tip) and ``episode`` (one per bag
-or simulated run: sequence models must not run across a boundary). ``provenance``
+frame, ``valid`` (False where the frame did not happen: ``softarm_ik.data.validity``),
+``reason`` (why not, "" where valid) and ``episode`` (one per bag or simulated run:
+sequence models must not run across a boundary). ``provenance``
 says where the rows came from and ``arm_config`` which arm (with its
 ``fingerprint``), so a model trained on it can refuse another arm.
 
@@ -23,7 +24,7 @@ import struct
 import time
 import zipfile
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +59,7 @@ from softarm_ik.data.checks import (
     check_values,
     custom_json,
 )
+from softarm_ik.data.validity import REASONS, FrameRules, ValveStates, judge
 from softarm_sim import SimulatorConfig
 
 #: The alignment rule, recorded in every dataset's provenance.
@@ -65,7 +67,9 @@ ALIGNMENT_RULE = (
     "frame k = the k-th pressure_command (t_k = its header stamp); frame end "
     "e_k = min(t_k + period_s, t_(k+1)); measured_kpa = the last valve_state stamped in "
     "(t_k, e_k]; tip pose = the last valid tip_pose stamped in (t_k, e_k] (closest to "
-    "e_k); no valid tip_pose: valid=False, pose NaN"
+    "e_k); no valid tip_pose: valid=False, pose NaN; a frame is valid only if it passes "
+    "softarm_ik.data.validity (valves enabled and at the command in [t_k + settle_s, e_k), "
+    "end pose fresh, stamps not collapsed) and the collector did not redo it"
 )
 
 FORMAT_VERSION = 1
@@ -94,6 +98,8 @@ class Dataset:
     episode: np.ndarray
     provenance: dict[str, Any] = field(default_factory=dict)
     arm_config: dict[str, Any] = field(default_factory=dict)
+    #: Why each row is invalid (a key of ``validity.REASONS``; "" where valid).
+    reason: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.time_s))
@@ -104,6 +110,13 @@ class Dataset:
                     f"dataset array {name!r} has shape {array.shape}, expected {(n, *shape)}"
                 )
             setattr(self, name, array)
+        if self.reason is None:
+            self.reason = np.where(self.valid, "", "pose_missing")
+        self.reason = np.asarray(self.reason, dtype=np.str_).reshape(-1)
+        if self.reason.shape != (n,):
+            raise DatasetError(
+                f"dataset array 'reason' has shape {self.reason.shape}, expected {(n,)}"
+            )
 
     def __len__(self) -> int:
         return len(self.time_s)
@@ -129,6 +142,7 @@ class Dataset:
             **{name: getattr(self, name)[rows] for name in _ARRAYS},
             provenance=dict(self.provenance),
             arm_config=dict(self.arm_config),
+            reason=self.reason[rows],
         )
 
     def save(self, path: str | Path) -> Path:
@@ -147,6 +161,7 @@ class Dataset:
                 np.savez(
                     stream,
                     metadata=np.array(json.dumps(metadata)),
+                    reason=self.reason,
                     **{name: getattr(self, name) for name in _ARRAYS},
                 )
         except OSError as error:
@@ -161,6 +176,7 @@ class Dataset:
             with np.load(path, allow_pickle=False) as data:
                 metadata = json.loads(str(data["metadata"]))
                 arrays = {name: data[name] for name in _ARRAYS}
+                reason = data["reason"] if "reason" in data.files else None
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as error:
             raise DatasetError(
                 f"{path} is not a softarm dataset (truncated or another file?): {error}"
@@ -178,7 +194,7 @@ class Dataset:
                     f"{path}: its metadata has no {key} (a map), which every dataset records"
                 )
         arm = upgrade_record(metadata["arm_config"])
-        return cls(**arrays, provenance=metadata["provenance"], arm_config=arm)
+        return cls(**arrays, provenance=metadata["provenance"], arm_config=arm, reason=reason)
 
     @classmethod
     def concat(cls, datasets: Sequence[Dataset]) -> Dataset:
@@ -205,6 +221,7 @@ class Dataset:
         }
         return cls(
             **arrays,
+            reason=np.concatenate([d.reason for d in datasets]),
             episode=np.concatenate(episodes),
             provenance={
                 "concat": [d.provenance for d in datasets],
@@ -238,7 +255,19 @@ class Dataset:
                     + ", ".join(f"{a} {lo[i]:.1f} to {hi[i]:.1f}" for i, a in enumerate("xyz"))
                 )
             lines.append(f"time s: {self.time_s[0]:.1f} to {self.time_s[-1]:.1f}")
+        lines.extend(self.invalid_summary())
         return "\n".join(lines)
+
+    def invalid_summary(self) -> list[str]:
+        """One line per reason rows are invalid: count, first and last frame time."""
+        lines = []
+        for reason in sorted(set(self.reason.tolist()) - {""}):
+            times = self.time_s[self.reason == reason]
+            lines.append(
+                f"invalid, {reason}: {len(times)} frames, {times.min():.1f} s to "
+                f"{times.max():.1f} s ({REASONS.get(reason, reason)})"
+            )
+        return lines
 
 
 def from_simulation(
@@ -279,6 +308,8 @@ TOPIC_TYPES = {
     "pose": "geometry_msgs/msg/PoseStamped",
 }
 _TOPIC_NAMES = {"command": "pressure_command", "state": "valve_state", "pose": "tip_pose"}
+#: The collector's report (``std_msgs/String``, JSON), in the namespace of the topics.
+REPORT_TOPIC = "campaign_report"
 
 
 def from_bags(
@@ -287,8 +318,13 @@ def from_bags(
     namespace: str = "/softarm",
     period_s: float | None = None,
     arm: dict[str, Any] | None = None,
+    rules: FrameRules | None = None,
 ) -> Dataset:
     """Make a dataset from recorded bags, one episode per bag, by ``ALIGNMENT_RULE``.
+
+    Every frame is judged by ``rules`` (``softarm_ik.data.validity``; default thresholds
+    when None): a frame that did not happen is ``valid=False`` with its ``reason``, and
+    so is an attempt the collector's ``campaign_report`` says it redid.
 
     The topics are ``pressure_command``, ``valve_state`` and ``tip_pose`` under
     ``namespace``. ``period_s`` defaults to the median interval between commands.
@@ -302,7 +338,8 @@ def from_bags(
         raise DatasetError("from_bags needs at least one bag")
     period_s = check_period(period_s)
     topics = {role: f"{namespace.rstrip('/')}/{name}" for role, name in _TOPIC_NAMES.items()}
-    parts = [_episode(Path(p), i, topics, period_s) for i, p in enumerate(paths)]
+    rules = rules or FrameRules()
+    parts = [_episode(Path(p), i, topics, period_s, rules) for i, p in enumerate(paths)]
     for part in parts:
         if not part.fingerprint:
             raise DatasetError(
@@ -332,26 +369,39 @@ def from_bags(
     arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in _ARRAYS}
     return Dataset(
         **arrays,
+        reason=np.concatenate([p.reason for p in parts]),
         provenance={
             "source": "bags",
             "bags": [str(Path(p).resolve()) for p in paths],
             "topics": topics,
             "episodes": [p.provenance for p in parts],
             "alignment_rule": ALIGNMENT_RULE,
+            "frame_rules": asdict(rules),
             "created": _now(),
         },
         arm_config=dict(first.arm_config),
     )
 
 
-def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | None) -> Dataset:
+def _episode(
+    bag: Path, episode: int, topics: dict[str, str], period_s: float | None, rules: FrameRules
+) -> Dataset:
     """One bag's frames (a dataset of one episode)."""
     wanted = {topic: role for role, topic in topics.items()}
+    report_topic = topics["command"].rsplit("/", 1)[0] + "/" + REPORT_TOPIC
+    wanted[report_topic] = "report"
     rows: dict[str, list[tuple[int, tuple[float, ...]]]] = {role: [] for role in topics}
-    doubles = {"command": (0, 6), "state": (6, 12), "pose": (0, 7)}
+    flags: list[tuple[bool, int]] = []
+    report: dict[str, Any] = {}
+    doubles = {"command": (0, 6), "state": (0, 12), "pose": (0, 7)}
     try:
         for message in read_messages(bag, wanted, strict=True):
             role = wanted[message.topic]
+            if role == "report":
+                report = _campaign_report(message.data, bag) or report
+                continue
+            if role == "state":
+                flags.append(_valve_flags(message.data, bag))
             if message.msgtype != TOPIC_TYPES[role]:
                 raise DatasetError(
                     f"{bag}: topic {message.topic} is {message.msgtype or 'untyped'}, "
@@ -378,9 +428,21 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
     period_ns = round(period_s * 1e9)
     end_ns = command_ns + period_ns
     end_ns[:-1] = np.minimum(end_ns[:-1], command_ns[1:])
-    measured = _last_in_frames(rows["state"], command_ns, end_ns, N_CHANNELS)
+    measured = _last_in_frames(
+        [(stamp, values[6:]) for stamp, values in rows["state"]], command_ns, end_ns, N_CHANNELS
+    )
     pose = _last_in_frames(rows["pose"], command_ns, end_ns, 7, valid=_valid_poses)
-    valid = np.isfinite(pose[:, 0])
+    reason, redone = _frame_reasons(
+        rules,
+        rows=rows,
+        flags=flags,
+        command_ns=command_ns,
+        commanded=commanded,
+        end_ns=end_ns,
+        period_ns=period_ns,
+        report=report,
+    )
+    valid = reason == ""
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
     arm = _bag_arm(bag, custom_json(metadata.custom_data, ARM_CONFIG_KEY, str(bag)))
     lost = custom_json(metadata.custom_data, LOST_MESSAGES_KEY, str(bag))
@@ -391,12 +453,17 @@ def _episode(bag: Path, episode: int, topics: dict[str, str], period_s: float | 
         tip_position_m=pose[:, :3],
         tip_orientation_xyzw=pose[:, 3:],
         valid=valid,
+        reason=reason,
         episode=np.full(n, episode),
         provenance={
             "bag": str(bag),
             "episode": episode,
             "frames": n,
             "valid": int(valid.sum()),
+            "invalid": _by_reason(reason, command_ns),
+            "redone_by_collector": int(redone.sum()),
+            "unexplained_invalid": int((~valid & ~redone).sum()),
+            "campaign_report": report,
             "messages": {role: len(r) for role, r in rows.items()},
             "period_s": period_s,
             "lost_messages": lost,
@@ -414,6 +481,87 @@ def _bag_arm(bag: Path, record: dict[str, Any]) -> dict[str, Any]:
     except ConfigError as error:
         raise DatasetError(str(error)) from None
     return upgrade_record(record)
+
+
+def _frame_reasons(
+    rules: FrameRules,
+    *,
+    rows: dict[str, list[tuple[int, tuple[float, ...]]]],
+    flags: list[tuple[bool, int]],
+    command_ns: np.ndarray,
+    commanded: np.ndarray,
+    end_ns: np.ndarray,
+    period_ns: int,
+    report: dict[str, Any],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each frame's reason ("" where it happened), and which ones the collector redid."""
+    states = ValveStates.of(
+        [(r[0], f[0], f[1], r[1][:6], r[1][6:]) for r, f in zip(rows["state"], flags, strict=True)]
+    )
+    poses = np.array([r[1] for r in rows["pose"]], dtype=float).reshape(-1, 7)
+    stamps = np.array([r[0] for r in rows["pose"]], dtype=np.int64)
+    pose_ns = np.sort(stamps[_valid_poses(poses)]) if len(stamps) else stamps
+    reasons = []
+    for k in range(len(command_ns)):
+        verdict = judge(
+            rules,
+            start_ns=int(command_ns[k]),
+            end_ns=int(end_ns[k]),
+            period_ns=period_ns,
+            command_kpa=commanded[k],
+            states=states,
+            pose_stamps_ns=pose_ns,
+        )
+        reasons.append("" if verdict is None else verdict.reason)
+    reason = np.array(reasons, dtype=np.str_).reshape(-1)
+    failed = {int(f["command_stamp_ns"]) for f in report.get("failed", [])}
+    redone = np.isin(command_ns, np.array(sorted(failed), dtype=np.int64))
+    reason = np.where(redone & (reason == ""), "redone", reason)
+    return reason, redone
+
+
+def _by_reason(reason: np.ndarray, command_ns: np.ndarray) -> dict[str, dict[str, float]]:
+    """Invalid frames per reason: how many, and the first and last one's time (s)."""
+    out = {}
+    for key in sorted(set(reason.tolist()) - {""}):
+        times = command_ns[reason == key] / 1e9
+        out[key] = {
+            "frames": len(times),
+            "first_s": float(times.min()),
+            "last_s": float(times.max()),
+        }
+    return out
+
+
+def _cdr_body(data: bytes, bag: Path) -> tuple[str, int]:
+    """The byte order and the offset of what follows a leading ``std_msgs/Header``."""
+    try:
+        endian = "<" if data[1] == 1 else ">"
+        (length,) = struct.unpack_from(endian + "I", data, 12)
+    except (struct.error, IndexError) as error:
+        raise DatasetError(f"{bag}: a message too short for its type: {error}") from error
+    return endian, 12 + length  # CDR offsets count from after the 4-byte encapsulation
+
+
+def _valve_flags(data: bytes, bag: Path) -> tuple[bool, int]:
+    """``enabled`` and ``status`` of a ``ValveState``: the two bytes after its 12 float64s."""
+    _, body = _cdr_body(data, bag)
+    offset = 4 + body + (-body % 8) + 12 * 8
+    if len(data) < offset + 2:
+        raise DatasetError(f"{bag}: a valve_state too short for its type")
+    return bool(data[offset]), int(data[offset + 1])
+
+
+def _campaign_report(data: bytes, bag: Path) -> dict[str, Any]:
+    """The JSON of a ``campaign_report`` (``std_msgs/String``); {} if it is not JSON."""
+    try:
+        endian = "<" if data[1] == 1 else ">"
+        (length,) = struct.unpack_from(endian + "I", data, 4)
+        text = data[8 : 8 + length].rstrip(b"\x00").decode()
+        report = json.loads(text)
+    except (struct.error, IndexError, UnicodeDecodeError, ValueError):
+        return {}
+    return report if isinstance(report, dict) else {}
 
 
 def _header_and_doubles(
@@ -495,13 +643,60 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="arm description (or record .json) to check the bags' recorded arm against",
     )
+    rules = FrameRules()
+    parser.add_argument(
+        "--settle-s",
+        type=float,
+        default=rules.settle_s,
+        help="valves checked from this long after each command to the frame's end, s",
+    )
+    parser.add_argument(
+        "--tolerance-kpa",
+        type=float,
+        default=rules.tolerance_kpa,
+        help="largest applied-vs-commanded and measured-vs-applied pressure error, kPa",
+    )
+    parser.add_argument(
+        "--max-pose-age-s",
+        type=float,
+        default=rules.max_pose_age_s,
+        help="oldest a frame's end pose may be at the frame's end, s",
+    )
+    parser.add_argument(
+        "--max-invalid",
+        type=float,
+        default=0.05,
+        metavar="FRACTION",
+        help="fail when more than this fraction of frames is invalid (not counting attempts "
+        "the collector redid)",
+    )
+    parser.add_argument(
+        "--allow-invalid", action="store_true", help="write the dataset however many are invalid"
+    )
     args = parser.parse_args(argv)
     output = args.output if args.output.suffix == ".npz" else Path(f"{args.output}.npz")
     check_output(output, [*args.bags, *([Path(args.arm)] if args.arm else [])])
     check_period(args.period_s)
     arm = load_arm(args.arm) if args.arm is not None else None
-    dataset = from_bags(args.bags, namespace=args.namespace, period_s=args.period_s, arm=arm)
+    rules = FrameRules(
+        settle_s=args.settle_s,
+        tolerance_kpa=args.tolerance_kpa,
+        max_pose_age_s=args.max_pose_age_s,
+    )
+    dataset = from_bags(
+        args.bags, namespace=args.namespace, period_s=args.period_s, arm=arm, rules=rules
+    )
+    episodes = dataset.provenance["episodes"]
+    unexplained = sum(e["unexplained_invalid"] for e in episodes)
+    counted = len(dataset) - sum(e["redone_by_collector"] for e in episodes)
+    fraction = unexplained / counted if counted else 0.0
+    print(dataset.summary())
+    if fraction > args.max_invalid and not args.allow_invalid:
+        raise DatasetError(
+            f"{unexplained} of {counted} frames ({100 * fraction:.1f} %) did not happen, more "
+            f"than --max-invalid {args.max_invalid:g} (reasons above); not written: pass "
+            "--allow-invalid to write it anyway"
+        )
     path = dataset.save(args.output)
     print(f"wrote {path}")
-    print(dataset.summary())
     return 0
