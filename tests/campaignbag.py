@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from softarm_bag import BagWriter, TopicInfo, typestore
-from softarm_common.arm import ArmConfig
 from softarm_common.qos import qos_profile
+from softarm_sim import SimulatorConfig
 
 NS = "/softarm"
 PERIOD_NS = 3_000_000_000
@@ -47,7 +47,7 @@ def campaign_bag(
     n = len(commands)
     tips = np.asarray(tips_m if tips_m is not None else np.tile([0.01, 0.0, 0.3], (n, 1)))
     stamps = stamps_ns if stamps_ns is not None else T0_NS + np.arange(n) * PERIOD_NS
-    custom = {"softarm_arm_config": json.dumps(ArmConfig.default().record())}
+    custom = {"softarm_arm_config": json.dumps(SimulatorConfig.default().record(0))}
     custom.update(custom_data or {})
     writer = BagWriter(path, custom_data=custom)
     for topic, msgtype in (

@@ -28,11 +28,11 @@ from geometry_msgs.msg import PoseStamped
 from campaignbag import campaign_bag
 from harness import Probe, executable
 from softarm_bag import BagMetadata, BagWriter, McapScan, TopicInfo, read_messages
-from softarm_common.arm import ArmConfig
 from softarm_common.qos import qos_profile
 from softarm_common.ros import POSE_QOS
 from softarm_ik.data.dataset import Dataset, from_simulation
 from softarm_mocap.vrpn import VrpnServer
+from softarm_sim import SimulatorConfig
 
 PC = "softarm_msgs/msg/PressureCommand"
 
@@ -226,7 +226,7 @@ def test_recover_refuses_rather_than_deletes(tmp_path) -> None:
 
 
 def test_recover_takes_the_arm_record_from_the_file_when_metadata_yaml_is_gone(tmp_path) -> None:
-    arm = json.dumps(ArmConfig.default().record())
+    arm = json.dumps(SimulatorConfig.default().record(0))
     writer = BagWriter(tmp_path / "bag", custom_data={"softarm_arm_config": arm})
     writer.add_topic(TopicInfo("/x", PC, [qos_profile(depth=7)]))
     for i in range(50):

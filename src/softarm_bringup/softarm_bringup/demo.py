@@ -23,11 +23,11 @@ import torch
 
 from softarm_bringup.supervisor import Supervisor, load_config
 from softarm_bringup.track import TrackingJob, results_table, run_job
-from softarm_common.arm import ArmConfig
 from softarm_common.cli import command_main
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES
 from softarm_ik.data.dataset import from_bags
 from softarm_ik.learn import train
+from softarm_sim import SimulatorConfig
 
 #: The paper's trajectory tracking result (section III.A) and Table I's f+c column, mm.
 PAPER = {"tracking": (31.43, 13.85, 65.86), "table_f+c": (30.47, 14.42, 62.25)}
@@ -162,13 +162,15 @@ def write_report(
 ) -> Path:
     """The markdown report: what ran, the table beside the paper, the figures."""
     mean, std, peak = PAPER["tracking"]
-    fingerprint = ArmConfig.default().fingerprint()
+    simulated = SimulatorConfig.default()
+    trained_on, tracked_on = simulated.fingerprint(args.seed), simulated.fingerprint(args.seed + 1)
     lines = [
         "# softarm demo report",
         "",
-        f"Trained on the campaign of simulated arm seed {args.seed} (design fingerprint "
-        f"{fingerprint}); tracked on simulated arm seed {args.seed + 1}, another instance of "
-        f"the same design (its actuator gains and noise differ), not the one trained on. "
+        f"Trained on the campaign of simulated arm seed {args.seed} (fingerprint "
+        f"{trained_on}); tracked on simulated arm seed {args.seed + 1} (fingerprint "
+        f"{tracked_on}), another instance of the same design (its actuator gains and noise "
+        f"differ), not the one trained on. "
         f"Campaign of {args.frames} frames (the paper: 13,000) recorded through ROS in "
         f"lock-step simulated time; F and G trained with f+c; {args.steps} commands per "
         f"trajectory, one every 3 s. The 'all four' rows pool every scored step.",

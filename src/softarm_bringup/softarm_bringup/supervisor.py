@@ -292,13 +292,13 @@ def load_config(
         raise ConfigError(f"{file}: not valid YAML: {error}") from None
     if not isinstance(data, dict) or not isinstance(data.get("nodes"), list):
         raise ConfigError(f"{file}: expected a mapping with a 'nodes' list")
-    if not data["nodes"]:
-        raise ConfigError(f"{file}: 'nodes' is empty: a bringup must start at least one node")
     unknown = sorted(set(data) - {"namespace", "arm", "parameters", "nodes"})
     if unknown:
         raise ConfigError(
             f"{file}: unknown top-level keys {unknown}; known: arm, namespace, nodes, parameters"
         )
+    if not data["nodes"]:
+        raise ConfigError(f"{file}: 'nodes' is empty: a bringup must start at least one node")
     namespace = data.get("namespace", "/softarm")
     if not isinstance(namespace, str):
         raise ConfigError(f"{file}: namespace is {_shown(namespace)}, expected a string")

@@ -78,9 +78,10 @@ def test_lengths_and_curvature_invert_each_other(k: float, phi: float, twist: fl
     bend = np.array([k * np.cos(phi), k * np.sin(phi)])
     lengths = lengths_from_curvature(bend, L, R, directions)
     np.testing.assert_allclose(curvature_from_lengths(lengths, L, R, directions), bend, atol=1e-9)
-    # The actuator facing the bend is the shortest: it lies on the inside.
-    facing = np.argmax(directions @ bend)
-    assert np.argmin(lengths) == facing
+    # The actuator facing the bend is the shortest: it lies on the inside (when two
+    # face it equally, at a bend exactly between them, both are).
+    facing = directions @ bend
+    assert np.isclose(facing[np.argmin(lengths)], facing.max(), rtol=0, atol=1e-12 * k + 1e-15)
 
 
 def test_an_elongated_actuator_bends_the_segment_away_from_itself() -> None:

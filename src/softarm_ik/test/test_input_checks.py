@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from softarm_common.arm import ArmConfig
 from softarm_common.errors import ConfigError
 from softarm_ik.control.modelfile import check_model, expected_shapes, read_model_file
 from softarm_ik.data.checks import (
@@ -22,6 +21,7 @@ from softarm_ik.data.checks import (
 )
 from softarm_ik.data.dataset import Dataset, from_simulation
 from softarm_ik.learn.train import TrainConfig
+from softarm_sim import SimulatorConfig
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def test_simulated_data_passes_and_each_impossible_value_is_named(sim: Dataset) 
 
 
 def test_reach_follows_the_arm_record() -> None:
-    arm = ArmConfig.default().record()
+    arm = SimulatorConfig.default().record(0)
     assert reach_limit_m(arm) == pytest.approx(2.0 * 2 * (0.15 + 0.02))
     assert reach_limit_m({}) == pytest.approx(1.0)
 
@@ -112,8 +112,8 @@ def _fake_model() -> tuple[dict[str, np.ndarray], dict]:
             "p_mean_m": [0.0, 0.0, 0.3],
             "p_std_m": [0.05] * 3,
         },
-        "arm_config": ArmConfig.default().record(),
-        "fingerprint": ArmConfig.default().fingerprint(),
+        "arm_config": SimulatorConfig.default().record(0),
+        "fingerprint": SimulatorConfig.default().fingerprint(0),
     }
     return arrays, meta
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from softarm_common.arm import ArmDescription, description_of
 from softarm_common.errors import ConfigError
 from softarm_ik.control import runtime
 from softarm_ik.data.dataset import from_simulation
@@ -125,7 +126,8 @@ def _torch_g_kpa(model_path: Path, target_m, u_hist_kpa, p_hist_m) -> np.ndarray
             torch.as_tensor(norm.p_to_z(np.asarray(p_hist_m))[None]),
             torch.as_tensor(norm.u_to_z(np.asarray(u_hist_kpa))[None]),
         )
-    return np.clip(norm.u_from_z(u_z.numpy()[0]), 0.0, meta["arm_config"]["max_pressure_kpa"])
+    ceiling = description_of(meta["arm_config"]).max_pressure_kpa
+    return np.clip(norm.u_from_z(u_z.numpy()[0]), 0.0, ceiling)
 
 
 def test_session_history_and_predicted_fallback(model_path: Path) -> None:
@@ -223,8 +225,8 @@ def _one_unit_model() -> runtime.DualModel:
             "p_mean_m": list(P_MEAN),
             "p_std_m": list(P_STD),
         },
-        "arm_config": {"max_pressure_kpa": 250.0},
-        "fingerprint": "hand-built",
+        "arm_config": ArmDescription.default().record(),
+        "fingerprint": ArmDescription.default().fingerprint(),
     }
     return runtime.DualModel(arrays, meta)
 

@@ -189,9 +189,10 @@ def check_model(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], path:
     arm = meta.get("arm_config")
     if not isinstance(arm, dict) or not isinstance(meta.get("fingerprint"), str):
         raise ConfigError(f"{path}: its meta document has no arm_config and fingerprint")
-    ceiling = arm.get("max_pressure_kpa")
+    description = arm.get("description", arm)
+    ceiling = description.get("max_pressure_kpa") if isinstance(description, dict) else None
     if not isinstance(ceiling, int | float) or not 0 < ceiling <= 250.0:
-        raise ConfigError(f"{path}: arm_config.max_pressure_kpa is {ceiling!r}, not in (0, 250]")
+        raise ConfigError(f"{path}: the arm's max_pressure_kpa is {ceiling!r}, not in (0, 250]")
     for key, shape in expected_shapes(networks).items():
         if key not in arrays:
             raise ConfigError(f"{path}: model file lacks the array {key}")

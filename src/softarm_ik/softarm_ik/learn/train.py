@@ -463,7 +463,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no per-epoch progress")
     add_config_arguments(parser)
     args = parser.parse_args(argv)
-    inputs = [*args.inputs, *([args.arm_config] if args.arm_config else [])]
+    inputs = [*args.inputs, *([args.arm] if args.arm else [])]
     check_output(args.output, inputs, "output")
     check_output(Path(args.output).with_suffix(".png"), inputs, "the plot beside the output")
     torch.set_num_threads(check_threads(args.threads))
