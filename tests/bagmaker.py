@@ -127,7 +127,10 @@ def campaign_bag(
     from softarm_common.qos import qos_profile
 
     t = TYPESTORE.types
-    custom = {"softarm_arm_config": json.dumps(dict(arm or {"fingerprint": "f00d"}))}
+    from softarm_sim import SimulatorConfig
+
+    record = dict(arm) if arm else SimulatorConfig.default().record(0)
+    custom = {"softarm_arm_config": json.dumps(record)}
     writer = BagWriter(path, custom_data=custom)
     types = {
         "pressure_command": "softarm_msgs/msg/PressureCommand",

@@ -1,7 +1,8 @@
 """Writing small campaign bags (pressure_command, valve_state, tip_pose) with chosen values.
 
-Without ROS: ``BagWriter`` and the rosbags type store. One command every 3 s; one
-valve state and one tip pose 1 s after each command, so every frame is valid.
+Without ROS: ``BagWriter`` and the rosbags type store. One command every 3 s; valve
+states 1, 2 and 2.9 s after each command (enabled, at the command) and a tip pose
+2.5 s after it, so every frame is valid by the dataset's rules (``FrameRules``).
 """
 
 from __future__ import annotations
@@ -69,16 +70,17 @@ def campaign_bag(
             "softarm_msgs/msg/PressureCommand",
             tk,
         )
-        s = tk + 1_000_000_000
-        state = _T["softarm_msgs/msg/ValveState"](
-            header=_header(s),
-            commanded_kpa=cmd,
-            measured_kpa=cmd,
-            enabled=True,
-            status=0,
-            detail="ok",
-        )
-        put("valve_state", state, "softarm_msgs/msg/ValveState", s)
+        for after_ns in (1_000_000_000, 2_000_000_000, 2_900_000_000):
+            state = _T["softarm_msgs/msg/ValveState"](
+                header=_header(tk + after_ns),
+                commanded_kpa=cmd,
+                measured_kpa=cmd,
+                enabled=True,
+                status=0,
+                detail="ok",
+            )
+            put("valve_state", state, "softarm_msgs/msg/ValveState", tk + after_ns)
+        s = tk + 2_500_000_000
         x, y, z = (float(v) for v in tips[k])
         pose = _T["geometry_msgs/msg/PoseStamped"](
             header=_header(s),

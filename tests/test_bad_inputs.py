@@ -301,7 +301,7 @@ def test_bag_info_counts_from_the_files_and_says_where_metadata_differs(tmp_path
     meta_path.write_text(yaml.safe_dump(meta))
     result = run("softarm", "bag", "info", bag)
     assert result.returncode == 0, result.stderr
-    assert "Messages:          9" in result.stdout
+    assert "Messages:          15" in result.stdout  # 3 x (command, 3 states, pose)
 
 
 # ---------------------------------------------------------------------------------
@@ -318,7 +318,7 @@ def test_dataset_refuses_bad_bags_and_arguments(tmp_path) -> None:
     ]
     bad_json = campaign_bag(tmp_path / "json", custom_data={"softarm_arm_config": "{not json"})
     cases.append(([bad_json, "-o", tmp_path / "d"], ("json", "softarm_arm_config", "not JSON")))
-    # Every frame without a pose inside it (poses 1 s after commands, frames 0.5 s long).
+    # Every frame without a pose inside it (poses 2.5 s after commands, frames 0.5 s long).
     cases.append(([good, "-o", tmp_path / "d", "--period-s", "0.5"], ("none valid",)))
     far = campaign_bag(tmp_path / "far", tips_m=np.tile([0.0, 0.0, 1e200], (8, 1)))
     cases.append(([far, "-o", tmp_path / "d"], ("far", "tip_position_m row 0", "reach")))

@@ -22,7 +22,7 @@ def frame_messages(k: int, start: int, *, states=True, poses=True, **fault):
         if fault.get("vented") and 1.5 * S <= ns - start <= 2.5 * S:
             applied, measured, enabled, status = np.zeros(6), CMD * 0.5, False, 1
         if fault.get("lagging"):
-            measured = CMD - 30.0
+            measured = np.maximum(CMD - 30.0, 0.0)  # a gauge reads no vacuum
         if states:
             out_states.append((ns, applied, measured, enabled, status))
     for i in range(1, 61):

@@ -129,6 +129,11 @@ def test_a_new_arm_from_campaign_to_tracking(launch: Launcher, tmp_path: Path) -
         command_line([
             "bringup", str(campaign), "--quiet", "--log-dir", str(work / "log/campaign"),
             "--set", f"collector.n_frames={FRAMES}", "--set", f"collector.period_s={PERIOD_S}",
+            # 0.2-s frames are shorter than the valves settle (time constants 0.15 to
+            # 0.25 s): the rehearsal does not judge the frames' pressures; the
+            # collector's fault handling is test_campaign_faults'.
+            "--set", "collector.watch_valves=false",
+            "--set", "collector.max_pose_age_s=0.1", "--set", "collector.settle_s=0.05",
         ]),
         cwd=work,
         stdout=subprocess.PIPE,
@@ -154,7 +159,13 @@ def test_a_new_arm_from_campaign_to_tracking(launch: Launcher, tmp_path: Path) -
     assert "arm 'rehearsal-0142'" in recorder_log
 
     # Step 5: dataset and training take the arm from the bag.
-    code, out = run(["softarm_dataset", "bags/campaign", "-o", "campaign.npz"], work)
+    code, out = run(
+        [
+            "softarm_dataset", "bags/campaign", "-o", "campaign.npz", "--settle-s", "0.05",
+            "--tolerance-kpa", "250", "--max-pose-age-s", "0.1",
+        ],
+        work,
+    )  # fmt: skip
     assert code == 0, out
     dataset = Dataset.load(work / "campaign.npz")
     assert dataset.arm_config == NEW_ARM.record()

@@ -143,18 +143,23 @@ def test_a_vent_request_latches_until_enable_a_command_never_overrides_it() -> N
     assert out.setpoint_kpa.tolist() == [0.0] * 6
 
 
-def test_a_forward_step_of_the_arm_clock_does_not_skip_the_slew_limit() -> None:
-    # steady: the monotonic clock; arm: the node's clock, jumping 100 s forward.
+def test_with_a_simulated_arm_clock_the_slew_limit_runs_in_arm_time() -> None:
+    """A simulated arm's valves move in its time: at 10x, ten times the steady-clock slew."""
     machine = SafetyMachine(SafetyConfig(slew_rate_kpa_per_s=100.0, command_timeout_s=1000.0))
     machine.enable(0.0)
     machine.step(0.0, arm_s=50.0)
     machine.command([200.0] * 6, now_s=0.0, arm_s=50.0)
-    out = machine.step(0.1, arm_s=150.0)
+    out = machine.step(0.1, arm_s=51.0)  # 0.1 s of steady time, 1 s of arm time
     assert out.status is Status.OK
-    np.testing.assert_allclose(out.setpoint_kpa, [10.0] * 6)  # 0.1 s of steady time
-    # And the steady clock moving while the arm clock holds does not either.
-    np.testing.assert_allclose(machine.step(0.5, arm_s=150.0).setpoint_kpa, [10.0] * 6)
-    np.testing.assert_allclose(machine.step(0.6, arm_s=150.1).setpoint_kpa, [20.0] * 6)
+    np.testing.assert_allclose(out.setpoint_kpa, [100.0] * 6)
+    # A held arm clock holds the valves, whatever the steady clock does.
+    np.testing.assert_allclose(machine.step(0.5, arm_s=51.0).setpoint_kpa, [100.0] * 6)
+    # Without a second clock (a real arm) only the steady clock counts.
+    steady_only = SafetyMachine(SafetyConfig(slew_rate_kpa_per_s=100.0, command_timeout_s=1000.0))
+    steady_only.enable(0.0)
+    steady_only.step(0.0)
+    steady_only.command([200.0] * 6, now_s=0.0)
+    np.testing.assert_allclose(steady_only.step(0.1).setpoint_kpa, [10.0] * 6)
 
 
 def test_with_two_clocks_the_watchdog_trips_when_either_says_so() -> None:

@@ -4,10 +4,12 @@ Pure and clocked from outside: every call takes ``now_s`` (seconds on whatever
 clock the caller runs: the valve bridge passes a steady clock, the simulator its
 simulated clock), and optionally ``arm_s``, a second clock (the bridge passes
 the node's simulated clock when the arm is simulated). With two clocks the
-watchdog trips when either says the command is too old, and the slew limit
-allows the smaller of the two elapsed times, so a step of either clock can
-neither skip the slew limit nor hold the watchdog. The arm is worn by a
-person; the rules are:
+watchdog trips when either says the command is too old, so a held or stepped
+clock cannot hold the watchdog; the slew limit then runs on the arm's clock,
+because a simulated arm's valves move in simulated time (at ten times real time
+a wall-clock slew limit would let them reach a command only after ten periods).
+A real arm has one clock, the steady one. The arm is worn by a person; the rules
+are:
 
 - every setpoint lies in ``[0, max_pressure_kpa]``, and ``max_pressure_kpa``
   itself is never above ``PRESSURE_CEILING_KPA`` (250 kPa);
@@ -231,8 +233,7 @@ class SafetyMachine:
                     f"arm clock went back from {last_arm:.3f} s to {arm_s:.3f} s",
                     disable=True,
                 )
-            if last_arm is not None:
-                dt = min(dt, max(0.0, arm_s - last_arm))
+            dt = 0.0 if last_arm is None else max(0.0, arm_s - last_arm)
         following = self._vent is None and self._enabled and self._target is not None
         if following and self._last_command_s is not None:
             ages = [("", now_s - self._last_command_s)]
