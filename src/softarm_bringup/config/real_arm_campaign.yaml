@@ -45,7 +45,7 @@ nodes:
       port: 3883
       tip_body: arm_tip          # rigid body names as XINGYING streams them
       base_body: arm_base
-      position_scale: 0.001      # XINGYING VRPN in mm: check once with a ruler
+      position_scale: 0.001      # XINGYING VRPN in mm: confirm with `softarm mocap check`
       up_axis: z_up
       reliable: true             # a campaign wants every pose in the bag
       stamp_source: server       # XINGYING's capture time: a stall keeps the spacing
