@@ -15,13 +15,7 @@ from softarm_ik.control import runtime
 from softarm_ik.data.dataset import Dataset, DatasetError, from_simulation
 from softarm_ik.data.windows import frames_from_datasets, window_targets
 from softarm_ik.learn.models import state_arrays
-from softarm_ik.learn.train import (
-    STOPPING_CRITERION,
-    EarlyStopping,
-    TrainConfig,
-    main,
-    train,
-)
+from softarm_ik.learn.train import TrainConfig, main, train
 from softarm_sim import SimulatorConfig
 
 torch.set_num_threads(1)
@@ -56,44 +50,6 @@ def test_each_loss_set_fits_a_small_campaign(campaign, arm, losses: str) -> None
         assert best["consistency"] < 0.3 * start["consistency"]
     else:
         assert best["inverse"] < start["inverse"]
-
-
-def _val(loss: float, forward_mm: float, consistency_mm: float) -> dict[str, float]:
-    return {"loss": loss, "forward_mean_mm": forward_mm, "consistency_mean_mm": consistency_mm}
-
-
-def test_early_stopping_selects_on_millimetres_not_on_the_loss() -> None:
-    # The validation loss keeps falling while F + F(G) (mm) is best at epoch 2: the
-    # loss set's own loss must not decide (f+i's and f+c's losses are not comparable).
-    epochs = [_val(1.0, 12.0, 9.0), _val(0.8, 10.0, 8.0), _val(0.5, 11.0, 9.5)]
-    epochs += [_val(0.3, 10.5, 8.0), _val(0.2, 9.0, 9.5), _val(0.1, 14.0, 4.5)]
-    stopping = EarlyStopping(patience=3, min_delta=0.0)
-    improved = [stopping.update(k, v) for k, v in enumerate(epochs, start=1)]
-    assert improved == [True, True, False, False, False, False]
-    assert stopping.best_epoch == 2 and stopping.best == 18.0
-    assert not stopping.done(4) and stopping.done(5)
-    # min_delta is relative to the best criterion: 17.9 mm is not 1 % better than 18.
-    relative = EarlyStopping(patience=3, min_delta=0.01)
-    relative.update(1, _val(1.0, 10.0, 8.0))
-    assert not relative.update(2, _val(0.1, 10.0, 7.9)) and relative.best_epoch == 1
-    assert not relative.update(3, _val(0.0, float("nan"), 1.0))  # NaN is never better
-
-
-def test_f_plus_i_and_f_plus_c_are_judged_by_the_same_number(campaign, arm) -> None:
-    kept = {}
-    for losses in ("f+i", "f+c"):
-        config = TrainConfig(
-            losses=losses, epochs=6, patience=6, min_delta=0.0, min_train_windows=32
-        )
-        trained = train([campaign], ["sim"], config, arm, **QUIET)
-        history = trained.history
-        criterion = [h["forward_mean_mm"] + h["consistency_mean_mm"] for h in history]
-        assert [h["criterion_mm"] for h in history] == pytest.approx(criterion, rel=1e-12)
-        assert trained.metrics["best_epoch"] == int(np.argmin(criterion)) + 1, losses
-        assert trained.metrics["validation"] == history[trained.metrics["best_epoch"] - 1]
-        assert np.isfinite(criterion).all()
-        kept[losses] = trained.metrics["stopping_criterion"]
-    assert kept["f+i"] == kept["f+c"] == STOPPING_CRITERION
 
 
 def test_same_seed_same_weights_other_seed_differs(campaign, arm) -> None:

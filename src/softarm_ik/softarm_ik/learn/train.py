@@ -5,11 +5,8 @@
 Inputs are datasets (``.npz`` from ``softarm_ik.data.dataset``) or bag directories (read
 with ``softarm_ik.data.dataset.from_bags``). ``train`` reads top to bottom: check and split
 the frames, fit the normalization, build F and G, then epochs of shuffled batches of
-training windows with validation after each epoch, early stopping, and the best epoch's
-weights kept. Early stopping judges every loss set by the same number
-(``stopping_criterion``: validation F error plus F(G)-to-target error, in mm), not by
-the loss set's own validation loss, so the f+i, f+i+c and f+c rows of the ablation are
-selected by one rule. The output is one ``.npz`` model file
+training windows with validation after each epoch, early stopping on the validation
+loss, and the best epoch's weights kept. The output is one ``.npz`` model file
 (``softarm_ik.control.modelfile``) and a PNG of the training curves beside it.
 """
 
@@ -67,8 +64,8 @@ class TrainConfig:
     batch_size: int = 32
     learning_rate: float = 2e-3
     epochs: int = 30  #: upper bound; early stopping usually ends sooner
-    patience: int = 5  #: epochs without a better stopping criterion (mm) before stopping
-    min_delta: float = 1e-4  #: improvement that counts, relative to the best criterion
+    patience: int = 5  #: epochs without a better validation loss before stopping
+    min_delta: float = 1e-4  #: improvement that counts, relative to the best loss
     grad_clip: float = 1.0
     val_fraction: float = 0.15
     split: str = "auto"  #: auto (by episode when >= 3 episodes, else time), episode, time
@@ -99,47 +96,6 @@ class Trained:
     history: list[dict[str, float]]
     provenance: dict[str, Any] = field(default_factory=dict)
     workspace: dict[str, Any] = field(default_factory=dict)
-
-
-#: What early stopping selects on, for every loss set (recorded in the model file).
-STOPPING_CRITERION = (
-    "validation forward_mean_mm + consistency_mean_mm: F's mean tip error on the "
-    "validation windows plus the mean distance from F(G(target)) to the target, mm"
-)
-
-
-def stopping_criterion(validation: Mapping[str, float]) -> float:
-    """The number early stopping minimizes, the same for every loss set (mm).
-
-    F's mean tip error on the validation windows plus the mean distance from
-    ``F(G(p*, history), history)`` to the target ``p*`` (what the controller relies on).
-    Both are in millimetres and defined whichever terms the loss set trains, unlike the
-    validation loss, whose terms differ between f+i (forward + inverse) and f+c
-    (forward + consistency).
-    """
-    return float(validation["forward_mean_mm"] + validation["consistency_mean_mm"])
-
-
-@dataclass
-class EarlyStopping:
-    """Keeps the best epoch by ``stopping_criterion``; says when to stop."""
-
-    patience: int
-    min_delta: float
-    best: float = float("inf")
-    best_epoch: int = 0
-
-    def update(self, epoch: int, validation: Mapping[str, float]) -> bool:
-        """Record one epoch's validation; True if it is the new best."""
-        value = stopping_criterion(validation)
-        if not value < self.best * (1.0 - self.min_delta):  # NaN is never better
-            return False
-        self.best, self.best_epoch = value, epoch
-        return True
-
-    def done(self, epoch: int) -> bool:
-        """True once ``patience`` epochs have passed without a new best."""
-        return epoch - self.best_epoch >= self.patience
 
 
 def build_networks(config: TrainConfig) -> tuple[ForwardModel, InverseModel]:
@@ -245,7 +201,7 @@ def train(
 
     initial = validate(forward, inverse, u_z=u_z, p_z=p_z, targets=val_t, config=config, norm=norm)
     history: list[dict[str, float]] = []
-    stopping, best_state = EarlyStopping(config.patience, config.min_delta), None
+    best_loss, best_epoch, best_state = float("inf"), 0, None
     for epoch in range(1, config.epochs + 1):
         forward.train()
         inverse.train()
@@ -269,24 +225,23 @@ def train(
             optimizer.step()
             running += float(loss.detach()) * len(u)
         val = validate(forward, inverse, u_z=u_z, p_z=p_z, targets=val_t, config=config, norm=norm)
-        val["criterion_mm"] = stopping_criterion(val)
         history.append({"epoch": epoch, "train_loss": running / len(order), **val})
-        improved = stopping.update(epoch, val)
+        improved = val["loss"] < best_loss * (1.0 - config.min_delta)
         if improved:
+            best_loss, best_epoch = val["loss"], epoch
             best_state = (copy.deepcopy(forward.state_dict()), copy.deepcopy(inverse.state_dict()))
         log(
             f"epoch {epoch:3d}  train {running / len(order):.4f}  val {val['loss']:.4f}  "
             f"F {val['forward_mean_mm']:.1f} mm  F(G) {val['consistency_mean_mm']:.1f} mm  "
             f"G {val['inverse_rmse_kpa']:.1f} kPa{'  *' if improved else ''}"
         )
-        if stopping.done(epoch):
-            log(f"early stop: no better F + F(G) validation error for {config.patience} epochs")
+        if epoch - best_epoch >= config.patience:
+            log(f"early stop: no better validation loss for {config.patience} epochs")
             break
 
     # Keep the best epoch.
     if best_state is None:
-        raise DatasetError("training diverged: the validation errors were never finite")
-    best_epoch = stopping.best_epoch
+        raise DatasetError("training diverged: the validation loss was never finite")
     forward.load_state_dict(best_state[0])
     inverse.load_state_dict(best_state[1])
     metrics = {
@@ -294,7 +249,6 @@ def train(
         "epochs_run": len(history),
         "train_seconds": time.monotonic() - started,
         "validation": history[best_epoch - 1],
-        "stopping_criterion": STOPPING_CRITERION,
         "initial_validation": initial,
         "train_windows": len(train_t),
         "val_windows": len(val_t),
