@@ -454,6 +454,7 @@ class Collector(Node):
             if fault.reason == "vented_command":
                 self._call_enable(False, wall)  # the operator's vent holds until enable
             self._publish_report("paused", now, wall)
+            self._publish_diagnostics()  # now, not at the next second: a pause may be short
             if self.on_fault == "stop":
                 self._stop(f"on_fault is stop: {fault.line()}", now, wall)
                 return False
