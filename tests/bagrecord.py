@@ -22,12 +22,20 @@ Stream = Sequence[tuple[float, Any]]
 
 
 def start_recorder(
-    launch: Launcher, directory: Path, name: str, topics: Sequence[str], **params: Any
+    launch: Launcher,
+    directory: Path,
+    name: str,
+    topics: Sequence[str],
+    *,
+    namespace: str | None = None,
+    timeout: float = 20.0,
+    **params: Any,
 ) -> Any:
     """The recorder writing ``directory/name`` from ``topics``, once it is up."""
     recorder = launch.node(
         "softarm_bag",
         "recorder",
+        **({"namespace": namespace} if namespace else {}),
         params={
             "output_dir": str(directory),
             "name": name,
@@ -36,7 +44,7 @@ def start_recorder(
             **params,
         },
     )
-    recorder.wait_for_log("recording into")
+    recorder.wait_for_log("recording into", timeout=timeout)
     return recorder
 
 

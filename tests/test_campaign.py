@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 
+from bagrecord import start_recorder
 from softarm_bag import BagMetadata
 from softarm_common.arm import ArmDescription
 from softarm_ik.data.campaign import CollectionConfig, Schedule
@@ -42,17 +43,13 @@ def run_campaign(launch, tmp_path, frames: int) -> None:
     hardware = launch.node(
         "softarm_sim", "fake_hardware", namespace=NS, params={"pose_reliable": True}
     )
-    recorder = launch.node(
-        "softarm_bag",
-        "recorder",
+    recorder = start_recorder(
+        launch,
+        tmp_path,
+        "campaign",
+        ["pressure_command", "valve_state", "tip_pose"],
         namespace=NS,
-        params={
-            "use_sim_time": True,
-            "output_dir": str(tmp_path),
-            "name": "campaign",
-            "topics": ["pressure_command", "valve_state", "tip_pose"],
-            "discovery_period_s": 0.2,
-        },
+        use_sim_time=True,
     )
     recorder.wait_for_log(f"recording {NS}/valve_state", timeout=30)
     recorder.wait_for_log(f"recording {NS}/tip_pose", timeout=30)

@@ -25,6 +25,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
+from bagrecord import start_recorder
 from harness import Probe, wait_until
 from softarm_bag import read_messages
 from softarm_common.ros import COMMAND_QOS, from_stamp
@@ -59,19 +60,9 @@ def start_rig(launch, tmp_path, **collector):
     modbus, vrpn = (
         int(p) for p in re.search(r"127\.0\.0\.1:(\d+), VRPN on 127\.0\.0\.1:(\d+)", log).groups()
     )
-    recorder = launch.node(
-        "softarm_bag",
-        "recorder",
-        namespace=NS,
-        params={
-            "use_sim_time": True,
-            "output_dir": str(tmp_path),
-            "name": "campaign",
-            "topics": TOPICS,
-            "discovery_period_s": 0.2,
-        },
+    recorder = start_recorder(
+        launch, tmp_path, "campaign", TOPICS, namespace=NS, timeout=30, use_sim_time=True
     )
-    recorder.wait_for_log("recording into", timeout=30)
     bridge = launch.node(
         "softarm_driver",
         "valve_bridge",
@@ -222,17 +213,14 @@ def test_frame_zero_waits_until_the_recorder_records_tip_pose(launch, probe, tmp
     launch.node(
         "softarm_sim", "fake_hardware", namespace=NS, params={"pose_reliable": True, "seed": 2}
     )
-    partial = launch.node(
-        "softarm_bag",
-        "recorder",
+    partial = start_recorder(
+        launch,
+        tmp_path,
+        "partial",
+        ["pressure_command", "valve_state"],
         namespace=NS,
-        params={
-            "use_sim_time": True,
-            "output_dir": str(tmp_path),
-            "name": "partial",
-            "topics": ["pressure_command", "valve_state"],
-            "discovery_period_s": 0.2,
-        },
+        timeout=30,
+        use_sim_time=True,
     )
     partial.wait_for_log(f"recording {NS}/valve_state", timeout=30)
     collector = launch.node(
