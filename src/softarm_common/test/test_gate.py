@@ -8,11 +8,23 @@ from softarm_common.ros import gate
 from softarm_common.ros.gate import SubscriberGate
 
 
+class FakePublisher:
+    """A publisher of the node's own, with the subscriptions it has matched so far."""
+
+    def __init__(self, topic_name: str, matched: int = 0) -> None:
+        self.topic_name = topic_name
+        self.matched = matched
+
+    def get_subscription_count(self) -> int:
+        return self.matched
+
+
 class FakeNode:
     """Answers count_subscribers from a dict, as a node answers from the ROS graph."""
 
     def __init__(self) -> None:
         self.counts: dict[str, int] = {}
+        self.publishers: list[FakePublisher] = []
 
     def resolve_topic_name(self, topic: str) -> str:
         return {"commands": "pressure_command"}.get(topic, topic)  # one remapping
@@ -50,6 +62,27 @@ def test_names_are_resolved_with_the_remappings(monkeypatch: pytest.MonkeyPatch)
     node.counts["pressure_command"] = 1
     door = SubscriberGate(node, {"commands": 1}, settle_s=0.0)
     assert door.missing() == {} and door.check()
+
+
+def test_a_subscriber_in_the_graph_counts_once_the_own_publisher_matched_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    now = [100.0]
+    monkeypatch.setattr(gate.time, "monotonic", lambda: now[0])
+    node = FakeNode()
+    writer = FakePublisher("pressure_command", matched=1)
+    node.publishers.append(writer)
+    node.counts["pressure_command"] = 2  # the valves and the recorder, in the graph
+    door = SubscriberGate(node, {"commands": 1}, settle_s=0.5)
+    assert not door.check()  # one matched: the wait starts
+    now[0] += 0.4
+    writer.matched = 2  # the second match restarts it: it would have missed messages
+    assert not door.check()
+    now[0] += 0.4
+    assert not door.check()
+    now[0] += 0.2
+    assert door.check()
+    assert door.missing() == {}
 
 
 def test_a_gate_that_waits_for_nobody_is_open() -> None:
