@@ -1,11 +1,15 @@
 """The highest message rate the recorder sustains with zero loss, beside a null subscriber.
 
 In the same run, on the same topics, two processes subscribe: the ``recorder`` node
-(writing the bag) and a baseline subscriber whose raw callback only counts. A
-publisher in this process sends PressureCommand messages (best effort, so a
-subscriber that falls behind loses messages instead of slowing the publisher) at
-rising rates for ``SECONDS`` each, one topic per rate. A rate is sustained when a
-subscriber received every message sent at it.
+(writing the bag) and the baseline, a single-threaded rclpy subscriber whose raw
+callback only counts (one executor wake per message, as the recorder was before it
+took each wake's whole queue). A publisher in this process sends 200-byte
+PressureCommand messages (CDR, raw bytes; best effort, so a subscriber that falls
+behind loses messages instead of slowing the publisher) at rising rates for
+``seconds`` each, one topic per rate. A rate is sustained when a subscriber
+received every message sent at it.
+
+Usage: ``python bench/bench_recorder.py [seconds]`` (default 10).
 """
 
 from __future__ import annotations
@@ -22,14 +26,17 @@ from pathlib import Path
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 
 from softarm_bag import read_messages
 from softarm_common.launching import find_executable, node_command, write_params_file
 from softarm_msgs.msg import PressureCommand
 
 ROOT = Path(__file__).resolve().parents[1]
-RATES = [500, 1000, 2000, 3000, 4000, 5000, 6000, 8000, 10000]
-SECONDS = 2.0
+RATES = [2500, 5000, 7500, 10000, 15000, 20000, 25000, 30000]
+#: The least CDR size of each message, bytes (a padded frame_id makes it up; with CDR's
+#: 8-byte alignment of the pressures it comes to 204).
+MESSAGE_BYTES = 200
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 NULL_SUBSCRIBER = """
@@ -69,7 +76,16 @@ def highest(lossless: list[bool]) -> int:
     return best
 
 
+def message_bytes() -> bytes:
+    """A PressureCommand of at least ``MESSAGE_BYTES`` bytes of CDR."""
+    message = PressureCommand(pressure_kpa=[1.0] * 6)
+    while len(raw := serialize_message(message)) < MESSAGE_BYTES:
+        message.header.frame_id += "x"
+    return raw
+
+
 def main() -> None:
+    seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 10.0
     os.environ.setdefault("ROS_DOMAIN_ID", "231")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     out = Path(tempfile.mkdtemp(prefix="bench-recorder-"))
@@ -102,18 +118,16 @@ def main() -> None:
             raise SystemExit("the recorder and the null subscriber did not subscribe in 30 s")
         time.sleep(0.05)
     time.sleep(1.0)
-    message = PressureCommand()
-    message.pressure_kpa = [1.0] * 6
+    raw = message_bytes()
     sent: dict[int, tuple[int, float]] = {}
     for rate in RATES:
         publisher = publishers[rate]
         count, start = 0, time.perf_counter()
-        total = int(rate * SECONDS)
+        total = int(rate * seconds)
         while count < total:
             due = int((time.perf_counter() - start) * rate) + 1
             while count < min(due, total):
-                message.header.stamp.sec = count
-                publisher.publish(message)
+                publisher.publish(raw)
                 count += 1
             time.sleep(0.0005)
         sent[rate] = (count, count / (time.perf_counter() - start))
@@ -129,6 +143,7 @@ def main() -> None:
     node.destroy_node()
     rclpy.shutdown()
 
+    print(f"{len(raw)}-byte messages, {seconds:g} s per rate")
     print(f"{'rate/s':>8} {'achieved':>9} {'sent':>6} {'recorder':>9} {'null sub':>9}")
     lossless: dict[str, list[bool]] = {"recorder": [], "null": []}
     for rate in RATES:

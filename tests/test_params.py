@@ -81,3 +81,12 @@ def test_a_node_process_reports_a_wrong_type_in_one_line(launch) -> None:
     log = recorder.log()
     assert "'discovery_period_s' is a string 'soon'; expected a float" in log
     assert "Traceback" not in log
+
+
+def test_a_node_refuses_an_executor_it_cannot_run_under(launch) -> None:
+    # rclpy's EventsExecutor cannot call the recorder's callbacks (they take the info).
+    recorder = launch.node("softarm_bag", "recorder", params={"executor": "events"})
+    assert recorder.wait(30) == 2
+    log = recorder.log()
+    assert "parameter 'executor' is 'events'; allowed: single, multi" in log
+    assert "Traceback" not in log

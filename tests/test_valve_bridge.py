@@ -96,10 +96,13 @@ def diagnostics_value(io, key: str, predicate, timeout: float = 10.0) -> str:
     )
 
 
+@pytest.mark.parametrize("executor", ["single", "events"])
 def test_commands_reach_the_registers_scaled_and_limited_and_feedback_returns(
-    launch, probe: Probe, io, board: ValveBoard
+    launch, probe: Probe, io, board: ValveBoard, executor: str
 ) -> None:
-    bridge = start_bridge(launch, board.port, io, start_enabled=True, max_pressure_kpa=200.0)
+    bridge = start_bridge(
+        launch, board.port, io, start_enabled=True, max_pressure_kpa=200.0, executor=executor
+    )
     probe.wait_for_subscribers(io["command"])
     connected(io)
     # Sensors that agree with the command (within pressure_tolerance_kpa); one has none.

@@ -32,6 +32,8 @@ SRC = ROOT / "src"
 OUTPUT = ROOT / "docs" / "reference" / "parameters.md"
 #: The implementation of ``declare`` itself: its ``declare_parameter`` call is not a parameter.
 IMPLEMENTATION = Path("softarm_common/softarm_common/ros/params.py")
+#: Declares ``executor`` for every node; each node's default is its ``run_node`` call's.
+RUNNER = Path("softarm_common/softarm_common/ros/run.py")
 
 _BINOPS = {
     ast.Add: operator.add,
@@ -311,6 +313,17 @@ def _node_name(tree: ast.Module) -> str | None:
     return None
 
 
+def _executor(tree: ast.Module) -> str:
+    """The executor a node module's ``run_node`` call chooses (``single`` unless it says)."""
+    for call in ast.walk(tree):
+        is_run = isinstance(call, ast.Call) and isinstance(call.func, ast.Name)
+        if is_run and call.func.id == "run_node":
+            for keyword in call.keywords:
+                if keyword.arg == "executor" and isinstance(keyword.value, ast.Constant):
+                    return str(keyword.value.value)
+    return "single"
+
+
 def _calls(module: Module, helper_module: str, function: str) -> bool:
     """Whether ``module`` calls ``helper_module.function`` (imported by name or via its module)."""
     for node in ast.walk(module.tree):
@@ -339,7 +352,7 @@ def collect(src: Path = SRC) -> list[Section]:
     helpers: dict[tuple[str, str], list[Param]] = {}
     elsewhere: list[Section] = []
     for module in source.modules.values():
-        if module.path.relative_to(src) == IMPLEMENTATION or module in node_modules:
+        if module.path.relative_to(src) in (IMPLEMENTATION, RUNNER) or module in node_modules:
             continue
         lines: set[int] = set()
         for function in module.tree.body:
@@ -364,7 +377,10 @@ def collect(src: Path = SRC) -> list[Section]:
         package, executable = entries.get(module.name, (module.path.parts[-3], label(module)))
         rel = module.path.relative_to(src.parent).as_posix()
         node_name = _node_name(module.tree) or executable
-        intro = [f"`ros2 run {package} {executable}`; node name `{node_name}`; `{rel}`."]
+        intro = [
+            f"`ros2 run {package} {executable}`; node name `{node_name}`; `{rel}`; "
+            f"`executor` `{_executor(module.tree)}`."
+        ]
         shared = []
         for key in helpers:
             helper_module, function = key
@@ -475,7 +491,10 @@ def render(sections: list[Section]) -> str:
         "Read-only parameters are fixed at start. Defaults are shown as YAML values; a default",
         "taken from a named constant names it.",
         "",
-        "Every node also takes rclpy's own `use_sim_time` (default `false`).",
+        "Every node also takes rclpy's own `use_sim_time` (default `false`), and "
+        "`executor` (`events`, `single` or `multi`, read-only): which rclpy executor "
+        "runs its callbacks. Each node's default, chosen from measurements, is named "
+        "under its heading; see docs/results/benchmarks.md.",
         "",
     ]
     for section in sections:

@@ -16,8 +16,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -44,6 +44,9 @@ from softarm_common.ros.qos import offered_qos, to_rclpy
 
 class Recorder(Node):
     """Records topics into ``output_dir/name``; ``close()`` finishes the bag."""
+
+    #: Not ``events``: its callbacks take the message info (sequence numbers, stamps).
+    executors = ("single", "multi")
 
     def __init__(self) -> None:
         super().__init__("recorder")
@@ -200,10 +203,11 @@ class Recorder(Node):
         self._skipped.add(topic)
         self.get_logger().warning(f"not recording {topic}: {why}")
 
-    def _callback(self, topic: str) -> Any:
+    def _pusher(self, topic: str) -> Callable[[bytes, dict[str, int]], None]:
+        """What hands one received message of ``topic`` (raw bytes, info) to the bag."""
         recording, clock, publishers = self.recording, self.get_clock(), self._publisher_counts
 
-        def on_message(data: bytes, info: dict[str, int]) -> None:
+        def push(data: bytes, info: dict[str, int]) -> None:
             recording.push(
                 topic,
                 data,
@@ -213,7 +217,30 @@ class Recorder(Node):
                 publishers=publishers.get(topic, 1),
             )
 
+        return push
+
+    def _callback(self, topic: str) -> Callable[[bytes, dict[str, int]], None]:
+        """The subscription callback: the message it is given, then all the queue holds.
+
+        The executor wakes, builds its wait set and runs one callback per message; at
+        thousands of messages a second that, not the bag, is the ceiling. So each call
+        takes every message already waiting on the subscription (``take_message``, the
+        raw bytes and their info) before it returns to the executor.
+        """
+        push = self._pusher(topic)
+
+        def on_message(data: bytes, info: dict[str, int]) -> None:
+            push(data, info)
+            self._take_waiting(topic, push)
+
         return on_message
+
+    def _take_waiting(self, topic: str, push: Callable[[bytes, dict[str, int]], None]) -> None:
+        """Hand every message waiting on ``topic``'s subscription to ``push``."""
+        subscription = self._recorded[topic]
+        with subscription.handle:
+            while taken := subscription.handle.take_message(subscription.msg_type, True):
+                push(*taken)
 
     def _publish_diagnostics(self) -> None:
         recording = self.recording
@@ -242,11 +269,8 @@ class Recorder(Node):
 
     def _drain_subscriptions(self) -> None:
         """Take what the middleware holds for us: received, so it belongs in the bag."""
-        for topic, subscription in self._recorded.items():
-            callback = self._callback(topic)
-            with subscription.handle:
-                while taken := subscription.handle.take_message(subscription.msg_type, True):
-                    callback(*taken)
+        for topic in self._recorded:
+            self._take_waiting(topic, self._pusher(topic))
 
     def close(self) -> None:
         """Write every received message and finish the bag."""

@@ -4,6 +4,16 @@ rclpy's own signal handling shuts the context down before our code runs, so a
 node could no longer publish its last state. Here SIGINT and SIGTERM only set
 a flag; the loop ends, the node's ``close()`` runs (the valve bridge vents
 there), and only then is the node destroyed and rclpy shut down.
+
+The executor is each node's own choice, made from measurements
+(``bench/bench_node_set.py``, ``bench/bench_recorder.py``; docs/results/benchmarks.md)
+and overridable with the ``executor`` parameter every node takes: ``events``
+(rclpy's C++ ``EventsExecutor``: far less Python per callback, for nodes that take
+many messages), ``single`` (rclpy's ``SingleThreadedExecutor``), ``multi``
+(``MultiThreadedExecutor``; this code base's callbacks are written for one thread
+at a time, so only with a node's own callback groups). rclpy 7.1's EventsExecutor
+fails (``SystemError``) on a callback that takes the message info, so a node with
+such a callback lists the executors it can run under.
 """
 
 from __future__ import annotations
@@ -16,24 +26,43 @@ from pathlib import Path
 
 import rclpy
 from rclpy.executors import Executor, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from softarm_common.cli import report_error
 from softarm_common.errors import SoftarmError
-from softarm_common.ros.params import refuse_undeclared
+from softarm_common.ros.params import declare, refuse_undeclared
 
 #: How long the loop may block before it looks at the stop flag again.
 _SPIN_PERIOD_S = 0.05
+#: The executors a node can run under (the ``executor`` parameter's choices).
+EXECUTORS = ("events", "single", "multi")
+#: Threads of the ``multi`` executor.
+_MULTI_THREADS = 2
+
+
+def make_executor(kind: str) -> Executor:
+    """A new executor of ``kind`` (one of ``EXECUTORS``)."""
+    if kind == "events":
+        return EventsExecutor()
+    if kind == "single":
+        return SingleThreadedExecutor()
+    if kind == "multi":
+        return MultiThreadedExecutor(_MULTI_THREADS)
+    raise ValueError(f"executor {kind!r}: choose one of {', '.join(EXECUTORS)}")
 
 
 def run_node(
     make_node: Callable[[], Node],
     args: Sequence[str] | None = None,
     *,
-    threads: int = 1,
+    executor: str = "single",
 ) -> int:
-    """Create the node, spin it, close it; return the process exit code.
+    """Create the node, spin it under ``executor``, close it; return the exit code.
+
+    ``executor`` is the node's default; its ``executor`` parameter overrides it, among
+    the node's ``executors`` attribute if it has one (the ones it can run under).
 
     The node may define ``close()`` (called once on the way out, ROS still up),
     ``finished`` (a bool property: true ends the loop) and ``exit_code``.
@@ -52,27 +81,35 @@ def run_node(
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
-    executor: Executor = (
-        SingleThreadedExecutor() if threads == 1 else MultiThreadedExecutor(threads)
-    )
+    spinner: Executor | None = None
     try:
         try:
             node = make_node()
+            kind = declare(
+                node,
+                "executor",
+                executor,
+                "the executor that runs the node's callbacks (the node's default is measured)",
+                choices=getattr(node, "executors", EXECUTORS),
+            )
             refuse_undeclared(node)
         except SoftarmError as error:
             return report_error(Path(sys.argv[0]).name, error)
-        executor.add_node(node)
+        spinner = make_executor(kind)
+        spinner.add_node(node)
         while not stop.is_set() and rclpy.ok() and not getattr(node, "finished", False):
-            executor.spin_once(timeout_sec=_SPIN_PERIOD_S)
+            spinner.spin_once(timeout_sec=_SPIN_PERIOD_S)
         return int(getattr(node, "exit_code", 0))
     finally:
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:
                 close()
-            executor.remove_node(node)
+            if spinner is not None:
+                spinner.remove_node(node)
             node.destroy_node()
-        executor.shutdown()
+        if spinner is not None:
+            spinner.shutdown()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
