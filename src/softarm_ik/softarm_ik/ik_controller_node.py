@@ -282,7 +282,7 @@ def _point(xyz: np.ndarray) -> Point:
 
 def main(args: list[str] | None = None) -> int:
     """Run the node."""
-    return run_node(IkController, args)
+    return run_node(IkController, args, executor="events")
 
 
 if __name__ == "__main__":
