@@ -1,0 +1,1 @@
+"""Tasks without ROS: task files, the step machine, following a tracked body."""
