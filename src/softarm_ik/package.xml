@@ -10,8 +10,10 @@
   <exec_depend>softarm_bag</exec_depend>
   <exec_depend>softarm_common</exec_depend>
   <exec_depend>softarm_driver</exec_depend>
+  <exec_depend>softarm_mocap</exec_depend>
   <exec_depend>softarm_msgs</exec_depend>
   <exec_depend>softarm_sim</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "softarm_ik"
@@ -9,6 +11,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config/tasks", glob("config/tasks/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -20,6 +23,7 @@ setup(
         "console_scripts": [
             "collector = softarm_ik.collector_node:main",
             "ik_controller = softarm_ik.ik_controller_node:main",
+            "task_node = softarm_ik.task_node:main",
             "softarm_train = softarm_ik.learn.train:main",
             "softarm_evaluate = softarm_ik.evaluation.evaluate:main",
             "softarm_ablation = softarm_ik.evaluation.ablation:main",

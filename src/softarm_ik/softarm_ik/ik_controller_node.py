@@ -21,9 +21,11 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
 
 from softarm_common.arm import arm_label, load_arm
 from softarm_common.errors import ConfigError
+from softarm_common.health import Level
 from softarm_common.ros import (
     COMMAND_QOS,
     POSE_QOS,
@@ -183,6 +185,7 @@ class IkController(Node):
         self.create_subscription(PointStamped, "target", self.on_target, STATE_QOS)
         self.create_subscription(ClockMsg, "/clock", lambda _msg: self.tick(), 10)
         self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_service(Trigger, "~/stop", self.on_stop)
 
         # The valves hear the commands; a recorder, when asked, every topic of the run.
         wanted = {"pressure_command": 1}
@@ -215,6 +218,17 @@ class IkController(Node):
     def on_target(self, msg: PointStamped) -> None:
         """Follow a target from the topic (ignored while a trajectory runs)."""
         self.loop.on_target(np.array([msg.point.x, msg.point.y, msg.point.z]))
+
+    def on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Stop commanding for good (a task stopped: the valves vent next)."""
+        already = self.loop.done
+        self.loop.stop()
+        self.finished = self.exit_when_done
+        response.success = True
+        response.message = "already stopped" if already else "stopped: no further command"
+        self.get_logger().warning(f"stop requested: {response.message}")
+        self.diagnostics.publish(Level.WARN, "stopped on request", {"stopped": True})
+        return response
 
     def tick(self) -> None:
         """Publish the next command when it is due."""

@@ -144,6 +144,10 @@ class ControlLoop:
         self.pose = TipPose(position_m, received_ns, stamp_ns)
         return self.pose_wait.waiting
 
+    def stop(self) -> None:
+        """End the run now: no step goes out after this (a task stopped, or the posture)."""
+        self.done = True
+
     def on_target(self, target_m: np.ndarray) -> bool:
         """Take a target from the topic; False (ignored) while a trajectory runs."""
         return self.plan.set_target(target_m)

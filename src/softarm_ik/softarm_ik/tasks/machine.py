@@ -129,7 +129,7 @@ class TaskRun:
         if measured_m is None or not np.all(np.isfinite(measured_m)):
             self._tip_missing += 1
             if self.tip_lost_periods and self._tip_missing >= self.tip_lost_periods:
-                return self._fault(f"no measured tip for {self._tip_missing} periods")
+                return self.fault(f"no measured tip for {self._tip_missing} periods")
         else:
             self._tip_missing = 0
         if self.phase == WAITING:
@@ -141,7 +141,7 @@ class TaskRun:
             if lost:
                 self._waited += 1
                 if self._waited > self.body_wait_periods:
-                    return notices + self._fault(
+                    return notices + self.fault(
                         f"body {self.step.follow} lost for {self._waited} periods"
                     )
             else:
@@ -166,7 +166,7 @@ class TaskRun:
         action, self.pending_action = self.pending_action, ""
         self.result.action_outcome = f"{action}: {'ok' if ok else 'failed'} ({message})"
         if not ok:
-            return self._fault(f"effector refused {action}: {message}")
+            return self.fault(f"effector refused {action}: {message}")
         self.gripping = action == "grip"
         return [Notice("info", f"effector {action}: {message}"), *self._next(resolve)]
 
@@ -181,7 +181,8 @@ class TaskRun:
                 self.phase = STOPPED
         return self.stop_request
 
-    def _fault(self, reason: str) -> list[Notice]:
+    def fault(self, reason: str) -> list[Notice]:
+        """Stop for ``reason`` and say so (the notice the node logs at ERROR)."""
         self.stop(reason)
         return [Notice("error", f"task {self.task.name} stops at step {self.index + 1}: {reason}")]
 
@@ -239,7 +240,7 @@ class TaskRun:
                     Notice("warning", f"step {self.step.name}: waiting for body {self.step.body}")
                 )
             if self._waited > self.body_wait_periods:
-                return notices + self._fault(
+                return notices + self.fault(
                     f"body {self.step.body} not tracked for {self._waited} periods"
                 )
         return notices

@@ -197,3 +197,22 @@ def _vector(value: Any, where: str) -> np.ndarray:
 
 def _kind(value: Any) -> str:
     return type(value).__name__
+
+
+def find_task(name: str, packaged: Path | None) -> Path:
+    """The task file ``name``: a path, or a file in ``packaged`` (``.yaml`` optional)."""
+    if not name:
+        raise ConfigError("parameter 'task' is empty: give a task file or a packaged task's name")
+    given = Path(name)
+    if given.is_file():
+        return given
+    if packaged is not None and "/" not in name:
+        for candidate in (packaged / name, packaged / f"{name}.yaml"):
+            if candidate.is_file():
+                return candidate
+    known = (
+        sorted(p.stem for p in packaged.glob("*.yaml")) if packaged and packaged.is_dir() else []
+    )
+    raise ConfigError(
+        f"task file {name} does not exist; packaged tasks: {', '.join(known) or 'none'}"
+    )
