@@ -308,8 +308,14 @@ class TaskNode(Node):
     def say(self, notices: list[Notice]) -> None:
         """Log the machine's notices; warnings and errors go into the report too."""
         log = self.get_logger()
+        # rclpy refuses one call site logging at two severities: one call per severity.
         for notice in notices:
-            getattr(log, notice.severity)(notice.text)
+            if notice.severity == "error":
+                log.error(notice.text)
+            elif notice.severity == "warning":
+                log.warning(notice.text)
+            else:
+                log.info(notice.text)
             if notice.severity != "info":
                 self.notes.append(notice.text)
 
@@ -341,8 +347,10 @@ class TaskNode(Node):
         """Write the report of a run that ended (done or stopped) and log its summary."""
         path = write_report(self.run, self.notes, self.report_path)
         line = summary_line(self.run)
-        log = self.get_logger()
-        (log.error if self.run.stop_request else log.info)(f"{line}; report {path}")
+        if self.run.stop_request:
+            self.get_logger().error(f"{line}; report {path}")
+        else:
+            self.get_logger().info(f"{line}; report {path}")
         self.publish_health()
 
     def close(self) -> None:
