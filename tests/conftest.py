@@ -64,3 +64,18 @@ def launch(request: pytest.FixtureRequest) -> Iterator[Launcher]:
     report = getattr(request.node, "report_call", None)
     if report is None or report.failed:
         print(launcher.logs())
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory: pytest.TempPathFactory):
+    """A small f+c model of the default simulated arm (quality does not matter here)."""
+    import torch
+
+    from softarm_ik.data.dataset import from_simulation
+    from softarm_ik.learn import train
+
+    torch.set_num_threads(1)
+    dataset = from_simulation(None, 600, seed=3)
+    config = train.TrainConfig(epochs=2, min_train_windows=32, min_val_windows=8)
+    trained = train.train([dataset], ["sim"], config, dataset.arm_config, log=lambda _m: None)
+    return train.save(trained, tmp_path_factory.mktemp("model") / "model.npz")

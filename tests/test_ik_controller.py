@@ -7,8 +7,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
-import torch
 import yaml
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
@@ -16,21 +14,9 @@ from rosgraph_msgs.msg import Clock
 from harness import Probe
 from softarm_common.arm import ArmDescription
 from softarm_common.ros import COMMAND_QOS, STATE_QOS, to_stamp
-from softarm_ik.data.dataset import from_simulation
-from softarm_ik.learn import train
 from softarm_msgs.msg import ControllerState, PressureCommand, ValveState
 
 SEC = 1_000_000_000
-
-
-@pytest.fixture(scope="module")
-def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small f+c model of the default simulated arm (quality does not matter here)."""
-    torch.set_num_threads(1)
-    dataset = from_simulation(None, 600, seed=3)
-    config = train.TrainConfig(epochs=2, min_train_windows=32, min_val_windows=8)
-    trained = train.train([dataset], ["sim"], config, dataset.arm_config, log=lambda _m: None)
-    return train.save(trained, tmp_path_factory.mktemp("model") / "model.npz")
 
 
 def test_a_model_of_another_arm_is_refused(launch, model_file: Path, tmp_path: Path) -> None:

@@ -8,8 +8,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
-import torch
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
@@ -18,20 +16,8 @@ from harness import Probe, wait_until
 from softarm_common.ros import POSE_QOS, STATE_QOS
 from softarm_ik.control import runtime
 from softarm_ik.control.trajectories import Workspace
-from softarm_ik.data.dataset import from_simulation
-from softarm_ik.learn import train
 
 NODES = Path(__file__).parent / "nodes"
-
-
-@pytest.fixture(scope="module")
-def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small model of the default simulated arm: the task node takes its workspace."""
-    torch.set_num_threads(1)
-    dataset = from_simulation(None, 600, seed=3)
-    config = train.TrainConfig(epochs=1, min_train_windows=32, min_val_windows=8)
-    trained = train.train([dataset], ["sim"], config, dataset.arm_config, log=lambda _m: None)
-    return train.save(trained, tmp_path_factory.mktemp("model") / "model.npz")
 
 
 def points(model_file: Path, uv: list[tuple[float, float]]) -> list[list[float]]:

@@ -145,31 +145,17 @@ def test_relative_to_waits_for_its_body_then_stops() -> None:
 
 def test_stop_releases_a_grip_only_by_the_rule() -> None:
     for rule, release in [("release", True), ("keep", False)]:
+        grip = {"name": "a", "target": [0, 0, 0.3], "action": "grip"}
+        grip_then_wait = {"on_stop": rule, "steps": [grip, {"target": [0, 0, 0.3], "dwell": 5}]}
         run = run_of({"on_stop": rule, "steps": [{"target": [0, 0, 0.3], "action": "grip"}] * 1})
         run.start(lambda _n: None)
         walk(run, 2)
         run.action_done(True, "ok", lambda _n: None)
         assert run.phase == DONE  # a done task is not "stopped"
-        again = run_of(
-            {
-                "on_stop": rule,
-                "steps": [
-                    {"name": "a", "target": [0, 0, 0.3], "action": "grip"},
-                    {"target": [0, 0, 0.3], "dwell": 5},
-                ],
-            }
-        )
+        again = run_of(grip_then_wait)
         again.start(lambda _n: None)
         assert not again.stop("before any grip").release_effector
-        again = run_of(
-            {
-                "on_stop": rule,
-                "steps": [
-                    {"name": "a", "target": [0, 0, 0.3], "action": "grip"},
-                    {"target": [0, 0, 0.3], "dwell": 5},
-                ],
-            }
-        )
+        again = run_of(grip_then_wait)
         again.start(lambda _n: None)
         walk(again, 2)
         again.action_done(True, "ok", lambda _n: None)
