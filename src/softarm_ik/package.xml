@@ -10,8 +10,10 @@
   <exec_depend>softarm_bag</exec_depend>
   <exec_depend>softarm_common</exec_depend>
   <exec_depend>softarm_driver</exec_depend>
+  <exec_depend>softarm_mocap</exec_depend>
   <exec_depend>softarm_msgs</exec_depend>
   <exec_depend>softarm_sim</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
@@ -21,6 +23,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-torch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
