@@ -263,3 +263,13 @@ def test_package_xml_declares_what_the_package_imports(package: str) -> None:
     assert not missing, f"{package}/package.xml lacks: " + ", ".join(
         f"{key} (imported in {where})" for key, where in sorted(missing.items())
     )
+
+
+def test_test_files_have_unique_names() -> None:
+    # pytest (rootdir-relative, no packages) cannot collect two test modules of one name.
+    seen: dict[str, Path] = {}
+    for path in sorted(
+        [*(ROOT / "tests").glob("test_*.py"), *(ROOT / "src").glob("*/test/test_*.py")]
+    ):
+        assert path.name not in seen, f"{path} and {seen[path.name]} share a name"
+        seen[path.name] = path
