@@ -3,7 +3,10 @@
 1. Decode: 100k Pos_Quat reports (plus descriptions) fed to ``Decoder`` in 64 KiB
    chunks, beside a bare ``struct.unpack_from`` loop over the same bytes that
    knows the layout in advance (no framing checks, no id maps, no events).
-2. Latency: a ``VrpnServer`` in this process publishes a tip pose at 360 Hz to a
+2. Where one report's time goes in ``mocap_node``, per stage, single-threaded: decode
+   (``Decoder.feed`` of one message), transform (``BodyTracker.update``: checks, world
+   frame, tip in the base frame), build the ``PoseStamped``, publish it (no subscriber).
+3. Latency: a ``VrpnServer`` in this process publishes a tip pose at 360 Hz to a
    real ``mocap_node`` process; an rclpy subscriber here stamps each ``tip_pose``
    on arrival. Beside it, in the same run, a bare TCP echo over loopback at the
    same rate and message size (the round trip of one VRPN message).
@@ -78,6 +81,47 @@ def bench_decode() -> tuple[float, float]:
     return best, baseline
 
 
+def bench_stages(n: int = 20_000) -> dict[str, float]:
+    """Microseconds per report in each stage of mocap_node's path (see the module doc)."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+
+    from softarm_mocap.bodies import BodyTracker
+    from softarm_mocap.frames import Pose, WorldFrame
+    from softarm_mocap.mocap_node import _pose_msg
+
+    stream = make_stream(n)
+    head = len(make_stream(0))
+    size = codec.HEADER_SIZE + codec.POS_QUAT_SIZE
+    messages = [stream[i : i + size] for i in range(head, len(stream), size)]
+    decoder = codec.Decoder()
+    list(decoder.feed(stream[:head]))
+    times: dict[str, float] = {}
+    start = time.perf_counter()
+    reports = [e for m in messages for e in decoder.feed(m) if isinstance(e, codec.TrackerReport)]
+    times["decode"] = time.perf_counter() - start
+    tracker = BodyTracker(WorldFrame(1.0, "z"), "arm_tip", "arm_base", Pose.identity(), 1.0)
+    start = time.perf_counter()
+    updates = [
+        tracker.update(r.sender, r.sensor, r.position, r.orientation_xyzw, k * 1e-3)
+        for k, r in enumerate(reports)
+    ]
+    times["transform"] = time.perf_counter() - start
+    start = time.perf_counter()
+    built = [_pose_msg(u.world, "world", 1_700_000_000_000_000_000) for u in updates]
+    times["build message"] = time.perf_counter() - start
+    rclpy.init()
+    node = rclpy.create_node("bench_mocap_stages")
+    publisher = node.create_publisher(PoseStamped, "/bench/stages", 10)
+    start = time.perf_counter()
+    for message in built:
+        publisher.publish(message)
+    times["publish"] = time.perf_counter() - start
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return {stage: seconds / len(reports) * 1e6 for stage, seconds in times.items()}
+
+
 def pace(rate_hz: float, duration_s: float):
     """Yield (index, send time) at ``rate_hz`` for ``duration_s``."""
     period = 1.0 / rate_hz
@@ -134,7 +178,7 @@ def bench_latency() -> tuple[np.ndarray, int]:
 
     def on_tip(msg: PoseStamped) -> None:
         now = time.time_ns()
-        index = round(msg.pose.position.x * 1e3)
+        index = round(msg.pose.position.x * 1e4)
         if index in sent_ns:
             latencies.append(now - sent_ns[index])
 
@@ -164,12 +208,12 @@ def bench_latency() -> tuple[np.ndarray, int]:
             if time.monotonic() > deadline:
                 sys.exit("no tip_pose from mocap_node")
             sent_ns[-1] = time.time_ns()
-            server.publish("tip", (-1e-3, 0.0, 0.3), (0.0, 0.0, 0.0, 1.0))
+            server.publish("tip", (-1e-4, 0.0, 0.3), (0.0, 0.0, 0.0, 1.0))
             time.sleep(0.05)
         latencies.clear()
         for i in pace(RATE_HZ, DURATION_S):
             sent_ns[i] = time.time_ns()
-            server.publish("tip", (i * 1e-3, 0.0, 0.3), (0.0, 0.0, 0.0, 1.0))
+            server.publish("tip", (i * 1e-4, 0.0, 0.3), (0.0, 0.0, 0.0, 1.0))  # within reach
         time.sleep(0.5)
         sent = int(DURATION_S * RATE_HZ)
     finally:
@@ -188,6 +232,12 @@ def main() -> None:
     print(f"decode: {decoded:,.0f} reports/s (Decoder, 64 KiB chunks)")
     print(f"        {baseline:,.0f} reports/s (bare struct.unpack_from loop, same bytes)")
     print(f"        ratio Decoder/baseline = {decoded / baseline:.2f}")
+    stages = bench_stages()
+    print(
+        "per report in mocap_node, us: "
+        + ", ".join(f"{stage} {us:.1f}" for stage, us in stages.items())
+        + f"; total {sum(stages.values()):.1f} (bare unpack {1e6 / baseline:.1f})"
+    )
     echo = bench_echo()
     latency, sent = bench_latency()
     print(

@@ -13,28 +13,41 @@ import math
 import numpy as np
 
 
+def _components(a: np.ndarray, b: np.ndarray) -> tuple[list, list, bool]:
+    """The last-axis components of ``a`` and ``b``, and whether either is a batch.
+
+    One vector or quaternion (the mocap's case, hundreds of times a second) comes as
+    Python floats: numpy's per-operation cost on 0-d arrays would be most of the work.
+    """
+    if a.ndim == 1 and b.ndim == 1:
+        return a.tolist(), b.tolist(), False
+    return [a[..., i] for i in range(a.shape[-1])], [b[..., i] for i in range(b.shape[-1])], True
+
+
+def _join(parts: tuple, batched: bool) -> np.ndarray:
+    return np.stack(parts, axis=-1) if batched else np.array(parts)
+
+
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` of quaternions ``(..., 4)`` (apply ``b`` first, then ``a``)."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
+    (ax, ay, az, aw), (bx, by, bz, bw), batched = _components(
+        np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    )
+    return _join(
         (
             aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx,
             aw * bz + ax * by - ay * bx + az * bw,
             aw * bw - ax * bx - ay * by - az * bz,
         ),
-        axis=-1,
+        batched,
     )
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.cross`` of (..., 3) vectors without its per-call overhead."""
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), axis=-1)
+    (ax, ay, az), (bx, by, bz), batched = _components(a, b)
+    return _join((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), batched)
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -54,7 +67,7 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """Return quaternion ``q`` (4,) scaled to unit length, with w >= 0 (of the two equal ones)."""
     q = np.asarray(q, dtype=float)
-    unit = q / np.linalg.norm(q)
+    unit = q / math.sqrt(float(q @ q))
     return -unit if unit[3] < 0 else unit
 
 

@@ -9,6 +9,7 @@ The node only wires this to the VRPN client, topics and diagnostics.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -160,9 +161,7 @@ class BodyTracker:
             state.drop(reason)
             return Update(sender, None, None)
         world = self.frame.world_pose(position, orientation_xyzw)
-        if self.implausible_position is None and (
-            np.linalg.norm(world.position) > IMPLAUSIBLE_DISTANCE_M
-        ):
+        if self.implausible_position is None and _length(world.position) > IMPLAUSIBLE_DISTANCE_M:
             self.implausible_position = world.position
         recovered = state.stale
         state.valid += 1
@@ -187,11 +186,11 @@ class BodyTracker:
                 self.tip_without_base += 1
                 return None
             tip = tip_in_base(base.pose, tip_world)
-        distance = float(np.linalg.norm(tip.position))
+        distance = _length(tip.position)
         if not distance <= self.max_reach_m:
             self.tip_out_of_reach += 1
             far = self.farthest_tip
-            if far is None or distance > float(np.linalg.norm(far)):
+            if far is None or distance > _length(far):
                 self.farthest_tip = np.array(tip.position)
             return None
         return tip
@@ -217,6 +216,11 @@ class BodyTracker:
                 state.stale_events += 1
                 stale.append(state)
         return stale
+
+
+def _length(vector: np.ndarray) -> float:
+    """The Euclidean length of a 3-vector (``np.linalg.norm`` costs more than the sum)."""
+    return math.sqrt(float(vector @ vector))
 
 
 def topic_token(name: str) -> str:

@@ -303,10 +303,8 @@ def _pose_msg(pose: Pose, frame_id: str, stamp_ns: int) -> PoseStamped:
     msg.header.frame_id = frame_id
     msg.header.stamp = to_stamp(stamp_ns)
     position, orientation = msg.pose.position, msg.pose.orientation
-    position.x, position.y, position.z = (float(v) for v in pose.position)
-    orientation.x, orientation.y, orientation.z, orientation.w = (
-        float(v) for v in pose.orientation
-    )
+    position.x, position.y, position.z = pose.position.tolist()
+    orientation.x, orientation.y, orientation.z, orientation.w = pose.orientation.tolist()
     return msg
 
 
