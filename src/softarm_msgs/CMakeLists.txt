@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/PressureCommand.msg"
   "msg/ValveState.msg"
   "msg/ControllerState.msg"
+  "msg/EffectorState.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -6,16 +6,16 @@ under ``use_sim_time``; command stamps; link liveness; the board's readings),
 a worker-thread link writes it to the board and reads the sensors back, and
 the node publishes ``valve_state`` at ``rate_hz`` and ``/diagnostics`` once a
 second, both on the steady clock, so health shows even while simulated time
-is held. Services: ``enable`` (std_srvs/SetBool) and ``vent`` (std_srvs/Trigger,
-latched until ``enable``). ``use_sim_time`` cannot change while the bridge
+is held. Services: ``enable`` (std_srvs/SetBool), ``vent`` (std_srvs/Trigger,
+latched until ``enable``) and ``effector`` (std_srvs/SetBool: grip or release the
+end effector on the board's digital output; its state on ``effector_state`` at
+``rate_hz``). ``use_sim_time`` cannot change while the bridge
 runs. On shutdown the valves are vented (coil off, setpoints zero, read back)
 before the process exits. The rules, faults and what the operator sees are in
 docs/valves-safety.md.
 """
 
 from __future__ import annotations
-
-import logging
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
@@ -26,16 +26,25 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
 from softarm_common.channels import N_CHANNELS
-from softarm_common.ros import COMMAND_QOS, STATE_QOS, Diagnostics, declare, run_node
+from softarm_common.ros import (
+    COMMAND_QOS,
+    STATE_QOS,
+    Diagnostics,
+    declare,
+    node_log,
+    run_node,
+)
 from softarm_driver.valve_params import (
     declare_bridge_config,
+    declare_effector_config,
     declare_register_map,
     declare_safety_config,
 )
 from softarm_driver.valves.bridge import BridgeCore
+from softarm_driver.valves.effector import EffectorStatus
 from softarm_driver.valves.link import TRANSPORTS, LinkConfig, ModbusValves, ValveLink
 from softarm_driver.valves.safety import SafetyMachine, Status
-from softarm_msgs.msg import PressureCommand, ValveState
+from softarm_msgs.msg import EffectorState, PressureCommand, ValveState
 
 _DIAGNOSTICS_PERIOD_S = 1.0
 _FINAL_STATE_WAIT_S = 1.0
@@ -102,6 +111,7 @@ class ValveBridge(Node):
             ),
         )
         registers = declare_register_map(self)
+        effector = declare_effector_config(self)
         safety = declare_safety_config(self)
         self._simulated = bool(self.get_parameter("use_sim_time").value)
         bridge = declare_bridge_config(self, simulated=self._simulated)
@@ -112,24 +122,27 @@ class ValveBridge(Node):
         self._period_s = link.period_s
         self._where = link.where()
         valves = ModbusValves(link, registers)
-        self._link = ValveLink(valves, safety.max_pressure_kpa).start()
+        self._link = ValveLink(valves, safety.max_pressure_kpa, effector).start()
         self._core = BridgeCore(
             SafetyMachine(safety, enabled=False),
             self._link,
             bridge,
             where=self._where,
             node_clock_s=self._now,
-            log=self._log,
+            log=node_log(self),
             # Enabled at the first connection (and clock), not before: nothing is decided blind.
             start_enabled=start_enabled,
+            effector=effector,
         )
         self._state_pub = self.create_publisher(ValveState, "valve_state", STATE_QOS)
+        self._effector_pub = self.create_publisher(EffectorState, "effector_state", STATE_QOS)
         self._diagnostics = Diagnostics(self, hardware_id=self._where)
         self.create_subscription(
             PressureCommand, "pressure_command", self._on_command, COMMAND_QOS
         )
         self.create_service(SetBool, "enable", self._on_enable)
         self.create_service(Trigger, "vent", self._on_vent)
+        self.create_service(SetBool, "effector", self._on_effector)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # Both on the steady clock: a held or absent simulated clock cannot stop the watchdog.
         self.create_timer(self._period_s, self._on_tick, clock=steady)
@@ -141,7 +154,8 @@ class ValveBridge(Node):
             f"{safety.slew_rate_kpa_per_s} kPa/s, watchdog {safety.command_timeout_s} s "
             f"({'steady and simulated clocks' if self._simulated else 'steady clock'}), "
             f"commands at most {bridge.max_command_age_s} s old, "
-            f"{'enabled once connected' if start_enabled else 'disabled until enable'}"
+            f"{'enabled once connected' if start_enabled else 'disabled until enable'}; "
+            f"{effector.describe()}"
         )
 
     # ----- callbacks
@@ -174,6 +188,13 @@ class ValveBridge(Node):
         self._publish_state()
         return response
 
+    def _on_effector(
+        self, request: SetBool.Request, response: SetBool.Response
+    ) -> SetBool.Response:
+        response.success, response.message = self._core.grip(request.data)
+        self._publish_state()
+        return response
+
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         for parameter in parameters:
             if parameter.name == "use_sim_time" and bool(parameter.value) != self._simulated:
@@ -200,20 +221,14 @@ class ValveBridge(Node):
         }
         values.update(core.counters())
         values.update(core.safety.counters())
+        effector = core.effector_status()
+        values["effector_output_on"] = _on_off(effector.output_on)
+        values["effector_detail"] = effector.detail
         self._diagnostics.publish(_LEVELS[output.status], core.detail(), values)
 
     # ----- internals
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
-
-    def _log(self, level: int, text: str) -> None:
-        logger = self.get_logger()
-        if level >= logging.ERROR:
-            logger.error(text)
-        elif level >= logging.WARNING:
-            logger.warning(text)
-        else:
-            logger.info(text)
 
     def _publish_state(self) -> None:
         output = self._core.output
@@ -229,6 +244,7 @@ class ValveBridge(Node):
         msg.status = int(output.status)
         msg.detail = self._core.detail()
         self._state_pub.publish(msg)
+        self._effector_pub.publish(effector_msg(self._core.effector_status(), msg.header.stamp))
 
     def close(self) -> None:
         """Vent (coil off, setpoints zero, read back) and say so, while ROS still works."""
@@ -236,12 +252,30 @@ class ValveBridge(Node):
         self._publish_state()
         # Reliable subscribers get the final state before the node goes.
         self._state_pub.wait_for_all_acked(Duration(seconds=_FINAL_STATE_WAIT_S))
+        self._effector_pub.wait_for_all_acked(Duration(seconds=_FINAL_STATE_WAIT_S))
         if vented:
             self.get_logger().warning("vented on shutdown: coil off, setpoints zero (read back)")
         else:
             self.get_logger().error(
                 f"could not vent on shutdown ({self._link.last_error}): check the board"
             )
+
+
+def effector_msg(status: EffectorStatus, stamp: object) -> EffectorState:
+    """``status`` as an ``EffectorState`` message stamped ``stamp`` (output unread: off)."""
+    msg = EffectorState()
+    msg.header.stamp = stamp
+    msg.header.frame_id = "softarm_base"
+    msg.kind = status.kind
+    msg.commanded_on = status.commanded_on
+    msg.output_on = bool(status.output_on)
+    msg.fault_rule = status.fault_rule
+    msg.detail = status.detail
+    return msg
+
+
+def _on_off(value: bool | None) -> str:
+    return "unknown" if value is None else ("on" if value else "off")
 
 
 def main(args: list[str] | None = None) -> int:

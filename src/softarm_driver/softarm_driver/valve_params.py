@@ -2,8 +2,9 @@
 
 ``valve_bridge``, ``fake_valve_board`` and ``fake_hardware`` share the register
 map (with the board's full scale) and the safety limits, so each parameter has
-one name, default, range and description wherever it appears. The bridge's own
-rules (command age, pressure agreement) are ``declare_bridge_config``.
+one name, default, range and description wherever it appears; so do the end
+effector's (``declare_effector_config``). The bridge's own rules (command age,
+pressure agreement) are ``declare_bridge_config``.
 """
 
 from __future__ import annotations
@@ -13,7 +14,14 @@ from rclpy.node import Node
 from softarm_common.channels import PRESSURE_CEILING_KPA
 from softarm_common.ros import declare
 from softarm_driver.valves.bridge import BridgeConfig
-from softarm_driver.valves.registers import UNIT_ID_MAX, RegisterMap
+from softarm_driver.valves.effector import EFFECTOR_KINDS, FAULT_RULES, EffectorConfig
+from softarm_driver.valves.registers import (
+    EFFECTOR_TARGETS,
+    REGISTER_MAX,
+    UNIT_ID_MAX,
+    EffectorOutput,
+    RegisterMap,
+)
 from softarm_driver.valves.safety import SafetyConfig
 
 _ADDRESS_MAX = 65530
@@ -156,4 +164,52 @@ def declare_bridge_config(node: Node, *, simulated: bool) -> BridgeConfig:
             hi=60.0,
         ),
         simulated=simulated,
+    )
+
+
+def declare_effector_config(node: Node) -> EffectorConfig:
+    """Declare the end effector: its kind, its output on the board, its fault rule."""
+    output = EffectorOutput(
+        target=declare(
+            node,
+            "effector_output",
+            "coil",
+            "Board output of the end effector: a coil, or a holding register",
+            choices=EFFECTOR_TARGETS,
+        ),
+        address=declare(
+            node,
+            "effector_address",
+            1,
+            "Address of the end effector's coil or holding register (not the enable coil, "
+            "not a setpoint register)",
+            lo=0,
+            hi=REGISTER_MAX,
+        ),
+        on_value=declare(
+            node,
+            "effector_on_value",
+            1,
+            "effector_output register: the value that turns the end effector on (0 is off)",
+            lo=1,
+            hi=REGISTER_MAX,
+        ),
+    )
+    return EffectorConfig(
+        kind=declare(
+            node,
+            "effector_kind",
+            "none",
+            "End effector at the tip: none (the effector service refuses), suction, magnet",
+            choices=EFFECTOR_KINDS,
+        ),
+        on_fault=declare(
+            node,
+            "effector_on_fault",
+            "release",
+            "What a vent, fault, watchdog or shutdown does to a grip: release (let go) or "
+            "hold (keep gripping); see docs/valves-safety.md",
+            choices=FAULT_RULES,
+        ),
+        output=output,
     )

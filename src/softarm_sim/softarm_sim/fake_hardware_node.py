@@ -4,9 +4,10 @@ A thin node around ``softarm_sim.hardware.HardwareSim``. It owns ``/clock``.
 
 ``interface:=topics`` talks ROS directly: it subscribes ``pressure_command``,
 publishes ``valve_state`` and ``tip_pose`` (only valid mocap samples: a dropout
-publishes nothing) and offers ``enable`` and ``vent`` with the valve bridge's
-rules. With ``lockstep:=true`` every ``pressure_command`` (valid or not: a
-rejected one keeps the last valid command) covers exactly ``lockstep_period_s``
+publishes nothing) and offers ``enable``, ``vent`` and ``effector`` with the valve
+bridge's rules, and publishes ``effector_state`` with each ``valve_state``. With
+``lockstep:=true`` every ``pressure_command`` (valid or not: a rejected one keeps
+the last valid command) covers exactly ``lockstep_period_s``
 of simulated time, simulated at once; the clock then holds until the next
 command, so the same seed gives the same data however loaded the machine is.
 With ``lockstep:=false`` the clock runs at ``real_time_factor``.
@@ -24,6 +25,11 @@ true restores it on the same port) and ``~/mocap_dropout`` (true: VRPN streams n
 The arm simulated is ``arm`` (a simulator file, or an arm description played with
 the packaged mechanics) with ``seed``: one simulated arm instance.
 
+With ``object_present`` an object waits at ``object_position_m`` for the end effector
+(``softarm_sim.payload``); its true pose goes out with each mocap sample: on
+``object_pose`` (``softarm_base``) with the topics interface, as the VRPN body
+``object_tracker`` (so ``mocap_node`` publishes ``bodies/object``) with devices.
+
 The two are ``TopicsInterface`` (here) and ``softarm_sim.interfaces.DevicesInterface``,
 one interface chosen at start; the diagnostics are ``softarm_sim.interfaces``'s.
 """
@@ -32,6 +38,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -40,18 +47,33 @@ from std_srvs.srv import SetBool, Trigger
 
 from softarm_common.arm import arm_label
 from softarm_common.errors import ConfigError
-from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
+from softarm_common.ros import (
+    COMMAND_QOS,
+    POSE_QOS,
+    STATE_QOS,
+    Diagnostics,
+    declare,
+    node_log,
+    run_node,
+)
 from softarm_common.ros.time import to_stamp
-from softarm_driver.valve_params import declare_register_map, declare_safety_config
+from softarm_driver.valve_bridge_node import effector_msg
+from softarm_driver.valve_params import (
+    declare_effector_config,
+    declare_register_map,
+    declare_safety_config,
+)
+from softarm_driver.valves.effector import EffectorRules
 from softarm_driver.valves.safety import SafetyMachine
 from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY
-from softarm_msgs.msg import PressureCommand, ValveState
+from softarm_msgs.msg import EffectorState, PressureCommand, ValveState
 from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.hardware import (
     NS_PER_S,
     ClockTick,
     Event,
     HardwareSim,
+    ObjectPose,
     PoseSample,
     ValveSample,
 )
@@ -62,6 +84,7 @@ from softarm_sim.interfaces import (
     hardware_health,
     safety_report,
 )
+from softarm_sim.payload import REST_RULES, ObjectConfig, SimObject
 
 #: Wall period of the free-running clock's updates, s.
 _FREE_RUN_TICK_S = 0.02
@@ -143,6 +166,9 @@ class FakeHardware(Node):
         # The valve bridge's own parameters (names, defaults, ranges), and its rules.
         safety = declare_safety_config(self)
         registers = declare_register_map(self)
+        effector = declare_effector_config(self)
+        registers.check_effector(effector.output)
+        payload = self._declare_object()
         start_enabled = declare(
             self, "start_enabled", True, "Valves enabled at start (a simulation needs no person)"
         )
@@ -184,6 +210,12 @@ class FakeHardware(Node):
             lo=1e-6,
             hi=1e6,
         )
+        object_tracker = declare(
+            self,
+            "object_tracker",
+            "object",
+            "devices: VRPN tracker name of the object (mocap_node publishes bodies/<name>)",
+        )
         vrpn_up = declare(
             self,
             "vrpn_up_axis",
@@ -199,18 +231,24 @@ class FakeHardware(Node):
 
         config = SimulatorConfig.load(arm_file)
         self._arm = SimulatedArm(config, seed=seed)
+        log = node_log(self)
         timing = {
             "start_time_s": start_time_s,
             "clock_step_s": clock_step_s,
             "state_rate_hz": state_rate_hz,
             "pose_rate_hz": pose_rate_hz,
+            "payload": None
+            if payload is None
+            else SimObject(payload, config.arm.gravity_direction),
+            "log": log,
         }
         self._interface: HardwareInterface
         self._devices: DevicesInterface
         if topics:
             # The valve bridge's rules run inside the simulation.
             gate = SafetyMachine(safety, enabled=start_enabled)
-            self._sim = HardwareSim(self._arm, safety=gate, **timing)
+            rules = EffectorRules(effector, log)
+            self._sim = HardwareSim(self._arm, safety=gate, effector=rules, **timing)
             self._interface = TopicsInterface(
                 self,
                 self._sim,
@@ -231,6 +269,8 @@ class FakeHardware(Node):
                 tip_tracker=tip_tracker,
                 position_scale=vrpn_scale,
                 up_axis=vrpn_up,
+                effector=effector.output if effector.present else None,
+                object_tracker=object_tracker,
             )
             self._interface = self._devices = devices
             self.create_service(SetBool, "~/board_power", self._on_board_power)
@@ -256,8 +296,56 @@ class FakeHardware(Node):
             f"fake hardware ({interface}: {self._interface.description}); {mode}; "
             f"clock from {start_time_s} s; "
             f"arm {arm_label(self._arm.record())}; arm max {config.max_pressure_kpa} kPa, "
-            f"valves max {safety.max_pressure_kpa} kPa"
+            f"valves max {safety.max_pressure_kpa} kPa; {effector.describe()}; "
+            + (
+                "no object"
+                if payload is None
+                else f"object at {list(payload.position_m)} m, capture radius "
+                f"{payload.capture_radius_m} m, rests at its {payload.rest} height"
+            )
         )
+
+    def _declare_object(self) -> ObjectConfig | None:
+        """Declare the object the end effector may pick up; None when there is none."""
+        present = declare(
+            self,
+            "object_present",
+            False,
+            "Simulate an object at object_position_m for the end effector to pick up",
+        )
+        position = declare(
+            self,
+            "object_position_m",
+            [-0.06, -0.015, 0.29],
+            "Where the object starts: x, y, z in softarm_base, m",
+        )
+        radius = declare(
+            self,
+            "object_capture_radius_m",
+            0.02,
+            "The effector takes the object when the tip comes this close while it is on, m",
+            lo=0.001,
+            hi=0.5,
+        )
+        rest = declare(
+            self,
+            "object_rest",
+            "pickup",
+            "Where a released object lands, straight down: pickup (the height it was picked "
+            "up from) or table (object_table_height_m)",
+            choices=REST_RULES,
+        )
+        table = declare(
+            self,
+            "object_table_height_m",
+            0.0,
+            "object_rest table: the table's height against gravity in softarm_base, m",
+            lo=-10.0,
+            hi=10.0,
+        )
+        if not present:
+            return None
+        return ObjectConfig(tuple(position), radius, rest, table)
 
     # ----- fault injection (devices)
     def _on_board_power(
@@ -351,14 +439,18 @@ class TopicsInterface:
         self._lockstep = lockstep
         self._period_s = period_s
         self._state_pub = node.create_publisher(ValveState, "valve_state", STATE_QOS)
+        self._effector_pub = node.create_publisher(EffectorState, "effector_state", STATE_QOS)
         self._pose_pub = node.create_publisher(
             PoseStamped, "tip_pose", STATE_QOS if pose_reliable else POSE_QOS
         )
+        # The object's true pose: reliable, so every subscriber (either QoS) gets it.
+        self._object_pub = node.create_publisher(PoseStamped, "object_pose", STATE_QOS)
         node.create_subscription(
             PressureCommand, "pressure_command", self._on_command, COMMAND_QOS
         )
         node.create_service(SetBool, "enable", self._on_enable)
         node.create_service(Trigger, "vent", self._on_vent)
+        node.create_service(SetBool, "effector", self._on_effector)
 
     def _on_command(self, msg: PressureCommand) -> None:
         values = list(msg.pressure_kpa)
@@ -395,6 +487,16 @@ class TopicsInterface:
         self.publish_valve(self._sim.valve_sample())
         return response
 
+    def _on_effector(
+        self, request: SetBool.Request, response: SetBool.Response
+    ) -> SetBool.Response:
+        response.success, response.message = self._sim.grip(request.data)
+        self.publish_valve(self._sim.valve_sample())
+        payload = self._sim.object_pose()
+        if payload is not None:
+            self._publish_object(self._sim.now_ns, payload)
+        return response
+
     def before_free_run(self) -> None:
         """Nothing: commands reach the simulation as they arrive."""
 
@@ -412,21 +514,22 @@ class TopicsInterface:
         msg.status = event.status
         msg.detail = event.detail
         self._state_pub.publish(msg)
+        if event.effector is not None:
+            self._effector_pub.publish(effector_msg(event.effector, msg.header.stamp))
 
     def publish_pose(self, event: PoseSample) -> None:
-        """Publish ``tip_pose`` in ``softarm_base`` (a dropout publishes nothing)."""
+        """Publish ``tip_pose`` (a dropout publishes none) and ``object_pose`` (softarm_base)."""
+        if event.payload is not None:
+            self._publish_object(event.stamp_ns, event.payload)
         sample = event.sample
         if not sample.valid[0]:
             return
-        msg = PoseStamped()
-        msg.header.stamp = to_stamp(event.stamp_ns)
-        msg.header.frame_id = _FRAME
-        x, y, z = sample.position_m[0].tolist()
-        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
-        qx, qy, qz, qw = sample.orientation_xyzw[0].tolist()
-        orientation = msg.pose.orientation
-        orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
-        self._pose_pub.publish(msg)
+        self._pose_pub.publish(
+            _pose_msg(event.stamp_ns, sample.position_m[0], sample.orientation_xyzw[0])
+        )
+
+    def _publish_object(self, stamp_ns: int, payload: ObjectPose) -> None:
+        self._object_pub.publish(_pose_msg(stamp_ns, payload.position_m, payload.orientation_xyzw))
 
     def report(self) -> InterfaceReport:
         """The valve gate's counters, status and rejections."""
@@ -436,6 +539,19 @@ class TopicsInterface:
         """Vent the simulated valves and say so on ``valve_state``."""
         self._sim.disable("vented on shutdown")
         self.publish_valve(self._sim.valve_sample())
+
+
+def _pose_msg(stamp_ns: int, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> PoseStamped:
+    """A pose in ``softarm_base`` stamped ``stamp_ns``."""
+    msg = PoseStamped()
+    msg.header.stamp = to_stamp(stamp_ns)
+    msg.header.frame_id = _FRAME
+    x, y, z = position_m.tolist()
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
+    qx, qy, qz, qw = orientation_xyzw.tolist()
+    orientation = msg.pose.orientation
+    orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
+    return msg
 
 
 def main(args: list[str] | None = None) -> int:

@@ -5,6 +5,8 @@ same register-map and full-scale parameters as ``valve_bridge``, and steps a
 ``SimulatedArm`` in real time (times ``real_time_factor``): what a client
 writes to the setpoint registers, while the enable coil is set, is what the
 arm's valves get; the arm's pressure sensors fill the input registers. With
+``effector_kind`` other than none it serves the end effector's output (the same
+``effector_*`` parameters as ``valve_bridge``). With
 ``transport:=rtu`` and no ``serial_port`` it opens a ``NullModem`` and logs the
 port a client opens. For tests, benchmarks and the demo: ``valve_bridge`` runs
 against it unchanged. ``inject_fault`` (settable at run time) makes it
@@ -24,7 +26,7 @@ from rclpy.parameter import Parameter
 
 from softarm_common.channels import N_CHANNELS
 from softarm_common.ros import declare, run_node
-from softarm_driver.valve_params import declare_register_map
+from softarm_driver.valve_params import declare_effector_config, declare_register_map
 from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.valve_board import BOARD_TRANSPORTS, NullModem, ValveBoard
 
@@ -55,6 +57,7 @@ class FakeValveBoard(Node):
             read_only=False,
         )
         registers = declare_register_map(self)
+        effector = declare_effector_config(self)
         arm_file = declare(
             self,
             "arm",
@@ -77,7 +80,12 @@ class FakeValveBoard(Node):
             serial_port, client_port = self._modem.board_port, self._modem.client_port
         self._overpressure_kpa: float | None = None
         self._board = ValveBoard(
-            registers, port=port, transport=transport, serial_port=serial_port, baudrate=baudrate
+            registers,
+            port=port,
+            transport=transport,
+            serial_port=serial_port,
+            baudrate=baudrate,
+            effector=effector.output if effector.present else None,
         ).start()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._on_set_parameters([self.get_parameter("inject_fault")])

@@ -18,10 +18,17 @@ Two ways in for pressures:
 Between two sample instants the setpoint is held; the gate is evaluated once per
 instant, for the interval that ends there (so a command takes effect from the
 instant it arrives, slew-limited over that first interval).
+
+The end effector: in ``topics`` the valve bridge's ``EffectorRules`` decide it
+(``grip``; a vent applies the fault rule), in ``devices`` it is what the board's
+output holds (``set_setpoints``). A ``SimObject``, when given, follows the true tip
+and the effector at every instant (and at once on ``grip``); each pose sample then
+carries the object's pose too.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -29,8 +36,10 @@ import numpy as np
 
 from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import ConfigError
+from softarm_driver.valves.effector import EffectorRules, EffectorStatus, LogFn
 from softarm_driver.valves.safety import SafetyMachine, SafetyOutput, Status
 from softarm_sim.arm import MocapSample, SimulatedArm
+from softarm_sim.payload import SimObject
 
 NS_PER_S = 1_000_000_000
 
@@ -50,14 +59,29 @@ class ValveSample:
     enabled: bool
     status: int
     detail: str
+    #: The end effector's state (topics interface with effector rules; else None).
+    effector: EffectorStatus | None = None
+
+
+@dataclass(frozen=True)
+class ObjectPose:
+    """The object's true pose in ``softarm_base`` (m), and whether the effector holds it."""
+
+    position_m: np.ndarray
+    orientation_xyzw: np.ndarray
+    attached: bool
 
 
 @dataclass(frozen=True)
 class PoseSample:
-    """A mocap sample of the tip at ``stamp_ns`` (``sample.valid`` False: a dropout)."""
+    """A mocap sample of the tip at ``stamp_ns`` (``sample.valid`` False: a dropout).
+
+    ``payload`` is the object's pose at the same instant (None without an object).
+    """
 
     stamp_ns: int
     sample: MocapSample
+    payload: ObjectPose | None = None
 
 
 @dataclass(frozen=True)
@@ -94,6 +118,9 @@ class HardwareSim:
         pose_rate_hz: float = 2.0,
         safety: SafetyMachine | None = None,
         max_pressure_kpa: float | None = None,
+        effector: EffectorRules | None = None,
+        payload: SimObject | None = None,
+        log: LogFn | None = None,
     ) -> None:
         if arm.batch != 1:
             raise ConfigError(f"fake hardware simulates one arm, not a batch of {arm.batch}")
@@ -109,6 +136,10 @@ class HardwareSim:
             raise ConfigError(f"start_time_s must not be negative, got {start_time_s}")
         self.arm = arm
         self.safety = safety
+        self.effector = effector
+        self.payload = payload
+        self._log = log or (lambda _level, _text: None)
+        self._device_effector = False
         limit = arm.config.max_pressure_kpa
         self._max_kpa = limit if max_pressure_kpa is None else min(limit, max_pressure_kpa)
         self.now_ns = seconds_to_ns(start_time_s)
@@ -135,12 +166,50 @@ class HardwareSim:
         """A pressure command at the current time; False when the gate rejected it."""
         return self._require_safety().command(values, self.now_s, frame_id)
 
-    def set_setpoints(self, values_kpa: Sequence[float] | np.ndarray, enabled: bool) -> None:
-        """What the board's registers hold now (devices interface)."""
+    def set_setpoints(
+        self, values_kpa: Sequence[float] | np.ndarray, enabled: bool, effector_on: bool = False
+    ) -> None:
+        """What the board's registers and outputs hold now (devices interface)."""
         values = np.asarray(values_kpa, dtype=float).reshape(N_CHANNELS)
         values = np.where(np.isfinite(values), values, 0.0)
         self._setpoint = np.clip(values, 0.0, self._max_kpa)
         self._device_enabled = bool(enabled)
+        self._device_effector = bool(effector_on)
+
+    # ----- the end effector and the object
+    @property
+    def effector_on(self) -> bool:
+        """True while the end effector grips (the rules' command, or the board's output)."""
+        if self.effector is not None:
+            return self.effector.commanded_on
+        return self._device_effector
+
+    def grip(self, on: bool) -> tuple[bool, str]:
+        """The ``effector`` service (topics interface): grip or release now; (False, why)."""
+        if self.effector is None:
+            raise ConfigError("this fake hardware's end effector is driven by its board")
+        self.valve_sample()  # the gate now, followed by the rules
+        result = self.effector.request(on)
+        self._update_payload()
+        return result
+
+    def object_pose(self) -> ObjectPose | None:
+        """The object's pose now (None without an object)."""
+        payload = self.payload
+        if payload is None:
+            return None
+        return ObjectPose(
+            payload.position_m.copy(), payload.orientation_xyzw.copy(), payload.attached
+        )
+
+    def _update_payload(self) -> None:
+        if self.payload is None:
+            return
+        tip = self.arm.tip_position_m[0]
+        orientation = self.arm.tip_orientation_xyzw[0]
+        event = self.payload.update(tip, orientation, self.effector_on)
+        if event:
+            self._log(logging.INFO, f"{event} at sim time {self.now_s:.3f} s")
 
     def _require_safety(self) -> SafetyMachine:
         if self.safety is None:
@@ -179,6 +248,7 @@ class HardwareSim:
                 self._gate = self._evaluate(instant)
                 self.arm.step(self._applied(), (instant - self.now_ns) / NS_PER_S)
                 self.now_ns = instant
+                self._update_payload()
             final = close and instant == end_ns
             kinds = [k for k, t in self._due_ns.items() if t == instant or final]
             # Clock last, so a listener that waits for the clock has seen the rest.
@@ -206,7 +276,10 @@ class HardwareSim:
                 status=Status.OK if enabled else Status.VENTED_COMMAND,
                 detail="board enabled" if enabled else "board enable coil off",
             )
-        return self.safety.step(instant_ns / NS_PER_S)
+        gate = self.safety.step(instant_ns / NS_PER_S)
+        if self.effector is not None:
+            self.effector.follow(gate)
+        return gate
 
     def _applied(self) -> np.ndarray:
         return self._gate.setpoint_kpa
@@ -220,6 +293,7 @@ class HardwareSim:
             enabled=gate.enabled,
             status=int(gate.status),
             detail=gate.detail,
+            effector=None if self.effector is None else self.effector.status(self.effector_on),
         )
 
     def _sample(self, kind: type, instant_ns: int) -> Event | None:
@@ -233,7 +307,7 @@ class HardwareSim:
         sample = self.arm.mocap_sample()
         counters.pose_samples += 1
         counters.dropouts += int(not sample.valid[0])
-        return PoseSample(instant_ns, sample)
+        return PoseSample(instant_ns, sample, self.object_pose())
 
     def disable(self, detail: str) -> None:
         """Vent and disable (the ``enable`` service with false, or shutdown)."""

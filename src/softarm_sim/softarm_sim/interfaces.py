@@ -11,7 +11,9 @@ when it starts; both have the methods of ``HardwareInterface``:
   127.0.0.1: a Modbus TCP valve board that ``valve_bridge`` drives (its setpoints
   are applied as written while its enable coil is on) and a VRPN server streaming
   the base and tip bodies in the mocap ``world`` frame for the mocap node, in the
-  units and with the up axis it is told (``position_scale``, ``up_axis``).
+  units and with the up axis it is told (``position_scale``, ``up_axis``); the board
+  serves the end effector's output too, and what is written there is the simulated
+  effector; with an object, it streams as one more body (``object_tracker``).
 
 ``hardware_health`` is what the node reports on ``/diagnostics`` once a second.
 """
@@ -24,7 +26,7 @@ from typing import Protocol
 import numpy as np
 
 from softarm_common.health import Health, Level
-from softarm_driver.valves.registers import RegisterMap
+from softarm_driver.valves.registers import EffectorOutput, RegisterMap
 from softarm_driver.valves.safety import SafetyMachine
 from softarm_mocap.frames import Y_UP_TO_Z_UP, Pose, WorldFrame
 from softarm_mocap.vrpn import VrpnServer
@@ -123,6 +125,8 @@ class DevicesInterface:
         tip_tracker: str,
         position_scale: float = 1.0,
         up_axis: str = "z",
+        effector: EffectorOutput | None = None,
+        object_tracker: str = "object",
     ) -> None:
         self._sim = sim
         self._arm = sim.arm
@@ -134,7 +138,8 @@ class DevicesInterface:
         self.mocap_dropout = False
         self._base_tracker = base_tracker
         self._tip_tracker = tip_tracker
-        self.board = ValveBoard(registers, port=modbus_port).start()
+        self._object_tracker = object_tracker
+        self.board = ValveBoard(registers, port=modbus_port, effector=effector).start()
         try:
             self.vrpn = VrpnServer(host="127.0.0.1", port=vrpn_port).start()
         except OSError:
@@ -152,7 +157,8 @@ class DevicesInterface:
 
     def before_free_run(self) -> None:
         """What the bridge wrote to the board's registers and coil is what the valves get."""
-        self._sim.set_setpoints(self.board.setpoints_kpa(), self.board.enabled())
+        board = self.board
+        self._sim.set_setpoints(board.setpoints_kpa(), board.enabled(), board.effector_on())
 
     def after_free_run(self) -> None:
         """The pressure sensors' readings into the board's input registers."""
@@ -184,6 +190,14 @@ class DevicesInterface:
             self._base_tracker, *self._raw(base_position[0], base_orientation[0]), time_s=time_s
         )
         self.vrpn.publish(self._tip_tracker, *self._raw(position, orientation), time_s=time_s)
+        payload = event.payload
+        if payload is not None:
+            position, orientation = self._arm.to_world(
+                payload.position_m, payload.orientation_xyzw
+            )
+            self.vrpn.publish(
+                self._object_tracker, *self._raw(position, orientation), time_s=time_s
+            )
 
     def _raw(self, position: np.ndarray, orientation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A Z-up world pose in metres as the server streams it."""
@@ -201,6 +215,7 @@ class DevicesInterface:
                 "board_powered": self.board.serving,
                 "mocap_dropout": self.mocap_dropout,
                 "board_writes": self.board.write_count,
+                "board_effector_on": self.board.effector_on(),
                 "vrpn_clients": self.vrpn.client_count,
             }
         )

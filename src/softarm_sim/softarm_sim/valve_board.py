@@ -7,7 +7,9 @@ asyncio loop on a background thread. Whatever drives it (the fake valve board
 executable, fake_hardware, tests) reads what a client commanded with
 ``setpoints_kpa()`` (on the board's own full scale) and ``enabled()`` and
 provides sensor readings with ``set_measured_kpa()``; ``write_history()`` is
-every setpoint write, in counts. For tests of the client's fault handling it
+every setpoint write, in counts. With an ``EffectorOutput`` it also serves the end
+effector's digital output (a coil, or a holding register): ``effector_on()`` is
+what a client wrote there, as the gripper would see it. For tests of the client's fault handling it
 can answer every request with a Modbus exception (``fail_with``), answer late
 (``stall``), answer read-coils with a malformed frame (``malform_coil_reply``),
 stop answering without closing the connection (``mute``) or drop its enable
@@ -36,7 +38,7 @@ from pymodbus.simulator import DataType, SimData, SimDevice
 from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import ConfigError, SoftarmError
 from softarm_driver.valves.link import quiet_pymodbus
-from softarm_driver.valves.registers import RegisterMap
+from softarm_driver.valves.registers import EffectorOutput, RegisterMap
 
 #: Function codes by the table they touch.
 _READ_COILS = 1
@@ -119,6 +121,7 @@ class ValveBoard:
         transport: str = "tcp",
         serial_port: str = "",
         baudrate: int = 115200,
+        effector: EffectorOutput | None = None,
     ) -> None:
         if transport not in BOARD_TRANSPORTS:
             raise ConfigError(f"transport {transport!r}: use one of {', '.join(BOARD_TRANSPORTS)}")
@@ -127,6 +130,10 @@ class ValveBoard:
         if transport == "rtu" and not serial_port:
             raise ConfigError("ValveBoard over rtu needs serial_port (e.g. NullModem.board_port)")
         self.register_map = register_map or RegisterMap()
+        if effector is not None:
+            self.register_map.check_effector(effector)
+        self.effector = effector
+        self._effector_raw = 0
         self.host = host
         self.transport = transport
         self.serial_port = serial_port
@@ -187,6 +194,22 @@ class ValveBoard:
         """When (``time.monotonic``) a client last cleared the enable coil; None if never."""
         with self._lock:
             return self._coil_off_s
+
+    def effector_raw(self) -> int:
+        """The end effector output's value: 0 or 1 for a coil, the register's value."""
+        with self._lock:
+            return self._effector_raw
+
+    def effector_on(self) -> bool:
+        """True while a client holds the end effector's output on (False without one)."""
+        if self.effector is None:
+            return False
+        return self.effector.decode(self.effector_raw()) is True
+
+    def force_effector(self, raw: int) -> None:
+        """Set the effector output from the board side (a stuck or shorted output stage)."""
+        with self._lock:
+            self._effector_raw = int(raw)
 
     def applied_kpa(self) -> np.ndarray:
         """What reaches the valves: the setpoints while enabled, zeros while vented."""
@@ -258,6 +281,7 @@ class ValveBoard:
         self.stop()
         with self._lock:
             self._coil = False
+            self._effector_raw = 0
             self._setpoints = [0] * N_CHANNELS
             self._measured = [self.register_map.no_reading] * N_CHANNELS
 
@@ -321,12 +345,22 @@ class ValveBoard:
 
     async def _serve(self, ready: threading.Event) -> None:
         m = self.register_map
+        coils = [SimData(m.enable_coil, values=[False], datatype=DataType.BITS)]
+        holding = [SimData(m.setpoint_address, count=N_CHANNELS, datatype=DataType.REGISTERS)]
+        effector = self.effector
+        if effector is not None and effector.target == "coil":
+            if effector.address // 16 != m.enable_coil // 16:  # a coil block is 16 coils
+                coils.append(SimData(effector.address, values=[False], datatype=DataType.BITS))
+                coils.sort(key=lambda block: block.address)
+        elif effector is not None:
+            holding.append(SimData(effector.address, count=1, datatype=DataType.REGISTERS))
+            holding.sort(key=lambda block: block.address)
         device = SimDevice(
             id=m.unit_id,
             simdata=(
-                [SimData(m.enable_coil, values=[False], datatype=DataType.BITS)],
+                coils,
                 [SimData(0, values=[False], datatype=DataType.BITS)],
-                [SimData(m.setpoint_address, count=N_CHANNELS, datatype=DataType.REGISTERS)],
+                holding,
                 [SimData(m.measured_address, count=N_CHANNELS, datatype=DataType.REGISTERS)],
             ),
             action=self._action,
@@ -368,9 +402,25 @@ class ValveBoard:
         if fault is not None:
             return fault
         m = self.register_map
+        effector = self.effector
+        coil_effector = effector is not None and effector.target == "coil"
+        register_effector = effector is not None and effector.target == "register"
         with self._lock:
             if frozen and function_code in (*_WRITE_HOLDING, *_WRITE_COILS):
                 pass  # acknowledged, not applied: reads (served from the state) show it
+            elif (
+                register_effector
+                and function_code in _WRITE_HOLDING
+                and set_values is not None
+                and address <= effector.address < address + len(set_values)
+            ):
+                self._effector_raw = int(set_values[effector.address - address])
+            elif (
+                register_effector
+                and function_code == _READ_HOLDING
+                and (address <= effector.address < address + count)
+            ):
+                registers[effector.address - start_address] = self._effector_raw
             elif function_code in _WRITE_HOLDING and set_values is not None:
                 first = address - m.setpoint_address
                 for i, value in enumerate(set_values):
@@ -392,13 +442,20 @@ class ValveBoard:
                     if self._coil and not coil:
                         self._coil_off_s = time.monotonic()
                     self._coil = coil
+                if coil_effector and address <= effector.address < address + len(set_values):
+                    self._effector_raw = int(bool(set_values[effector.address - address]))
             elif function_code == _READ_COILS:
-                index = m.enable_coil // 16 - start_address
-                bit = 1 << (m.enable_coil % 16)
-                registers[index] = (
-                    registers[index] | bit if self._coil else registers[index] & ~bit
-                )
+                _serve_coil(registers, start_address, m.enable_coil, self._coil)
+                if coil_effector:
+                    _serve_coil(registers, start_address, effector.address, self._effector_raw)
         return None
+
+
+def _serve_coil(registers: list[int], start_address: int, coil: int, on: bool | int) -> None:
+    """Put ``coil``'s state into the served coil block (16 coils per register)."""
+    index = coil // 16 - start_address
+    bit = 1 << (coil % 16)
+    registers[index] = registers[index] | bit if on else registers[index] & ~bit
 
 
 def _flush_input(path: str) -> None:

@@ -18,7 +18,10 @@ with injected clocks:
   ``pressure_tolerance_kpa`` from what was written for longer than
   ``pressure_settle_s``, is a device fault;
 - every safety transition is logged, WARN or ERROR, with the reason that
-  ``detail`` carries.
+  ``detail`` carries;
+- the end effector (``effector.EffectorRules``) grips only while the valves are
+  enabled; when they vent, its fault rule releases or holds the grip; its output
+  read back from the board must be what the cycle wrote, or it is a device fault.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 
 from softarm_common.channels import CHANNEL_NAMES
 from softarm_common.errors import ConfigError
+from softarm_driver.valves.effector import EffectorConfig, EffectorRules, EffectorStatus
 from softarm_driver.valves.link import Readback, ValveLink
 from softarm_driver.valves.safety import SafetyMachine, SafetyOutput, Status
 
@@ -79,6 +83,7 @@ class BridgeCore:
         steady_clock_s: Callable[[], float] = time.monotonic,
         log: LogFn | None = None,
         start_enabled: bool = False,
+        effector: EffectorConfig | None = None,
     ) -> None:
         self.safety = safety
         self.link = link
@@ -96,10 +101,12 @@ class BridgeCore:
         self._far_since: float | None = None
         self._logged: tuple[Status, bool, str] | None = None
         self._stopping = False
+        self.effector = EffectorRules(effector or EffectorConfig(), self._log)
+        self._effector_problem = ""
         #: Commands taken without a stamp, and the last stamp rejection's reason.
         self.unstamped = 0
         self.last_stamp_rejection = ""
-        self.output = self.safety.step(*self._clocks())
+        self._step()
         self._log_transition(self.output)
 
     # ----- clocks
@@ -169,19 +176,48 @@ class BridgeCore:
         self.tick()
         return "vented: latched until enable"
 
+    def grip(self, on: bool) -> tuple[bool, str]:
+        """The ``effector`` service: grip (``on``) or release; (False, why) when refused."""
+        self.tick()
+        result = self.effector.request(on)
+        self.tick()
+        return result
+
+    def effector_status(self) -> EffectorStatus:
+        """What ``effector_state`` reports: the commanded state and the output read back."""
+        readback = self.fresh_readback()
+        raw = None if readback is None else readback.effector_raw
+        output_on = None if raw is None else self.effector.config.output.decode(raw)
+        problem = self._effector_problem
+        if raw is None and self.effector.config.present:
+            problem = problem or "output not read back (board not connected)"
+        return self.effector.status(output_on, problem)
+
     # ----- the periodic decision
     def tick(self) -> SafetyOutput:
         """Watch the link and the board, step the safety machine, submit, log a transition."""
         self._watch_link()
         self._check_pressures()
-        self.output = self.safety.step(*self._clocks())
-        if not self.link.submit(self.output.setpoint_kpa, self.output.enabled, self._seen_faults):
+        self._check_effector()
+        self._step()
+        if not self._submit():
             # A fault arrived while deciding: handle it and submit the vent.
             self._watch_link()
-            self.output = self.safety.step(*self._clocks())
-            self.link.submit(self.output.setpoint_kpa, self.output.enabled, self._seen_faults)
+            self._step()
+            self._submit()
         self._log_transition(self.output)
         return self.output
+
+    def _step(self) -> None:
+        """Step the safety machine; a vent since the last step applies the effector's rule."""
+        self.output = self.safety.step(*self._clocks())
+        self.effector.follow(self.output)
+
+    def _submit(self) -> bool:
+        output = self.output
+        return self.link.submit(
+            output.setpoint_kpa, output.enabled, self._seen_faults, self.effector.commanded_on
+        )
 
     def detail(self) -> str:
         """The status detail, with what the operator must know about rejected commands."""
@@ -214,12 +250,14 @@ class BridgeCore:
             "unstamped": self.unstamped,
             "clock_started": self.clock_started(),
             "last_stamp_rejection": self.last_stamp_rejection,
+            **self.effector.counters(),
         }
 
     def shutdown(self) -> bool:
         """Vent and stop the link; True if the board confirmed the vent."""
         self._stopping = True
         self.safety.disable("vented on shutdown")
+        self._step()
         vented = self.link.stop_and_vent()
         self.output = self.safety.step(*self._clocks())
         return vented
@@ -330,6 +368,25 @@ class BridgeCore:
             # Latched: once per episode, and again if someone enables while it lasts.
             self.safety.device_fault(f"{self.where}: {problem}")
         self._pressure_fault = bool(problem)
+
+    def _check_effector(self) -> None:
+        """Fault when the effector's output read back is not what the cycle wrote."""
+        readback = self.fresh_readback()
+        if readback is None or readback.effector_written is None or readback.effector_raw is None:
+            self._effector_problem = ""
+            return
+        output = self.effector.config.output
+        read = output.decode(readback.effector_raw)
+        problem = ""
+        if read is not readback.effector_written:
+            problem = (
+                f"effector output mismatch: wrote {'on' if readback.effector_written else 'off'} "
+                f"to {output.where()}, read back {readback.effector_raw}"
+            )
+        if problem and (problem != self._effector_problem or self.safety.enabled):
+            # Logged at ERROR as the DEVICE_ERROR transition, with this reason.
+            self.safety.device_fault(f"{self.where}: {problem}")
+        self._effector_problem = problem
 
     def _log_transition(self, output: SafetyOutput) -> None:
         key = (output.status, output.enabled, "" if output.status is Status.OK else output.detail)

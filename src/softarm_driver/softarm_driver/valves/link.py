@@ -14,6 +14,13 @@ exponential backoff. After a fault it keeps writing vent until the caller
 submits an output that has seen the fault (``fault_generation``), so an output
 computed before the fault can never be applied after reconnection.
 
+With an end effector (``EffectorConfig``), each cycle also writes its output when it
+changes and reads it back; ``Readback`` carries what was written and what was read,
+for the caller to compare. Whenever the link vents on its own (a fault, a stuck
+worker, an emergency vent, stop) it applies the effector's fault rule: ``release``
+writes the output off (and the vent is confirmed only when it reads back off),
+``hold`` leaves it as it was.
+
 The caller watches the worker with ``alive`` and ``last_cycle_age_s``: a
 worker that died or stopped cycling is a fault the caller declares
 (``declare_fault``), vents through a connection of its own
@@ -37,7 +44,8 @@ from pymodbus.exceptions import ModbusException
 
 from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import CommandRejectedError, ConfigError, SoftarmError
-from softarm_driver.valves.registers import RegisterMap
+from softarm_driver.valves.effector import EffectorConfig
+from softarm_driver.valves.registers import EffectorOutput, RegisterMap
 
 TRANSPORTS = ("tcp", "rtu")
 
@@ -157,6 +165,43 @@ class ModbusValves:
             )
         return bool(bits[0])
 
+    def write_effector(self, output: EffectorOutput, on: bool) -> None:
+        """Write the end effector's output: its coil, or its register's on value or 0."""
+        if output.target == "coil":
+            self._call("writing the effector coil", self._client.write_coil, output.address, on)
+        else:
+            self._call(
+                "writing the effector register",
+                self._client.write_register,
+                output.address,
+                output.encode(on),
+            )
+
+    def read_effector(self, output: EffectorOutput) -> int:
+        """Read the end effector's output back: the coil as 0 or 1, or the register's value."""
+        if output.target == "coil":
+            reply = self._call(
+                "reading the effector coil", self._client.read_coils, output.address, count=1
+            )
+            bits = getattr(reply, "bits", None)
+            if not bits:
+                raise DeviceError(
+                    f"{self.config.where()}: reading the effector coil: malformed reply ({reply})"
+                )
+            return int(bool(bits[0]))
+        reply = self._call(
+            "reading the effector register",
+            self._client.read_holding_registers,
+            output.address,
+            count=1,
+        )
+        registers = getattr(reply, "registers", None)
+        if not registers:
+            raise DeviceError(
+                f"{self.config.where()}: reading the effector register: reply {reply}"
+            )
+        return int(registers[0])
+
     def read_setpoints(self) -> list[int]:
         """Read the six setpoint holding registers back, as counts."""
         reply = self._call(
@@ -170,11 +215,22 @@ class ModbusValves:
             raise DeviceError(f"{self.config.where()}: reading setpoints back: reply {reply}")
         return list(registers)
 
-    def vent_and_verify(self) -> None:
-        """Clear the coil, zero the setpoints, read both back; ``DeviceError`` if not cleared."""
+    def vent_and_verify(self, release: EffectorOutput | None = None) -> None:
+        """Clear the coil, zero the setpoints, read both back; ``DeviceError`` if not cleared.
+
+        With ``release``, the end effector's output is turned off and read back too.
+        """
         self.write_enable(False)
         self.write_setpoints([0] * N_CHANNELS)
         self.check_vented(self.read_enable(), self.read_setpoints())
+        if release is not None:
+            self.write_effector(release, False)
+            raw = self.read_effector(release)
+            if release.decode(raw) is not False:
+                raise DeviceError(
+                    f"{self.config.where()}: effector release not confirmed: "
+                    f"{release.where()} reads back {raw}"
+                )
 
     def check_vented(self, coil: bool, setpoints: list[int]) -> None:
         """Raise ``DeviceError`` unless the coil read back is off and every setpoint zero."""
@@ -208,37 +264,48 @@ class Readback:
     """What the board last reported, and when (``time.monotonic`` seconds).
 
     ``written_kpa`` is what the cycle wrote, on the board's own scale (zeros
-    while vented): what the measured pressures should approach.
+    while vented): what the measured pressures should approach. With an end
+    effector, ``effector_written`` is the state the cycle asked of its output and
+    ``effector_raw`` the value read back after it (both None without one).
     """
 
     measured_kpa: np.ndarray
     board_enabled: bool
     monotonic_s: float
     written_kpa: np.ndarray
+    effector_written: bool | None = None
+    effector_raw: int | None = None
 
 
 @dataclass(frozen=True)
 class _Output:
     setpoint_kpa: np.ndarray
     enabled: bool
+    effector_on: bool = False
 
-
-_VENT = _Output(np.zeros(N_CHANNELS), False)
 
 #: Requests in the longest cycle (setpoints, coil, measured, coil back, setpoints back).
 REQUESTS_PER_CYCLE = 5
+#: Requests an end effector adds to a cycle (its output written, and read back).
+EFFECTOR_REQUESTS = 2
 
 
 class ValveLink:
     """Keeps a board at the latest submitted output from a worker thread."""
 
-    def __init__(self, valves: ModbusValves, limit_kpa: float) -> None:
+    def __init__(
+        self, valves: ModbusValves, limit_kpa: float, effector: EffectorConfig | None = None
+    ) -> None:
         self._valves = valves
         self._config = valves.config
         self._map = valves.map
         self._limit_kpa = limit_kpa
+        self._effector = effector if effector is not None and effector.present else None
+        if self._effector is not None:
+            self._map.check_effector(self._effector.output)
         self._cond = threading.Condition()
-        self._output = _VENT
+        self._output = _Output(np.zeros(N_CHANNELS), False)
+        self._effector_value: bool | None = None
         self._pending = False
         self._stop = False
         self._thread: threading.Thread | None = None
@@ -275,7 +342,8 @@ class ValveLink:
     @property
     def stale_after_s(self) -> float:
         """How long a healthy, connected link can go without a complete cycle."""
-        return 2.0 * (REQUESTS_PER_CYCLE * self._config.io_timeout_s + self._config.period_s)
+        requests = REQUESTS_PER_CYCLE + (EFFECTOR_REQUESTS if self._effector else 0)
+        return 2.0 * (requests * self._config.io_timeout_s + self._config.period_s)
 
     def last_cycle_age_s(self, now_s: float | None = None) -> float | None:
         """Seconds (``time.monotonic``) since the last complete cycle; None before the first."""
@@ -314,13 +382,20 @@ class ValveLink:
         with self._cond:
             return self._readback
 
-    def submit(self, setpoint_kpa: np.ndarray, enabled: bool, fault_generation: int) -> bool:
+    def submit(
+        self,
+        setpoint_kpa: np.ndarray,
+        enabled: bool,
+        fault_generation: int,
+        effector_on: bool = False,
+    ) -> bool:
         """Ask for ``setpoint_kpa`` (six kPa) with the coil ``enabled``; False if refused.
 
-        Refused when ``fault_generation`` is older than the link's: the output
-        was decided before a fault the caller has not handled yet.
+        ``effector_on`` is the end effector's output (ignored without one). Refused
+        when ``fault_generation`` is older than the link's: the output was decided
+        before a fault the caller has not handled yet.
         """
-        output = _Output(np.array(setpoint_kpa, dtype=float), bool(enabled))
+        output = _Output(np.array(setpoint_kpa, dtype=float), bool(enabled), bool(effector_on))
         with self._cond:
             if fault_generation != self._fault_generation:
                 return False
@@ -335,9 +410,10 @@ class ValveLink:
             self._connected = False
             self._fault_generation += 1
             self._last_error = message
-            self._output = _VENT
+            self._output = self._vent_output()
             self._pending = True
             self._coil = None
+            self._effector_value = None
             self._readback = None
             self._cond.notify_all()
 
@@ -368,7 +444,7 @@ class ValveLink:
         valves = ModbusValves(self._config, self._map)
         try:
             valves.connect()
-            valves.vent_and_verify()
+            valves.vent_and_verify(self._released())
         except DeviceError as error:
             with self._cond:
                 self._last_error = f"emergency vent failed: {error}"
@@ -381,7 +457,7 @@ class ValveLink:
         """Stop the worker, clear the coil and zero the setpoints; True if the board took it."""
         with self._cond:
             self._stop = True
-            self._output = _VENT
+            self._output = self._vent_output()
             self._cond.notify_all()
         if self._thread is not None:
             self._thread.join(self._config.io_timeout_s * 8 + self._config.period_s + 1.0)
@@ -389,7 +465,7 @@ class ValveLink:
             return self.emergency_vent()
         try:
             self._valves.connect()
-            self._valves.vent_and_verify()
+            self._valves.vent_and_verify(self._released())
         except DeviceError as error:
             with self._cond:
                 self._last_error = str(error)
@@ -397,6 +473,18 @@ class ValveLink:
         finally:
             self._valves.close()
         return True
+
+    def _released(self) -> EffectorOutput | None:
+        """The effector output a vent turns off: None without one or under ``hold``."""
+        effector = self._effector
+        if effector is None or effector.holds_on_fault:
+            return None
+        return effector.output
+
+    def _vent_output(self) -> _Output:
+        """Vent, with the effector as its fault rule says (call holding ``_cond``)."""
+        hold = self._effector is not None and self._effector.holds_on_fault
+        return _Output(np.zeros(N_CHANNELS), False, hold and self._output.effector_on)
 
     # ----- worker
     def _run(self) -> None:
@@ -439,6 +527,7 @@ class ValveLink:
             return False
         with self._cond:
             self._coil = None
+            self._effector_value = None
             output = self._output
         self._cycle(output)
         with self._cond:
@@ -450,21 +539,25 @@ class ValveLink:
         """One write of ``output`` and one read back; a failure is a fault."""
         try:
             measured, board_enabled, written = self._exchange(output)
+            effector_raw = self._exchange_effector(output.effector_on)
         except (DeviceError, CommandRejectedError) as error:
             self._fault(str(error))
             return
         now = time.monotonic()
+        effector_written = None if self._effector is None else output.effector_on
         with self._cond:
             self.cycles += 1
             self._last_cycle_s = now
-            self._readback = Readback(measured, board_enabled, now, written)
+            self._readback = Readback(
+                measured, board_enabled, now, written, effector_written, effector_raw
+            )
             if output.enabled and not board_enabled:
                 # The board vented itself (a local e-stop): never set the coil again
                 # on an output decided before the caller has handled this.
                 self._board_drops += 1
                 self._fault_generation += 1
                 self._last_error = f"{self._config.where()}: the board cleared its enable coil"
-                self._output = _VENT
+                self._output = self._vent_output()
                 self._coil = False
             self._connected = True
 
@@ -489,6 +582,16 @@ class ValveLink:
         board_enabled = self._valves.read_enable()
         return measured, board_enabled, self._map.board_kpa(counts)
 
+    def _exchange_effector(self, on: bool) -> int | None:
+        """Write the effector's output if it changed, read it back; None without one."""
+        effector = self._effector
+        if effector is None:
+            return None
+        if self._effector_value != on:
+            self._valves.write_effector(effector.output, on)
+            self._effector_value = on
+        return self._valves.read_effector(effector.output)
+
     def _fault(self, message: str, trace: str = "") -> None:
         try:
             self._valves.close()
@@ -498,7 +601,8 @@ class ValveLink:
                 self._fault_generation += 1
                 self._last_error = message
                 self._last_traceback = trace
-                self._output = _VENT
+                self._output = self._vent_output()
                 self._pending = False
                 self._coil = None
+                self._effector_value = None
                 self._readback = None

@@ -37,6 +37,8 @@ BROADCAST_UNIT_ID = 0
 UNIT_ID_MAX = 247
 #: How far ``counts_per_kpa`` may be from the full scale's ratio: one count at full scale.
 SCALE_TOLERANCE_COUNTS = 1.0
+#: Where an end effector's output may be: a coil, or a holding register.
+EFFECTOR_TARGETS = ("coil", "register")
 
 
 class ScaleError(CommandRejectedError):
@@ -217,3 +219,69 @@ class RegisterMap:
     def to_dict(self) -> dict[str, float | int]:
         """The map as plain values (for diagnostics and logs)."""
         return asdict(self)
+
+    def check_effector(self, output: EffectorOutput) -> None:
+        """Raise ``ConfigError`` if ``output`` shares an address with the valves' own.
+
+        A coil on the enable coil would enable the valves with the gripper; a
+        register among the six setpoints would write a pressure.
+        """
+        if output.target == "coil" and output.address == self.enable_coil:
+            raise ConfigError(
+                f"effector_address {output.address} is the enable coil (enable_coil): give "
+                "the end effector its own coil"
+            )
+        first, last = self.setpoint_address, self.setpoint_address + N_CHANNELS - 1
+        if output.target == "register" and first <= output.address <= last:
+            raise ConfigError(
+                f"effector_address {output.address} is one of the setpoint registers "
+                f"({first}..{last}): give the end effector its own holding register"
+            )
+
+
+@dataclass(frozen=True)
+class EffectorOutput:
+    """The board's output that drives the end effector, and how on and off are written.
+
+    ``target`` ``coil``: the coil at ``address``, set for on. ``register``: the holding
+    register at ``address``, ``on_value`` for on and 0 for off. Raises ``ConfigError``
+    for an unknown target, an address off the map, or an ``on_value`` that is 0 (off)
+    or not 16-bit.
+    """
+
+    target: str = "coil"
+    address: int = 1
+    on_value: int = 1
+
+    def __post_init__(self) -> None:
+        if self.target not in EFFECTOR_TARGETS:
+            raise ConfigError(
+                f"effector_output {self.target!r}: use one of {', '.join(EFFECTOR_TARGETS)}"
+            )
+        if not 0 <= self.address <= REGISTER_MAX:
+            raise ConfigError(f"effector_address {self.address} is not 0..{REGISTER_MAX}")
+        if self.target == "register" and not 1 <= self.on_value <= REGISTER_MAX:
+            raise ConfigError(
+                f"effector_on_value {self.on_value} must be 1..{REGISTER_MAX} (0 is off)"
+            )
+
+    def encode(self, on: bool) -> int:
+        """The value to write for ``on``: 1 or 0 for a coil, ``on_value`` or 0 for a register."""
+        if self.target == "coil":
+            return int(bool(on))
+        return self.on_value if on else 0
+
+    def decode(self, raw: int) -> bool | None:
+        """What a value read back means: True (on), False (off), None (neither: a fault)."""
+        value = int(raw)
+        if value == 0:
+            return False
+        if value == self.encode(True):
+            return True
+        return None
+
+    def where(self) -> str:
+        """The output's address, for messages."""
+        if self.target == "coil":
+            return f"coil {self.address}"
+        return f"holding register {self.address} (on = {self.on_value})"
