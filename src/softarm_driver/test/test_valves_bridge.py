@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -13,8 +14,9 @@ from hypothesis import strategies as st
 
 from harness import wait_until
 from softarm_driver.valves.bridge import BridgeConfig, BridgeCore
+from softarm_driver.valves.effector import EffectorConfig
 from softarm_driver.valves.link import LinkConfig, ModbusValves, ValveLink
-from softarm_driver.valves.registers import RegisterMap
+from softarm_driver.valves.registers import EffectorOutput, RegisterMap
 from softarm_driver.valves.safety import SafetyConfig, SafetyMachine, Status
 from softarm_sim.valve_board import ValveBoard
 
@@ -38,6 +40,7 @@ class Core:
         *,
         simulated: bool = False,
         safety: SafetyConfig | None = None,
+        effector: EffectorConfig | None = None,
         **bridge: object,
     ) -> None:
         self.steady = Clock(100.0)
@@ -48,7 +51,7 @@ class Core:
         )
         safety = safety or SafetyConfig(slew_rate_kpa_per_s=100.0, command_timeout_s=1.0)
         self.link = ValveLink(
-            ModbusValves(config, board.register_map), safety.max_pressure_kpa
+            ModbusValves(config, board.register_map), safety.max_pressure_kpa, effector
         ).start()
         self.core = BridgeCore(
             SafetyMachine(safety),
@@ -59,6 +62,7 @@ class Core:
             steady_clock_s=self.steady,
             log=lambda level, text: self.lines.append((level, text)),
             start_enabled=True,
+            effector=effector,
         )
 
     def advance(self, seconds: float, node_too: bool = True) -> None:
@@ -79,17 +83,23 @@ def board():
         yield served
 
 
-@pytest.fixture
-def rig(board: ValveBoard):
+def _rig(board: ValveBoard):
     made: list[Core] = []
 
     def make(**kwargs: object) -> Core:
         made.append(Core(board, **kwargs))
         return made[-1]
 
-    yield make
-    for core in made:
-        core.core.shutdown()
+    try:
+        yield make
+    finally:
+        for core in made:
+            core.core.shutdown()
+
+
+@pytest.fixture
+def rig(board: ValveBoard):
+    yield from _rig(board)
 
 
 def test_a_system_clock_step_neither_skips_the_slew_limit_nor_vents(board, rig) -> None:
@@ -238,6 +248,117 @@ def test_a_dead_link_thread_is_a_device_fault_vented_and_restarted(board, rig) -
     c.advance(0.1)
     c.core.tick()
     wait_until(lambda: board.setpoint_counts() == [1000] * 6 and board.enabled())
+
+
+# ----- the end effector on the board's digital output
+
+COIL = EffectorOutput("coil", 3)
+REGISTER = EffectorOutput("register", 40, on_value=0x5A5A)
+
+
+@pytest.fixture(params=[COIL, REGISTER], ids=["coil", "register"])
+def gripper_board(request):
+    with ValveBoard(effector=request.param) as served:
+        yield served
+
+
+@pytest.fixture
+def grip_rig(gripper_board: ValveBoard):
+    yield from _rig(gripper_board)
+
+
+def gripper(rig, board: ValveBoard, rule: str = "release") -> Core:
+    """A connected core whose suction cup sits on the board's effector output."""
+    c = rig(effector=EffectorConfig("suction", rule, board.effector))
+    c.connect()
+    return c
+
+
+def test_a_grip_reaches_the_output_and_is_read_back(gripper_board, grip_rig) -> None:
+    c = gripper(grip_rig, gripper_board)
+    assert c.core.grip(True) == (True, "suction on: gripping on request")
+    wait_until(gripper_board.effector_on, what="effector output on")
+    raw = gripper_board.effector.encode(True)
+    assert gripper_board.effector_raw() == raw  # the coil set, or the register's on value
+    wait_until(lambda: c.core.effector_status().output_on is True, what="read back on")
+    status = c.core.effector_status()
+    assert status.commanded_on and status.kind == "suction" and status.fault_rule == "release"
+    assert gripper_board.enabled()  # the valves' enable coil is untouched by the grip
+    assert c.core.grip(False)[0]
+    wait_until(lambda: not gripper_board.effector_on(), what="effector output off")
+    wait_until(lambda: c.core.effector_status().output_on is False, what="read back off")
+    info = c.log(logging.INFO)
+    assert "effector suction on: gripping on request" in info
+    assert "effector suction off: released on request" in info
+
+
+def test_a_grip_is_refused_while_vented_or_without_an_effector(gripper_board, grip_rig) -> None:
+    c = gripper(grip_rig, gripper_board)
+    c.core.vent()
+    ok, why = c.core.grip(True)
+    assert not ok and "valves vented" in why
+    assert c.core.grip(False)[0]  # letting go is always allowed
+    bare = grip_rig()
+    bare.connect()
+    ok, why = bare.core.grip(True)
+    assert not ok and "effector_kind none" in why
+    assert c.core.effector.refused == 1 and bare.core.effector.refused == 1
+    time.sleep(0.1)
+    assert not gripper_board.effector_on()
+
+
+@pytest.mark.parametrize(
+    ("rule", "vent"),
+    [
+        ("release", "watchdog"),
+        ("release", "vent"),
+        ("release", "shutdown"),
+        ("hold", "watchdog"),
+        ("hold", "vent"),
+        ("hold", "shutdown"),
+    ],
+)
+def test_the_fault_rule_decides_the_grip_on_every_vent(rule: str, vent: str) -> None:
+    with ValveBoard(effector=COIL) as board, contextmanager(_rig)(board) as rig:
+        fault_rule_case(gripper(rig, board, rule), board, rule, vent)
+
+
+def fault_rule_case(c: Core, board: ValveBoard, rule: str, vent: str) -> None:
+    """Grip, vent by ``vent``, and check that ``rule`` was applied on the board."""
+    assert c.core.command([50.0] * 6, stamp_s=c.node.t)
+    assert c.core.grip(True)[0]
+    wait_until(board.effector_on, what="gripping")
+    if vent == "watchdog":
+        c.advance(1.5)  # command_timeout_s is 1 s
+        assert c.core.tick().status is Status.VENTED_WATCHDOG
+    elif vent == "vent":
+        c.core.vent()
+    else:
+        assert c.core.shutdown()
+    wait_until(lambda: not board.enabled(), what="vented")
+    if rule == "release":
+        wait_until(lambda: not board.effector_on(), what="released by the vent")
+        assert not c.core.effector.commanded_on
+        assert "released by a vent (effector_on_fault release)" in c.log()
+    else:
+        time.sleep(0.2)  # several link cycles: the output must stay on
+        assert board.effector_on() and c.core.effector.commanded_on
+        assert "still gripping through a vent (effector_on_fault hold)" in c.log()
+    assert not board.enabled() and board.setpoint_counts() == [0] * 6
+
+
+def test_an_output_that_does_not_read_back_is_a_device_fault(gripper_board, grip_rig) -> None:
+    c = gripper(grip_rig, gripper_board)
+    assert c.core.grip(True)[0]
+    wait_until(gripper_board.effector_on, what="gripping")
+    gripper_board.force_effector(0)  # the output stage drops it: written on, reads off
+    wait_until(lambda: c.core.tick().status is Status.DEVICE_ERROR, what="mismatch seen")
+    assert "effector output mismatch: wrote on" in c.core.output.detail
+    assert "DEVICE_ERROR (vented): test board: effector output mismatch" in c.log(logging.ERROR)
+    # The device fault vented the valves, and the release rule let go (logged at ERROR).
+    assert not c.core.effector.commanded_on
+    assert "released by a vent" in c.log(logging.ERROR)
+    wait_until(lambda: not gripper_board.enabled(), what="vented")
 
 
 # ----- the property: whatever arrives, the board never sees more than the limit
