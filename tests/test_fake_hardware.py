@@ -127,6 +127,59 @@ def test_lockstep_is_one_period_per_command_and_deterministic(launch, probe: Pro
     assert goodbye.status == ValveState.VENTED_COMMAND and not goodbye.enabled
 
 
+def test_lockstep_effector_carries_the_object_and_drops_it_where_released(
+    launch, probe: Probe
+) -> None:
+    from softarm_msgs.msg import EffectorState
+
+    rest = SimulatedArm(SimulatorConfig.default(), seed=SEED).tip_position_m[0]
+    start = rest + np.array([0.0, 0.005, 0.0])  # 5 mm above the resting tip
+    params = {
+        **LOCKSTEP,
+        "effector_kind": "suction",
+        "object_present": True,
+        "object_position_m": start.tolist(),
+    }
+    launch.node("softarm_sim", "fake_hardware", params=params, namespace="/grip")
+    clock = probe.subscribe(Clock, "/clock", 10)
+    objects = probe.subscribe(PoseStamped, "/grip/object_pose", STATE_QOS)
+    tips = probe.subscribe(PoseStamped, "/grip/tip_pose", STATE_QOS)
+    effector = probe.subscribe(EffectorState, "/grip/effector_state", STATE_QOS)
+    publisher = probe.publisher(PressureCommand, "/grip/pressure_command", COMMAND_QOS)
+    probe.wait_for_subscribers(publisher)
+    clock.wait(lambda m: from_stamp(m.clock) == 1 * S)
+
+    def position(msg: PoseStamped) -> np.ndarray:
+        p = msg.pose.position
+        return np.array([p.x, p.y, p.z])
+
+    grip = probe.call(SetBool, "/grip/effector", SetBool.Request(data=True))
+    assert grip.success, grip.message
+    effector.wait(lambda m: m.commanded_on and m.output_on and m.kind == "suction")
+    np.testing.assert_allclose(position(objects.wait()), start)  # taken where it stood
+    publisher.publish(command([200.0, 0, 0, 200.0, 0, 0], 1 * S))
+    clock.wait(lambda m: from_stamp(m.clock) == 4 * S, timeout=15)
+    carried = objects.wait(lambda m: from_stamp(m.header.stamp) == 4 * S)
+    tip = tips.wait(lambda m: from_stamp(m.header.stamp) == 4 * S)
+    assert np.linalg.norm(position(carried) - position(tip)) < 0.007  # 5 mm, plus mocap noise
+    assert np.linalg.norm(position(carried) - start) > 0.04  # carried centimetres away
+
+    objects.clear()
+    release = probe.call(SetBool, "/grip/effector", SetBool.Request(data=False))
+    assert release.success, release.message
+    landed = position(objects.wait())
+    assert landed[[0, 2]] == pytest.approx(position(carried)[[0, 2]])  # straight down (-y)
+    assert landed[1] == pytest.approx(start[1])  # to the height it was picked up from
+    publisher.publish(command([0.0] * 6, 4 * S))  # the arm goes back; the object stays
+    clock.wait(lambda m: from_stamp(m.clock) == 7 * S, timeout=15)
+    final = objects.wait(lambda m: from_stamp(m.header.stamp) == 7 * S)
+    np.testing.assert_allclose(position(final), landed)
+    assert (
+        np.linalg.norm(position(tips.wait(lambda m: from_stamp(m.header.stamp) == 7 * S)) - landed)
+        > 0.03
+    )
+
+
 def test_free_run_advances_the_clock_and_the_watchdog_vents_in_sim_time(
     launch, probe: Probe
 ) -> None:

@@ -395,3 +395,45 @@ def test_start_enabled_waits_for_the_board(launch, probe: Probe, io) -> None:
         assert board.setpoint_counts() == [0] * 6
         io["command"].publish(command([9.0] * 6))
         wait_until(lambda: board.setpoint_counts() == [900] * 6 and board.enabled(), 10)
+
+
+def test_the_effector_service_drives_the_boards_output_and_a_vent_releases_it(
+    launch, probe: Probe, io
+) -> None:
+    from softarm_driver.valves.registers import EffectorOutput
+    from softarm_msgs.msg import EffectorState
+
+    effector_states = probe.subscribe(EffectorState, f"{NS}/effector_state", STATE_QOS)
+    with ValveBoard(effector=EffectorOutput("coil", 2)) as board:
+        bridge = start_bridge(
+            launch,
+            board.port,
+            io,
+            start_enabled=True,
+            effector_kind="magnet",
+            effector_address=2,
+            effector_on_fault="release",
+        )
+        connected(io)
+        off = effector_states.wait(lambda m: m.kind == "magnet" and not m.output_on)
+        assert off.fault_rule == "release" and not off.commanded_on
+        grip = probe.call(SetBool, f"{NS}/effector", SetBool.Request(data=True))
+        assert grip.success, grip.message
+        wait_until(board.effector_on, 10, "the effector coil set")
+        assert board.enabled()  # coil 2 is not the enable coil 0
+        on = effector_states.wait(lambda m: m.commanded_on and m.output_on)
+        assert "gripping on request" in on.detail
+        diagnostics_value(io, "effector_output_on", lambda v: v == "on")
+
+        assert probe.call(Trigger, f"{NS}/vent", Trigger.Request()).success
+        wait_until(lambda: not board.effector_on(), 10, "released by the vent")
+        effector_states.wait(
+            lambda m: (
+                not (m.commanded_on or m.output_on)
+                and "released by a vent (effector_on_fault release): VENTED_COMMAND" in m.detail
+            )
+        )
+        refused = probe.call(SetBool, f"{NS}/effector", SetBool.Request(data=True))
+        assert not refused.success and "call enable first" in refused.message
+        assert bridge.stop() == 0
+        assert not board.effector_on()
