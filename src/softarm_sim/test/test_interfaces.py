@@ -150,3 +150,42 @@ def test_both_interfaces_have_the_same_methods() -> None:
     for cls in (TopicsInterface, DevicesInterface):
         assert wanted <= set(dir(cls)), cls
     assert (TopicsInterface.name, DevicesInterface.name) == ("topics", "devices")
+
+
+def test_the_boards_effector_output_grips_and_the_object_streams_over_vrpn() -> None:
+    from softarm_driver.valves.registers import EffectorOutput
+    from softarm_sim.payload import ObjectConfig, SimObject
+
+    arm = SimulatedArm(SimulatorConfig.default(), seed=1)
+    tip = arm.tip_position_m[0]
+    thing = SimObject(ObjectConfig(tuple(tip)), arm.config.arm.gravity_direction)
+    sim = HardwareSim(arm, payload=thing)
+    interface = DevicesInterface(
+        sim,
+        base_tracker="arm_base",
+        tip_tracker="arm_tip",
+        effector=EffectorOutput("coil", 5),
+        object_tracker="cup",
+    )
+    modbus = ModbusTcpClient("127.0.0.1", port=interface.board.port)
+    client = VrpnClient("127.0.0.1", interface.vrpn.port).start()
+    try:
+        assert modbus.connect()
+        assert not modbus.write_coil(5, True, device_id=1).isError()
+        interface.before_free_run()
+        sim.advance_to(sim.now_ns + S // 2)
+        assert sim.effector_on and thing.attached  # what the board holds is the effector
+        assert interface.vrpn.wait_for_clients(1, timeout=10)
+        interface.publish_pose(PoseSample(sim.now_ns, arm.mocap_sample(), sim.object_pose()))
+        cups = []
+        for report, _ in client.reports(timeout=2.0):
+            if report.sender == "cup":
+                cups.append(report)
+                break
+        assert cups, "no object body over VRPN"
+        world, _ = arm.to_world(thing.position_m, thing.orientation_xyzw)
+        np.testing.assert_allclose(cups[0].position, np.ravel(world), atol=1e-9)
+    finally:
+        client.stop()
+        modbus.close()
+        interface.close()
