@@ -1,12 +1,9 @@
-# The end effector (gripper) of the arm: what was asked of it and what its output does.
-std_msgs/Header header
-# What kind of effector it is (e.g. "vacuum", "pneumatic_gripper", "simulated").
-string kind
-# The last request on the effector service: true = grip.
-bool commanded_on
-# Whether the effector's output is on now (it may differ after a fault rule acted).
-bool output_on
-# The rule that acted on a fault ("" when none did), e.g. "release_on_vent".
-string fault_rule
-# Human-readable detail of the state or of the fault.
-string detail
+# The end effector at the arm's tip (a suction cup or a magnet on one digital output of the
+# valve board), from the valve bridge (or the fake hardware), at the valve state's rate.
+
+std_msgs/Header header      # stamp: when the state was read
+string kind                 # none, suction or magnet (effector_kind)
+bool commanded_on           # what the bridge asks of the output now (true: gripping)
+bool output_on              # the output as read back from the board (false when not read)
+string fault_rule           # release or hold: what a vent, fault, watchdog or shutdown does
+string detail               # human-readable: the last transition and its reason
