@@ -3,9 +3,11 @@
 # effector service and writes out/tasks/<task>-<time>.md. Give both the model:
 #   bringup sim_task.yaml --set ik_controller.model=models/arm.npz \
 #       --set task_node.model=models/arm.npz --set task_node.task=pick_and_place
-# The effector service and the object's pose come from fake_hardware once it offers
-# them (docs/tasks.md); until then a grip step stops the task ("effector service is
-# not available"): the controller stops, the valves vent.
+# fake_hardware stands in for the bridge's effector service; give it a suction cup
+# and an object to pick (softarm_base, m), or a grip step is refused and the task stops:
+#   --set fake_hardware.effector_kind=suction --set fake_hardware.object_present=true
+#   --set fake_hardware.object_position_m=[0.053,0.0066,0.2933]
+# (the demo's pick-and-place trials do this: softarm_bringup/trials.py).
 # Start order = this order; stop order = the reverse (the recorder stops last).
 namespace: /softarm
 arm: sim_arm

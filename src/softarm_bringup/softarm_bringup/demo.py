@@ -6,7 +6,9 @@
 3. the forward and inverse LSTMs trained with the paper's f+c loss;
 4. the four trajectories tracked through the real node set, open loop (the paper's
    mode) and closed loop, each scored from its bag;
-5. a results table beside the paper's numbers and a markdown report with the PNGs.
+5. pick-and-place trials through the task node, each on another simulated arm
+   instance, scored by where the object ended;
+6. a results table beside the paper's numbers and a markdown report with the PNGs.
 """
 
 from __future__ import annotations
@@ -23,10 +25,12 @@ import torch
 
 from softarm_bringup.supervisor import Supervisor, load_config
 from softarm_bringup.track import TrackingJob, results_table, run_job
+from softarm_bringup.trials import TaskTrial, TrialResult, run_trial, trials_table
 from softarm_common.cli import command_main
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES
 from softarm_ik.data.dataset import from_bags
 from softarm_ik.learn import train
+from softarm_ik.tasks.taskfile import find_task, packaged_tasks
 from softarm_sim import SimulatorConfig
 
 #: The paper's trajectory tracking result (section III.A) and Table I's f+c column, mm.
@@ -67,13 +71,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--epochs", type=int, default=30, help="training epochs (upper bound)")
     parser.add_argument("--steps", type=int, default=40, help="commands per trajectory")
     parser.add_argument("--seed", type=int, default=0, help="seed of the arm, campaign, training")
+    parser.add_argument("--trials", type=int, default=10, help="pick-and-place trials")
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
     args = parser.parse_args(list(argv) if argv is not None else sys.argv[1:])
     torch.set_num_threads(1)
     out = args.out / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True)
     stages = Stages()
-    stages.begin(f"1/5 data collection: {args.frames} frames, one every 3 s of sim time")
+    stages.begin(f"1/6 data collection: {args.frames} frames, one every 3 s of sim time")
     overrides = {
         "recorder": {"output_dir": str(out), "name": "campaign"},
         "fake_hardware": {"seed": args.seed},
@@ -83,13 +88,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     Supervisor(specs, out / "logs" / "campaign", echo=show_progress).run()
     stages.end(f"bag {out / 'campaign'}")
 
-    stages.begin("2/5 bag to dataset")
+    stages.begin("2/6 bag to dataset")
     dataset = from_bags([out / "campaign"])
     dataset.save(out / "dataset.npz")
     print(dataset.summary(), flush=True)
     stages.end(f"{len(dataset)} frames")
 
-    stages.begin("3/5 training F and G with L = L_forward + lambda L_consistency (f+c)")
+    stages.begin("3/6 training F and G with L = L_forward + lambda L_consistency (f+c)")
     config = train.TrainConfig(losses="f+c", epochs=args.epochs, seed=args.seed)
     trained = train.train(
         [dataset], ["campaign"], config, dataset.arm_config, log=lambda m: print("   " + m)
@@ -98,7 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     train.plot_history(trained.history, out / "training.png", "f+c training")
     stages.end(f"model {model}")
 
-    stages.begin("4/5 tracking the four trajectories through ROS, open and closed loop")
+    stages.begin("4/6 tracking the four trajectories through ROS, open and closed loop")
     summaries = []
     for trajectory in TRAJECTORY_NAMES:
         for closed in (False, True):
@@ -113,13 +118,29 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
     stages.end()
 
-    stages.begin("5/5 results")
-    report = write_report(out, args, summaries, trained.metrics, stages)
+    stages.begin(f"5/6 pick and place: {args.trials} trials, arm seeds {args.seed + 1} on")
+    task = find_task("pick_and_place", packaged_tasks())
+    trials = []
+    for k in range(args.trials):
+        trial = TaskTrial(model, task, out, seed=args.seed + 1 + k)
+        result = run_trial(trial, echo=show_progress)
+        trials.append(result)
+        print(
+            f"   {trial.name}: object {result.error_m * 1e3:.1f} mm from the place point"
+            + ("" if result.finished else f"; task stopped: {result.failure}"),
+            flush=True,
+        )
+    placed = sum(r.succeeded() for r in trials)
+    stages.end(f"{placed} of {len(trials)} placed within 15 mm")
+
+    stages.begin("6/6 results")
+    report = write_report(out, args, summaries, trained.metrics, stages, trials=trials)
     print(
         f"trained on simulated arm seed {args.seed}, tracked on simulated arm seed "
         f"{args.seed + 1} (same design, another instance)"
     )
     print(results_table(summaries + overall(summaries)))
+    print("\n" + trials_table(trials))
     print(
         f"\npaper (open loop, four trajectories): mean {PAPER['tracking'][0]} mm, "
         f"std {PAPER['tracking'][1]} mm, max {PAPER['tracking'][2]} mm"
@@ -158,7 +179,13 @@ def overall(summaries: Sequence[dict]) -> list[dict]:
 
 
 def write_report(
-    out: Path, args: argparse.Namespace, summaries: list[dict], metrics: dict, stages: Stages
+    out: Path,
+    args: argparse.Namespace,
+    summaries: list[dict],
+    metrics: dict,
+    stages: Stages,
+    *,
+    trials: Sequence[TrialResult],
 ) -> Path:
     """The markdown report: what ran, the table beside the paper, the figures."""
     mean, std, peak = PAPER["tracking"]
@@ -181,6 +208,17 @@ def write_report(
         "",
         f"The paper, open loop over the same four trajectories: mean {mean} mm, std {std} mm,"
         f" max {peak} mm (Table I, f+c: {' / '.join(map(str, PAPER['table_f+c']))}).",
+        "",
+        "## Pick and place",
+        "",
+        f"The packaged pick_and_place task (softarm_ik/config/tasks) through task_node and "
+        f"ik_controller (closed loop), with a suction cup and an object at the pick point, "
+        f"each trial on another simulated arm instance (seeds {args.seed + 1} to "
+        f"{args.seed + len(trials)}), none the one trained on. The object's end position "
+        f"is the bag's last object_pose; each trial's task report (tasks/<trial>/) gives "
+        f"every step's error.",
+        "",
+        trials_table(trials),
         "",
         "## Training",
         "",

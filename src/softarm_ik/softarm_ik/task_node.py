@@ -22,7 +22,6 @@ from datetime import datetime
 from pathlib import Path
 
 import numpy as np
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.client import Client
@@ -40,7 +39,7 @@ from softarm_ik.control.trajectories import Workspace
 from softarm_ik.tasks.follow import FollowFilter
 from softarm_ik.tasks.machine import TaskRun
 from softarm_ik.tasks.report import summary_line, write_report
-from softarm_ik.tasks.taskfile import find_task, load_task
+from softarm_ik.tasks.taskfile import find_task, load_task, packaged_tasks
 from softarm_mocap.bodies import DEFAULT_BASE_BODY
 from softarm_mocap.frames import Pose
 from softarm_msgs.msg import ControllerState, ValveState
@@ -136,7 +135,7 @@ class TaskNode(Node):
         if not meta.get("workspace"):
             raise ConfigError(f"{model_path} records no workspace: retrain it with softarm_train")
         workspace = Workspace.from_dict(meta["workspace"])
-        self.task = load_task(find_task(task_name, _packaged_tasks()))
+        self.task = load_task(find_task(task_name, packaged_tasks()))
         follow = FollowFilter(workspace, max_step_m=max_step_m, dead_band_m=dead_band_m)
         self.run = TaskRun(
             self.task,
@@ -383,13 +382,6 @@ class TaskNode(Node):
     def _note_error(self, text: str) -> None:
         self.get_logger().error(text)
         self.notes.append(text)
-
-
-def _packaged_tasks() -> Path | None:
-    try:
-        return Path(get_package_share_directory("softarm_ik")) / "config" / "tasks"
-    except PackageNotFoundError:
-        return None
 
 
 def main(args: list[str] | None = None) -> int:

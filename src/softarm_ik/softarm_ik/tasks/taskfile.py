@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
 from softarm_common.errors import ConfigError
 
@@ -197,6 +198,14 @@ def _vector(value: Any, where: str) -> np.ndarray:
 
 def _kind(value: Any) -> str:
     return type(value).__name__
+
+
+def packaged_tasks() -> Path | None:
+    """The folder of the tasks softarm_ik ships (None outside an install)."""
+    try:
+        return Path(get_package_share_directory("softarm_ik")) / "config" / "tasks"
+    except PackageNotFoundError:
+        return None
 
 
 def find_task(name: str, packaged: Path | None) -> Path:
