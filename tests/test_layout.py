@@ -42,6 +42,7 @@ ROS_ALLOWED_PREFIXES = ("softarm_common.ros.",)
 ROS_ALLOWED_MODULES = frozenset(
     {
         "softarm_driver.valve_params",  # declares the valve parameters on a node
+        "softarm_mocap.base_params",  # declares the arm base's parameters on a node
         "softarm_bag.play.player",  # the ROS side of `softarm bag play`
         "softarm_tools.cli",  # dispatches to ROS verbs (imports them lazily)
         "softarm_tools.__main__",  # python -m softarm_tools

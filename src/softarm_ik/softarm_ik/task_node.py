@@ -40,7 +40,7 @@ from softarm_ik.tasks.follow import FollowFilter
 from softarm_ik.tasks.machine import TaskRun
 from softarm_ik.tasks.report import summary_line, write_report
 from softarm_ik.tasks.taskfile import find_task, load_task, packaged_tasks
-from softarm_mocap.bodies import DEFAULT_BASE_BODY
+from softarm_mocap.base_params import declare_base
 from softarm_mocap.frames import Pose
 from softarm_msgs.msg import ControllerState, ValveState
 
@@ -111,18 +111,7 @@ class TaskNode(Node):
             lo=0.1,
             hi=120.0,
         )
-        base_body = declare(
-            self,
-            "base_body",
-            DEFAULT_BASE_BODY,
-            "tracked body of the arm base (bodies/<name>); '' = the fixed base_transform",
-        )
-        base_transform = declare(
-            self,
-            "base_transform",
-            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-            "pose of softarm_base in the world when base_body is empty: x y z (m) qx qy qz qw",
-        )
+        base_body, self.fixed_base = declare_base(self)
         self.watch_valves = declare(
             self, "watch_valves", True, "stop the task when valve_state says the valves vented"
         )
@@ -144,13 +133,7 @@ class TaskNode(Node):
             body_wait_periods=body_wait_periods,
             tip_lost_periods=tip_lost_periods,
         )
-        if len(base_transform) != 7:
-            raise ConfigError(
-                f"parameter 'base_transform' needs 7 numbers x y z qx qy qz qw, "
-                f"got {len(base_transform)}"
-            )
         self.base_body = base_body
-        self.fixed_base = Pose.of(base_transform[:3], base_transform[3:])
         #: name -> (pose, frame_id, received ns on the node clock)
         self.bodies: dict[str, tuple[Pose, str, int]] = {}
         for name in {*self.task.bodies, *([base_body] if base_body else [])}:

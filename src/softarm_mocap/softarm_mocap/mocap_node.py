@@ -19,10 +19,9 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from softarm_common.errors import ConfigError
 from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, run_node, to_stamp
+from softarm_mocap.base_params import declare_base
 from softarm_mocap.bodies import (
-    DEFAULT_BASE_BODY,
     DEFAULT_MAX_REACH_M,
     DEFAULT_TIP_BODY,
     LISTED_NAMES,
@@ -30,7 +29,7 @@ from softarm_mocap.bodies import (
     name_list,
     topic_token,
 )
-from softarm_mocap.frames import Pose, WorldFrame, invalid_reason
+from softarm_mocap.frames import Pose, WorldFrame
 from softarm_mocap.health import ClientStatus, mocap_health
 from softarm_mocap.stamping import ServerClockOffset
 from softarm_mocap.vrpn import DEFAULT_PORT, ConnectionState, TrackerReport, VrpnClient
@@ -54,19 +53,7 @@ class MocapNode(Node):
             DEFAULT_TIP_BODY,
             "tracker (XINGYING rigid body) name of the tip, 'Name' or 'Name@host'",
         )
-        base_body = declare(
-            self,
-            "base_body",
-            DEFAULT_BASE_BODY,
-            "tracker name of the arm base body; empty: use the fixed base_transform",
-        )
-        base_transform = declare(
-            self,
-            "base_transform",
-            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-            "pose of softarm_base in the Z-up world when base_body is empty: "
-            "x y z (m) qx qy qz qw",
-        )
+        base_body, base = declare_base(self)
         scale = declare(
             self,
             "position_scale",
@@ -128,7 +115,7 @@ class MocapNode(Node):
             WorldFrame(scale, up_axis),
             tip_body,
             base_body,
-            _base_pose(base_transform),
+            base,
             stale_s,
             max_reach_m=max_reach_m,
         )
@@ -160,7 +147,7 @@ class MocapNode(Node):
             + (
                 f"base {self._tracker.base_body!r}"
                 if self._tracker.base_body
-                else f"fixed base transform {base_transform}"
+                else f"fixed base transform {base.position.tolist()} {base.orientation.tolist()}"
             )
             + f", scale {scale}, {up_axis}-up, stamps from {stamp_source}"
         )
@@ -284,18 +271,6 @@ class MocapNode(Node):
                 no_clock=self._no_clock,
             )
         self._diagnostics.publish(health.level, health.message, health.values)
-
-
-def _base_pose(values: list[float]) -> Pose:
-    """The fixed base transform parameter as a pose, or a ConfigError naming it."""
-    if len(values) != 7:
-        raise ConfigError(
-            f"parameter 'base_transform' needs 7 numbers x y z qx qy qz qw, got {len(values)}"
-        )
-    reason = invalid_reason(values[:3], values[3:])
-    if reason is not None:
-        raise ConfigError(f"parameter 'base_transform' {values} is not a pose: {reason}")
-    return Pose.of(values[:3], values[3:])
 
 
 def _pose_msg(pose: Pose, frame_id: str, stamp_ns: int) -> PoseStamped:
