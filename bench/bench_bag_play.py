@@ -4,8 +4,13 @@ A bag of N ``softarm_msgs/PressureCommand`` messages (84 bytes of CDR each, 1 ms
 apart) is played by the real ``Player`` (reading the bag, scheduling against the
 monotonic clock, publishing the raw bytes) at a rate so high that every message is
 already due, so the player runs as fast as it can. Baseline in the same run and
-process: a bare rclpy publisher publishing the same raw bytes N times in a loop.
-Both publish with the same QoS and no subscriber (the cost measured is the sender's).
+process: a bare rclpy publisher publishing the same raw bytes N times in a loop
+(``publisher.publish(raw)``). The player publishes through the publisher handle's
+``publish_raw`` (what ``publish`` calls, without its per-message checks), so the floor
+of a loop of that call is printed too: the player's ratio to it is what reading the
+bag and scheduling cost. All publish with the same QoS and no subscriber (the cost
+measured is the sender's). ``PressureCommand`` is an actuation type, played only with
+``allow_actuation``.
 
 Usage: ``python bench/bench_bag_play.py [messages]`` (default 100000).
 """
@@ -52,23 +57,31 @@ def main() -> int:
         bag = Path(tmp) / "bench"
         raw = make_bag(bag, count)
         with CommandNode("bench_bag_play") as ros:
-            player_rates, bare_rates = [], []
+            rates: dict[str, list[float]] = {"play": [], "bare": [], "floor": []}
+            options = PlayOptions(bag=bag, rate=1e9, allow_actuation=True)
             for _ in range(3):
-                player = Player(ros, PlayOptions(bag=bag, rate=1e9), out=io.StringIO())
+                player = Player(ros, options, out=io.StringIO())
                 start = time.perf_counter()
                 player.run()
-                player_rates.append(player.published / (time.perf_counter() - start))
+                rates["play"].append(player.published / (time.perf_counter() - start))
                 publisher = ros.node.create_publisher(PressureCommand, "/bench_bare", 10)
                 start = time.perf_counter()
                 for _ in range(count):
                     publisher.publish(raw)
-                bare_rates.append(count / (time.perf_counter() - start))
+                rates["bare"].append(count / (time.perf_counter() - start))
+                with publisher.handle:
+                    publish_raw = publisher.handle.publish_raw
+                    start = time.perf_counter()
+                    for _ in range(count):
+                        publish_raw(raw)
+                    rates["floor"].append(count / (time.perf_counter() - start))
                 ros.node.destroy_publisher(publisher)
-    play, bare = statistics.median(player_rates), statistics.median(bare_rates)
+    play, bare, floor = (statistics.median(rates[k]) for k in ("play", "bare", "floor"))
     print(f"messages: {count} x {len(raw)} B, median of 3 runs")
     print(f"bag play (read + schedule + publish raw): {play:,.0f} msg/s")
-    print(f"bare publisher (publish raw in a loop):   {bare:,.0f} msg/s")
-    print(f"ratio play / bare: {play / bare:.2f}")
+    print(f"bare publisher (publish(raw) in a loop):  {bare:,.0f} msg/s")
+    print(f"floor (handle.publish_raw in a loop):     {floor:,.0f} msg/s")
+    print(f"ratio play / bare: {play / bare:.2f}; play / floor: {play / floor:.2f}")
     return 0
 
 

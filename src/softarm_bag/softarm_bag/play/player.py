@@ -4,14 +4,21 @@ The thin ROS side of playback: the plan (topics, remaps, QoS) comes from
 ``plan``, the timing from ``schedule``, the bag's contents from ``baginfo``.
 Messages are published as the raw CDR bytes stored in the bag, never decoded
 and re-serialized, so a subscriber gets exactly what the recorder received.
+
+The inner loop is lean because at high rates it is the whole cost of playback: the
+bag's records go straight from ``McapScan`` to each publisher's ``publish_raw`` (its
+handle held for the whole playback, as ``Publisher.publish`` would take it per
+message), and the clock is read only for a message past the bag time it last
+found due, so a run of messages already due is published back to back. The stop
+flag and the ``/clock`` ticker are still looked at every ``_CHECK_EVERY`` messages.
 """
 
 from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import closing
+from collections.abc import Callable, Mapping
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -19,8 +26,8 @@ from typing import Any, TextIO
 from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 
-from softarm_bag import read_messages
 from softarm_bag.info import read_info
+from softarm_bag.mcapscan import BagError, McapScan
 from softarm_bag.play.keyboard import Keyboard
 from softarm_bag.play.plan import (
     CLOCK_TOPIC,
@@ -36,6 +43,7 @@ from softarm_bag.play.schedule import (
     check_rate,
     start_time_ns,
 )
+from softarm_bag.reader import bag_files, check_scan
 from softarm_common.msgtypes import message_class
 from softarm_common.ros import to_stamp
 from softarm_common.ros.command import CommandNode
@@ -46,6 +54,11 @@ from softarm_common.ros.qos import to_rclpy
 _POLL_S = 0.1
 #: How long to wait, at the end, for reliable subscribers to acknowledge.
 _ACK_TIMEOUT_S = 2.0
+#: Messages published back to back before the stop flag and the ticker are looked at again.
+_CHECK_EVERY = 256
+
+#: Publishes one message's raw CDR bytes (a publisher handle's ``publish_raw``).
+Send = Callable[[bytes], None]
 
 
 @dataclass
@@ -65,17 +78,25 @@ class PlayOptions:
     allow_actuation: bool = False
 
 
-def recorded_messages(
-    bag: Path, topics: set[str], start_ns: int
-) -> Iterator[tuple[str, int, bytes]]:
-    """(topic, receive time ns, raw CDR bytes) of ``topics`` from ``start_ns`` on.
+class _Senders(dict):
+    """Channel id of one file -> ``Send`` of its topic, resolved on the channel's first message.
 
-    In recording order (the order of the files, as ``ros2 bag play`` reads them);
-    a file found truncated raises ``BagError`` naming it.
+    A plain dict after that first lookup, so the inner loop pays one dict lookup a message.
     """
-    for message in read_messages(bag, topics, strict=True):
-        if message.log_time_ns >= start_ns:
-            yield message.topic, message.log_time_ns, message.data
+
+    def __init__(self, scan: McapScan, by_topic: Mapping[str, Send]) -> None:
+        super().__init__()
+        self._scan = scan
+        self._by_topic = by_topic
+
+    def __missing__(self, channel_id: int) -> Send:
+        channel = self._scan.channels.get(channel_id)
+        if channel is None:
+            raise BagError(
+                f"{self._scan.path}: a message on channel {channel_id}, which has no record"
+            )
+        send = self[channel_id] = self._by_topic[channel.topic]
+        return send
 
 
 class Player:
@@ -137,13 +158,17 @@ class Player:
         if options.delay_s > 0:
             self._ros.stop.wait(options.delay_s)
         began = time.monotonic()
-        with Keyboard() as keyboard:
+        with Keyboard() as keyboard, ExitStack() as held:
+            senders: dict[str, Send] = {}
+            for topic, publisher in self._publishers.items():
+                held.enter_context(publisher.handle)  # what publish() takes per message
+                senders[topic] = publisher.handle.publish_raw
             if keyboard.enabled:
                 self._say("Press space to pause or resume, Ctrl-C to stop.")
             clock = PlaybackClock(rate, start_ns, time.monotonic())
             if options.clock_hz is not None:
                 self._ticker = Ticker(options.clock_hz, time.monotonic())
-            while self._play_pass(clock, keyboard, set(self._publishers), start_ns):
+            while self._play_pass(clock, keyboard, senders, start_ns):
                 if not options.loop:
                     break
                 clock.restart(start_ns, time.monotonic())
@@ -153,22 +178,43 @@ class Player:
         return 0
 
     def _play_pass(
-        self, clock: PlaybackClock, keyboard: Keyboard, topics: set[str], start_ns: int
+        self, clock: PlaybackClock, keyboard: Keyboard, senders: Mapping[str, Send], start_ns: int
     ) -> bool:
-        """Publish one pass over the bag; False if stopped before its end."""
+        """Publish one pass over the bag; False if stopped before its end.
+
+        In recording order (the order of the files, as ``ros2 bag play`` reads them); a
+        file found truncated or damaged raises ``BagError`` naming it.
+        """
         last_ns = start_ns
-        with closing(recorded_messages(self._options.bag, topics, start_ns)) as messages:
-            for topic, stamp, raw in messages:
-                if not self._wait(clock, keyboard, stamp):
-                    return False
-                self._publishers[topic].publish(raw)
-                self.published += 1
-                last_ns = stamp
+        due_ns = start_ns - 1  # every message stamped up to this bag time is due
+        sent, check_at = 0, 0
+        try:
+            for path in bag_files(self._options.bag):
+                scan = McapScan(path, topics=frozenset(senders))
+                send = _Senders(scan, senders)
+                for channel_id, _sequence, stamp, _published, raw in scan.messages():
+                    if stamp < start_ns:
+                        continue
+                    if stamp > due_ns or sent >= check_at:
+                        due_ns = self._wait(clock, keyboard, stamp)
+                        if due_ns is None:
+                            return False
+                        check_at = sent + _CHECK_EVERY
+                    send[channel_id](raw)
+                    sent += 1
+                    last_ns = stamp
+                check_scan(scan, strict=True)
+        finally:
+            self.published += sent
         self._publish_clock(last_ns)
         return True
 
-    def _wait(self, clock: PlaybackClock, keyboard: Keyboard, stamp: int) -> bool:
-        """Wait until the message stamped ``stamp`` is due; False if stopped meanwhile."""
+    def _wait(self, clock: PlaybackClock, keyboard: Keyboard, stamp: int) -> int | None:
+        """Wait until the message stamped ``stamp`` is due; None if stopped meanwhile.
+
+        Returns the bag time it is then (at least ``stamp``): the messages stamped up to
+        it are due as well, so the caller publishes them without reading the clock.
+        """
         stop = self._ros.stop
         ticker = self._ticker
         while not stop.is_set():
@@ -180,14 +226,14 @@ class Player:
             else:
                 wake = clock.deadline(stamp)
                 if now >= wake:
-                    return True
+                    return max(stamp, clock.bag_time(now))
             if ticker is not None:
                 wake = min(wake, ticker.next_s)
             for key in keyboard.wait(min(wake - now, _POLL_S)):
                 if key == " ":
                     paused = clock.toggle(time.monotonic())
                     self._say("[PAUSED]" if paused else "[RUNNING]")
-        return False
+        return None
 
     def _publish_clock(self, bag_ns: int) -> None:
         if self._clock_pub is not None:
