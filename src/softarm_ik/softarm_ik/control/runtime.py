@@ -16,7 +16,8 @@ Units: pressures kPa, positions metres in ``softarm_base``; histories are oldest
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import threading
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -29,72 +30,264 @@ from softarm_ik.control.modelfile import Normalization, normalization_from_meta,
 #: Pressure step of the numeric Jacobian (kPa), small beside the hysteresis dead bands.
 JACOBIAN_STEP_KPA = 0.5
 
+#: The 12 probes of ``numeric_jacobian``: + and - the step on each target-step channel.
+_PROBE_STEPS_KPA = (
+    np.repeat(np.eye(6), 2, axis=0) * np.tile([JACOBIAN_STEP_KPA, -JACOBIAN_STEP_KPA], 6)[:, None]
+)
 
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))
+_HALF = np.float64(0.5)
+
+#: Batch sizes up to this keep their work arrays between calls (per thread).
+_KEPT_BATCH = 64
 
 
 def numeric_jacobian(forward: Any, pressure_window_kpa: np.ndarray) -> np.ndarray:
     """Jacobian d position / d target-step pressure (3, 6) of ``forward``, central differences.
 
     ``forward`` maps pressure windows (B, rows, 6) to positions (B, 3); the last row of
-    ``pressure_window_kpa`` (rows, 6) is the target step, the one perturbed.
+    ``pressure_window_kpa`` (rows, 6) is the target step, the one perturbed. All 12
+    probes go to ``forward`` as one batch.
     """
     u = np.asarray(pressure_window_kpa, dtype=float)
     probes = np.repeat(u[None], 12, axis=0)
-    for channel in range(6):
-        probes[2 * channel, -1, channel] += JACOBIAN_STEP_KPA
-        probes[2 * channel + 1, -1, channel] -= JACOBIAN_STEP_KPA
+    probes[:, -1] += _PROBE_STEPS_KPA
     p = forward(probes)
     return ((p[0::2] - p[1::2]) / (2.0 * JACOBIAN_STEP_KPA)).T
 
 
-class _Lstm:
-    """A stacked LSTM with torch's gate order (input, forget, cell, output)."""
+def _forward_features(u_window: np.ndarray, du_mean: np.ndarray, du_std: np.ndarray) -> np.ndarray:
+    """F's LSTM input (B, window, 12) from z-space pressures (B, window + 1, 6).
 
-    def __init__(self, arrays: Mapping[str, np.ndarray], prefix: str, layers: int) -> None:
-        self.layers = [
+    Each step: its pressures and their difference from the step before, normalized
+    (``softarm_ik.learn.models.pressure_window_features``).
+    """
+    du = (np.diff(u_window, axis=1) - du_mean) / du_std
+    return np.concatenate([u_window[:, 1:], du], axis=-1)
+
+
+def _inverse_features(
+    target: np.ndarray, p_hist: np.ndarray, u_hist: np.ndarray, increment_std: np.ndarray
+) -> np.ndarray:
+    """G's LSTM input (B, window, 15) from z-space target (B, 3) and histories.
+
+    Each step: its pressures, then the target's increment from the last position,
+    the position's increment from the step before (0 at the first) and the target's
+    from the position (``softarm_ik.learn.models.increment_features``).
+    """
+    steps = p_hist.shape[1]
+    repeated = np.repeat((target - p_hist[:, -1])[:, None], steps, axis=1)
+    historical = np.concatenate([np.zeros_like(p_hist[:, :1]), np.diff(p_hist, axis=1)], axis=1)
+    current = target[:, None] - p_hist
+    increments = np.concatenate([repeated, historical, current], -1) / np.tile(increment_std, 3)
+    return np.concatenate([u_hist, increments], axis=-1)
+
+
+def _affine(
+    function: Callable[[np.ndarray], np.ndarray], size: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(matrix, offset)`` with ``function(v) == v @ matrix + offset`` for an affine ``function``.
+
+    ``function`` maps (B, size) to (B, ...); read off its value at zero and at the unit vectors.
+    """
+    offset = function(np.zeros((1, size)))[0]
+    return function(np.eye(size)) - offset, offset
+
+
+class _Scratch:
+    """The work arrays of one network for one batch size, reused call after call."""
+
+    def __init__(self, net: _Network, batch: int) -> None:
+        hidden, layers, gates = net.hidden, net.layers, net.gates
+        stacked = layers * hidden
+        self.inputs = np.empty((batch, net.input_size))
+        self.finite = np.empty((batch, net.input_size), dtype=bool)
+        self.pre = np.empty((batch, net.matrix.shape[1]))
+        self.waves = [self.pre[:, w * gates : (w + 1) * gates] for w in range(net.waves)]
+        self.prior = self.pre[:, net.waves * gates :]
+        self.state = np.empty((batch, 2 * stacked))  # h of every layer, then c of every layer
+        self.initial = np.zeros((batch, 2 * stacked))
+        self.h, self.c = self.state[:, :stacked], self.state[:, stacked:]
+        self.gates = np.empty((batch, gates))
+        self.sigmoids = self.gates[:, : 3 * stacked]  # input, forget and output gates
+        self.i, self.f, self.o, self.g = (
+            self.gates[:, k * stacked : (k + 1) * stacked] for k in range(4)
+        )
+        self.tmp = np.empty((batch, stacked))
+        self.fc = np.empty((batch, net.fc_w.shape[1]))
+        self.top = self.h[:, (layers - 1) * hidden :]
+        # After wave w < layers - 1 the layers above w have not started: back to their start.
+        self.restore = [
             (
-                arrays[f"{prefix}.weight_ih_l{k}"].T.copy(),
-                arrays[f"{prefix}.weight_hh_l{k}"].T.copy(),
-                arrays[f"{prefix}.bias_ih_l{k}"] + arrays[f"{prefix}.bias_hh_l{k}"],
+                self.h[:, (w + 1) * hidden :],
+                self.initial[:, (w + 1) * hidden : stacked],
+                self.c[:, (w + 1) * hidden :],
+                self.initial[:, stacked + (w + 1) * hidden :],
+            )
+            for w in range(layers - 1)
+        ]
+
+
+class _Network:
+    """One network (F or G) in z-space as fused float64 matrices; batch in, batch out.
+
+    Mirrors ``softarm_ik.learn.models``: the features of each step, a stacked LSTM with
+    torch's gate equations, FC-ReLU, FC, and a sigmoid scaled to [low, high] (or linear).
+    What makes a step cheap, for batch 1 above all (the controller's case):
+
+    - the features, the first layer's input weights, the biases and G's task prior
+      are all affine in the flat input, so one matmul gives every step's input term
+      and the prior's pre-activation;
+    - the layers run as a wavefront: at wave ``w`` layer ``k`` does step ``w - k``,
+      and all layers' four gates come from one matmul of the stacked hidden states
+      with a block matrix, so ``window + layers - 1`` small matmuls, not ``window *
+      layers``;
+    - the gates are laid out input | forget | output | cell over all layers, with the
+      sigmoid gates' weights halved so that one ``tanh`` gives all of them
+      (``sigmoid(x) = (1 + tanh(x / 2)) / 2``; halving is exact in binary);
+    - every intermediate lives in ``_Scratch`` arrays written in place (``out``
+      passed by position: numpy parses it faster than the keyword).
+
+    ``input_size`` is the flat input's length; ``features`` maps flat z-space inputs
+    (B, input_size) to the LSTM input (B, steps, features); ``prior`` is G's ``(h0,
+    c0) = tanh(W target + b)`` as an affine map of the flat input (None: zero state).
+    Not for concurrent use of one scratch: each thread gets its own.
+    """
+
+    def __init__(
+        self,
+        arrays: Mapping[str, np.ndarray],
+        *,
+        layers: int,
+        input_size: int,
+        features: Callable[[np.ndarray], np.ndarray],
+        prior: tuple[np.ndarray, np.ndarray] | None,
+        bounds: tuple[np.ndarray, np.ndarray] | None,
+    ) -> None:
+        w_ih = [arrays[f"lstm.weight_ih_l{k}"] for k in range(layers)]
+        w_hh = [arrays[f"lstm.weight_hh_l{k}"] for k in range(layers)]
+        biases = [
+            arrays[f"lstm.bias_ih_l{k}"] + arrays[f"lstm.bias_hh_l{k}"] for k in range(layers)
+        ]
+        self.hidden = hidden = w_hh[0].shape[1]
+        self.layers, self.input_size = layers, input_size
+        stacked = layers * hidden
+        self.gates = 4 * stacked
+        # Column of each of torch's gate rows (input, forget, cell, output) of layer k.
+        columns = [
+            np.concatenate(
+                [block * stacked + k * hidden + np.arange(hidden) for block in (0, 1, 3, 2)]
             )
             for k in range(layers)
         ]
-        self.hidden = self.layers[0][1].shape[0]
+        halve = np.where(np.arange(self.gates) < 3 * stacked, 0.5, 1.0)
+        recurrent = np.zeros((stacked, self.gates))
+        bias = np.zeros(self.gates)
+        first = np.zeros((w_ih[0].shape[1], self.gates))
+        first[:, columns[0]] = w_ih[0].T
+        for k in range(layers):
+            recurrent[k * hidden : (k + 1) * hidden, columns[k]] = w_hh[k].T
+            if k:
+                recurrent[(k - 1) * hidden : k * hidden, columns[k]] = w_ih[k].T
+            bias[columns[k]] = biases[k]
+        self.recurrent = recurrent * halve
+        feature_matrix, feature_offset = _affine(features, input_size)  # (in, steps, F)
+        steps = feature_offset.shape[0]
+        self.waves = steps + layers - 1
+        matrix = np.zeros((input_size, self.waves, self.gates))
+        matrix[:, :steps] = feature_matrix @ (first * halve)
+        offset = np.tile(bias * halve, (self.waves, 1))
+        offset[:steps] += feature_offset @ (first * halve)
+        prior_matrix, prior_offset = (
+            prior if prior is not None else (np.zeros((input_size, 0)), np.zeros(0))
+        )
+        self.has_prior = prior is not None
+        self.matrix = np.concatenate([matrix.reshape(input_size, -1), prior_matrix], axis=1)
+        self.offset = np.concatenate([offset.ravel(), prior_offset])
+        self.fc_w, self.fc_b = arrays["fc.weight"].T.copy(), arrays["fc.bias"]
+        self.out_w, self.out_b = arrays["out.weight"].T.copy(), arrays["out.bias"]
+        self.bounded = bounds is not None
+        if bounds is not None:
+            # low + (high - low) sigmoid(raw) = middle + half_range tanh(raw / 2)
+            low, high = bounds
+            self.out_w, self.out_b = self.out_w * 0.5, self.out_b * 0.5
+            self.middle, self.half_range = low + 0.5 * (high - low), 0.5 * (high - low)
+        self._local = threading.local()
 
-    def last_output(
-        self, x: np.ndarray, h0: np.ndarray | None = None, c0: np.ndarray | None = None
+    def scratch(self, batch: int) -> _Scratch:
+        """This thread's work arrays for ``batch`` (kept for small batches)."""
+        kept: dict[int, _Scratch] | None = getattr(self._local, "kept", None)
+        if kept is None:
+            kept = self._local.kept = {}
+        scratch = kept.get(batch)
+        if scratch is None:
+            scratch = _Scratch(self, batch)
+            if batch <= _KEPT_BATCH:
+                kept[batch] = scratch
+        return scratch
+
+    def __call__(
+        self, inputs: np.ndarray, scratch: _Scratch | None = None, shared_waves: int = 0
     ) -> np.ndarray:
-        """Top layer's output at the last step, (B, hidden), for input (B, T, features)."""
-        batch, steps, _ = x.shape
-        sequence = x
-        for k, (w_ih, w_hh, bias) in enumerate(self.layers):
-            h = np.zeros((batch, self.hidden)) if h0 is None else h0[k]
-            c = np.zeros((batch, self.hidden)) if c0 is None else c0[k]
-            projected = sequence @ w_ih + bias
-            outputs = np.empty((batch, steps, self.hidden))
-            for t in range(steps):
-                gates = projected[:, t] + h @ w_hh
-                i, f, g, o = np.split(gates, 4, axis=1)
-                c = _sigmoid(f) * c + _sigmoid(i) * np.tanh(g)
-                h = _sigmoid(o) * np.tanh(c)
-                outputs[:, t] = h
-            sequence = outputs
-        return sequence[:, -1]
+        """Outputs (B, n) of flat z-space inputs (B, input_size); a new array.
 
+        ``shared_waves``: the caller guarantees that every row of ``inputs`` gives the
+        same first ``shared_waves`` waves (F's probes of one history differ only in
+        the target step), so those run once, at batch 1, and the rest at batch B.
+        """
+        s = self.scratch(len(inputs)) if scratch is None else scratch
+        self._start(inputs, s)
+        if shared_waves and len(inputs) > 1:
+            first = self.scratch(1)
+            self._start(inputs[:1], first)
+            self._waves(first, 0, shared_waves)
+            np.copyto(s.state, first.state)
+            self._waves(s, shared_waves, self.waves)
+        else:
+            self._waves(s, 0, self.waves)
+        return self._head(s)
 
-class _Head:
-    """LSTM -> FC-ReLU -> FC -> Sigmoid scaled to [low, high] (or linear)."""
+    def _start(self, inputs: np.ndarray, s: _Scratch) -> None:
+        """Every wave's input term, and the initial state (G's prior, or zero)."""
+        np.matmul(inputs, self.matrix, s.pre)
+        np.add(s.pre, self.offset, s.pre)
+        if self.has_prior:
+            np.tanh(s.prior, s.initial)
+        np.copyto(s.state, s.initial)
 
-    def __init__(self, arrays: Mapping[str, np.ndarray], prefix: str, bounded: bool) -> None:
-        self.fc_w, self.fc_b = arrays[f"{prefix}/fc.weight"].T, arrays[f"{prefix}/fc.bias"]
-        self.out_w, self.out_b = arrays[f"{prefix}/out.weight"].T, arrays[f"{prefix}/out.bias"]
-        self.bounded = bounded
+    def _waves(self, s: _Scratch, start: int, stop: int) -> None:
+        """Run waves ``start`` to ``stop - 1`` on ``s.state``."""
+        add, multiply, tanh = np.add, np.multiply, np.tanh
+        recurrent, gates, sigmoids, tmp = self.recurrent, s.gates, s.sigmoids, s.tmp
+        h, c, i, f, o, g = s.h, s.c, s.i, s.f, s.o, s.g
+        for wave in range(start, stop):
+            np.matmul(h, recurrent, gates)
+            add(gates, s.waves[wave], gates)
+            tanh(gates, gates)
+            multiply(sigmoids, _HALF, sigmoids)
+            add(sigmoids, _HALF, sigmoids)
+            multiply(f, c, c)
+            multiply(i, g, tmp)
+            add(c, tmp, c)
+            tanh(c, tmp)
+            multiply(o, tmp, h)
+            if wave < len(s.restore):
+                h_later, h_start, c_later, c_start = s.restore[wave]
+                np.copyto(h_later, h_start)
+                np.copyto(c_later, c_start)
 
-    def __call__(self, features: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
-        raw = np.maximum(features @ self.fc_w + self.fc_b, 0.0) @ self.out_w + self.out_b
-        return low + (high - low) * _sigmoid(raw) if self.bounded else raw
+    def _head(self, s: _Scratch) -> np.ndarray:
+        """FC-ReLU, FC and the bounded (or linear) output of the top layer's last h."""
+        add, fc = np.add, s.fc
+        np.matmul(s.top, self.fc_w, fc)
+        add(fc, self.fc_b, fc)
+        np.maximum(fc, 0.0, out=fc)
+        out = fc @ self.out_w
+        add(out, self.out_b, out)
+        if self.bounded:
+            np.tanh(out, out)
+            np.multiply(out, self.half_range, out)
+            add(out, self.middle, out)
+        return out
 
 
 class DualModel:
@@ -118,13 +311,49 @@ class DualModel:
         self.workspace: dict[str, Any] = dict(meta.get("workspace", {}))
         self.max_pressure_kpa = description_of(self.arm_config, "model").max_pressure_kpa
         self.metrics: dict[str, Any] = dict(meta.get("metrics", {}))
-        self._layers = int(shape["layers"])
-        self._f = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("forward/")}
-        self._g = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("inverse/")}
-        self._f_lstm = _Lstm(self._f, "lstm", self._layers)
-        self._g_lstm = _Lstm(self._g, "lstm", self._layers)
-        self._f_head = _Head(arrays, "forward", shape["forward_output"] == "sigmoid")
-        self._g_head = _Head(arrays, "inverse", True)
+        layers, window = int(shape["layers"]), self.window
+        f = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("forward/")}
+        g = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("inverse/")}
+        # F's flat input: the window + 1 pressure rows; G's: the pressure history, the
+        # position history and the target (z-space).
+        self._f = _Network(
+            f,
+            layers=layers,
+            input_size=(window + 1) * 6,
+            features=lambda v: _forward_features(
+                v.reshape(len(v), window + 1, 6), f["du_mean"], f["du_std"]
+            ),
+            prior=None,
+            bounds=(f["p_low"], f["p_high"]) if shape["forward_output"] == "sigmoid" else None,
+        )
+        target_rows = np.zeros((9 * window + 3, 3))
+        target_rows[9 * window :] = np.eye(3)
+        self._g = _Network(
+            g,
+            layers=layers,
+            input_size=9 * window + 3,
+            features=lambda v: _inverse_features(
+                v[:, 9 * window :],
+                v[:, 6 * window : 9 * window].reshape(len(v), window, 3),
+                v[:, : 6 * window].reshape(len(v), window, 6),
+                g["increment_std"],
+            ),
+            prior=(target_rows @ g["prior.weight"].T, g["prior.bias"]),
+            bounds=(g["u_low"], g["u_high"]),
+        )
+        norm = self.normalization
+        self._u_mean, self._u_std = np.asarray(norm.u_mean_kpa), np.asarray(norm.u_std_kpa)
+        self._p_mean, self._p_std = np.asarray(norm.p_mean_m), np.asarray(norm.p_std_m)
+        self._f_mean, self._f_std = (
+            np.tile(self._u_mean, window + 1),
+            np.tile(self._u_std, window + 1),
+        )
+        self._g_mean = np.concatenate(
+            [np.tile(self._u_mean, window), np.tile(self._p_mean, window + 1)]
+        )
+        self._g_std = np.concatenate(
+            [np.tile(self._u_std, window), np.tile(self._p_std, window + 1)]
+        )
 
     @property
     def arm_label(self) -> str:
@@ -147,33 +376,13 @@ class DualModel:
     # -- the networks in z-space (batched), mirroring softarm_ik.learn.models ------------------
     def forward_z(self, u_window: np.ndarray) -> np.ndarray:
         """F in z-space: (B, window + 1, 6) -> (B, 3)."""
-        f = self._f
-        du = (np.diff(u_window, axis=1) - f["du_mean"]) / f["du_std"]
-        x = np.concatenate([u_window[:, 1:], du], axis=-1)
-        return self._f_head(self._f_lstm.last_output(x), f["p_low"], f["p_high"])
-
-    def initial_state_z(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """G's task prior ``(h0, c0) = tanh(W target + b)``, each (layers, B, hidden)."""
-        g = self._g
-        state = np.tanh(target @ g["prior.weight"].T + g["prior.bias"])
-        state = state.reshape(len(target), 2, self._layers, -1).transpose(1, 2, 0, 3)
-        return state[0], state[1]
+        return self._f(np.ascontiguousarray(u_window, dtype=float).reshape(len(u_window), -1))
 
     def inverse_z(self, target: np.ndarray, p_hist: np.ndarray, u_hist: np.ndarray) -> np.ndarray:
         """G in z-space: target (B, 3), histories (B, window, 3|6) -> (B, 6)."""
-        g = self._g
-        steps = p_hist.shape[1]
-        repeated = np.repeat((target - p_hist[:, -1])[:, None], steps, axis=1)
-        historical = np.concatenate(
-            [np.zeros_like(p_hist[:, :1]), np.diff(p_hist, axis=1)], axis=1
-        )
-        current = target[:, None] - p_hist
-        increments = np.concatenate([repeated, historical, current], -1) / np.tile(
-            g["increment_std"], 3
-        )
-        x = np.concatenate([u_hist, increments], axis=-1)
-        h0, c0 = self.initial_state_z(target)
-        return self._g_head(self._g_lstm.last_output(x, h0, c0), g["u_low"], g["u_high"])
+        scratch = self._g.scratch(len(u_hist))
+        self._pack_inverse(scratch.inputs, target, p_hist, u_hist)
+        return self._g(scratch.inputs, scratch)
 
     # -- physical units --------------------------------------------------------------------
     def forward(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
@@ -183,9 +392,27 @@ class DualModel:
         the ``window - 1`` past steps, then the target step's pressures. A leading
         batch axis is allowed: (B, window + 1, 6) -> (B, 3).
         """
+        return self._forward(pressure_window_kpa, 0)
+
+    def _forward(self, pressure_window_kpa: np.ndarray, shared_waves: int) -> np.ndarray:
+        """``forward``, with F's first ``shared_waves`` waves the same for every row."""
         u = self._rows(pressure_window_kpa, self.window + 1, 6, "pressure_window_kpa")
-        p_z = self.forward_z(self.normalization.u_to_z(u))
-        return self._unbatch(self.normalization.p_from_z(p_z), pressure_window_kpa, 2)
+        scratch = self._f.scratch(len(u))
+        z = scratch.inputs
+        np.subtract(u.reshape(len(u), -1), self._f_mean, z)
+        np.divide(z, self._f_std, z)
+        p = self._f(z, scratch, shared_waves)
+        np.multiply(p, self._p_std, p)
+        np.add(p, self._p_mean, p)
+        return self._unbatch(p, pressure_window_kpa, 2)
+
+    def _forward_probes(self, probes_kpa: np.ndarray) -> np.ndarray:
+        """F of ``numeric_jacobian``'s probes, which differ only in the target step.
+
+        So the waves before the target step's (``window - 1`` of them) are the same
+        for all and run once.
+        """
+        return self._forward(probes_kpa, self.window - 1)
 
     def inverse(
         self,
@@ -198,19 +425,35 @@ class DualModel:
         ``pressure_history_kpa`` (window, 6) and ``position_history_m`` (window, 3) are
         the last ``window`` steps, oldest first. Batched inputs (B, ...) give (B, 6).
         """
-        norm = self.normalization
         u = self._rows(pressure_history_kpa, self.window, 6, "pressure_history_kpa")
         p = self._rows(position_history_m, self.window, 3, "position_history_m")
         target = np.asarray(target_xyz, dtype=float).reshape(-1, 3)
-        if not (np.isfinite(target).all() and np.isfinite(u).all() and np.isfinite(p).all()):
+        scratch = self._g.scratch(max(len(u), len(p), len(target)))
+        z = scratch.inputs
+        self._pack_inverse(z, target, p, u)
+        if not np.isfinite(z, out=scratch.finite).all():
             raise ConfigError("inverse: target and histories must be finite (no NaN)")
-        u_z = self.inverse_z(norm.p_to_z(target), norm.p_to_z(p), norm.u_to_z(u))
-        pressures = np.clip(norm.u_from_z(u_z), 0.0, self.max_pressure_kpa)
+        np.subtract(z, self._g_mean, z)
+        np.divide(z, self._g_std, z)
+        pressures = self._g(z, scratch)
+        np.multiply(pressures, self._u_std, pressures)
+        np.add(pressures, self._u_mean, pressures)
+        np.maximum(pressures, 0.0, out=pressures)
+        np.minimum(pressures, self.max_pressure_kpa, out=pressures)
         return self._unbatch(pressures, target_xyz, 1)
+
+    def _pack_inverse(
+        self, flat: np.ndarray, target: np.ndarray, p_hist: np.ndarray, u_hist: np.ndarray
+    ) -> None:
+        """Write G's flat input (pressure history, position history, target) into ``flat``."""
+        window = self.window
+        flat[:, : 6 * window] = u_hist.reshape(len(u_hist), -1)
+        flat[:, 6 * window : 9 * window] = p_hist.reshape(len(p_hist), -1)
+        flat[:, 9 * window :] = target
 
     def jacobian(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
         """Jacobian of F: d tip position (m) / d target-step pressure (kPa), (3, 6), numeric."""
-        return numeric_jacobian(self.forward, pressure_window_kpa)
+        return numeric_jacobian(self._forward_probes, pressure_window_kpa)
 
     def _rows(self, values: np.ndarray, rows: int, columns: int, name: str) -> np.ndarray:
         array = np.asarray(values, dtype=float)
