@@ -14,6 +14,7 @@ from softarm_common.arm import ArmDescription, description_of
 from softarm_common.errors import ConfigError
 from softarm_ik.control import runtime
 from softarm_ik.data.dataset import from_simulation
+from softarm_ik.learn.models import ForwardModel, InverseModel, state_arrays
 from softarm_ik.learn.train import TrainConfig, load_networks, save, train
 from softarm_sim import SimulatorConfig
 
@@ -69,6 +70,61 @@ def test_runtime_matches_torch(model_path: Path, dtype: torch.dtype, tolerance_z
         single = model.inverse(target[0], u[0, :-1], p_hist[0])
         assert single.shape == (6,) and np.allclose(single, u_torch[0], atol=1e-9)
         assert model.forward(u[0]).shape == (3,)
+
+
+@pytest.mark.parametrize(
+    ("window", "hidden", "layers", "fc", "output"),
+    [(2, 8, 1, 4, "linear"), (3, 16, 3, 8, "sigmoid"), (5, 4, 2, 3, "sigmoid")],
+)
+def test_fused_networks_match_torch_for_other_shapes(
+    window: int, hidden: int, layers: int, fc: int, output: str
+) -> None:
+    # Random float64 networks of other windows, widths and depths (one and three layers
+    # exercise the wavefront's first and restored waves), at batch 1, a small batch and
+    # one too large to keep its work arrays; a result must not change on the next call.
+    torch.manual_seed(window * 10 + layers)
+    forward = ForwardModel(window=window, hidden=hidden, layers=layers, fc=fc, output=output)
+    inverse = InverseModel(window=window, hidden=hidden, layers=layers, fc=fc)
+    rng = np.random.default_rng(layers)
+    with torch.no_grad():
+        for module in (forward, inverse):
+            module.double()
+            for name, buffer in module.named_buffers():
+                low = -2.0 if name.endswith("low") else 0.5
+                buffer.copy_(torch.as_tensor(rng.uniform(low, low + 1.5, buffer.shape)))
+    arrays = {**state_arrays(forward, "forward"), **state_arrays(inverse, "inverse")}
+    meta = {
+        "networks": {
+            "window": window,
+            "hidden": hidden,
+            "layers": layers,
+            "fc": fc,
+            "forward_output": output,
+        },
+        "normalization": {
+            "u_mean_kpa": list(rng.uniform(80, 120, 6)),
+            "u_std_kpa": list(rng.uniform(30, 60, 6)),
+            "p_mean_m": [0.0, 0.01, 0.28],
+            "p_std_m": list(rng.uniform(0.01, 0.05, 3)),
+        },
+        "arm_config": ArmDescription.default().record(),
+        "fingerprint": ArmDescription.default().fingerprint(),
+    }
+    model = runtime.DualModel(arrays, meta)
+    for batch in (1, 5, 100):
+        u = rng.normal(0.0, 1.0, (batch, window + 1, 6))
+        p_hist, target = rng.normal(0.0, 1.0, (batch, window, 3)), rng.normal(0.0, 1.0, (batch, 3))
+        with torch.no_grad():
+            p_z = forward(torch.as_tensor(u)).numpy()
+            u_z = inverse(*(torch.as_tensor(a) for a in (target, p_hist, u[:, :-1]))).numpy()
+        p_np = model.forward_z(u)
+        u_np = model.inverse_z(target, p_hist, u[:, :-1])
+        assert np.abs(p_np - p_z).max() < 1e-12, batch
+        assert np.abs(u_np - u_z).max() < 1e-12, batch
+        kept_p, kept_u = p_np.copy(), u_np.copy()
+        model.forward_z(u + 1.0)
+        model.inverse_z(target + 1.0, p_hist, u[:, :-1])
+        assert np.array_equal(p_np, kept_p) and np.array_equal(u_np, kept_u), batch
 
 
 def test_runtime_does_not_import_torch(model_path: Path) -> None:
