@@ -5,8 +5,13 @@
    same run: simulating that campaign (``from_simulation``).
 2. Latency of one inverse step (G for one target, from a 3-step history): the numpy
    runtime (``ControllerSession.command``) beside torch (``InverseModel`` under ``no_grad``, one
-   thread, float32), same model, same inputs; median and 99th percentile.
-3. Resident memory (RSS) of a fresh process that loads the model with the runtime and
+   thread, float32, eager), same model, same inputs; median and 99th percentile.
+3. Latency of F on the 12 probes of one numeric Jacobian (``ControllerSession.jacobian``)
+   beside torch's ``ForwardModel`` on the same 12 windows, and of one whole closed-loop
+   step (``InverseController.step``: G, then 5 damped Gauss-Newton iterations, each an
+   F Jacobian and an F prediction) beside the same controller driving the torch
+   networks (``TorchModel``).
+4. Resident memory (RSS) of a fresh process that loads the model with the runtime and
    runs a step, beside one that also imports torch and loads the torch networks.
 
 Usage: ``python bench/bench_ik.py [frames] [latency_steps]`` (defaults 13000, 3000).
@@ -18,13 +23,18 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from softarm_ik.control import runtime
+from softarm_ik.control.controller import InverseController
+from softarm_ik.control.modelfile import Normalization
+from softarm_ik.control.trajectories import Workspace
 from softarm_ik.data.dataset import from_simulation
+from softarm_ik.learn.models import ForwardModel, InverseModel
 from softarm_ik.learn.train import TrainConfig, load_networks, save, train
 
 RSS_RUNTIME = """
@@ -45,6 +55,65 @@ with torch.no_grad():
     inverse(torch.zeros(1, 3), torch.zeros(1, 3, 3), torch.zeros(1, 3, 6))
 print(psutil.Process().memory_info().rss)
 """
+
+
+class TorchModel:
+    """The torch networks (float32, eager, ``no_grad``) behind ``DualModel``'s interface.
+
+    What ``InverseController`` needs (``window``, ``forward``, ``inverse``, ``jacobian``),
+    so the closed-loop step can be timed on torch as the same-run baseline.
+    """
+
+    def __init__(
+        self, forward: ForwardModel, inverse: InverseModel, norm: Normalization, ceiling: float
+    ) -> None:
+        self.window = forward.window
+        self._forward, self._inverse, self._norm, self._ceiling = forward, inverse, norm, ceiling
+
+    def forward(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
+        """Tip positions (m) of pressure windows (kPa), batched or single."""
+        u = np.asarray(pressure_window_kpa, dtype=float)
+        batch = u.reshape(-1, self.window + 1, 6)
+        with torch.no_grad():
+            p_z = self._forward(torch.as_tensor(self._norm.u_to_z(batch), dtype=torch.float32))
+        p = self._norm.p_from_z(p_z.numpy().astype(float))
+        return p[0] if u.ndim == 2 else p
+
+    def inverse(self, target: np.ndarray, u_hist: np.ndarray, p_hist: np.ndarray) -> np.ndarray:
+        """Pressures (kPa) for one target from the histories, clipped like the runtime's."""
+        norm, as_tensor = self._norm, torch.as_tensor
+        with torch.no_grad():
+            u_z = self._inverse(
+                as_tensor(norm.p_to_z(target)[None], dtype=torch.float32),
+                as_tensor(norm.p_to_z(p_hist)[None], dtype=torch.float32),
+                as_tensor(norm.u_to_z(u_hist)[None], dtype=torch.float32),
+            )
+        return np.clip(norm.u_from_z(u_z.numpy()[0].astype(float)), 0.0, self._ceiling)
+
+    def jacobian(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
+        """F's Jacobian by the runtime's central differences (12 probes, one batch)."""
+        return runtime.numeric_jacobian(self.forward, pressure_window_kpa)
+
+
+def timed(function: Callable[[], object], repeats: int) -> list[float]:
+    """Seconds each of ``repeats`` calls of ``function()`` took."""
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        samples.append(time.perf_counter() - start)
+    return samples
+
+
+def report(what: str, numpy_s: list[float], torch_s: list[float]) -> None:
+    """Print median and p99 of both and how many times faster numpy is (medians)."""
+    np_med, np_p99 = percentiles(numpy_s)
+    th_med, th_p99 = percentiles(torch_s)
+    print(
+        f"{what} over {len(numpy_s)} calls: numpy runtime median {np_med:.0f} us, "
+        f"p99 {np_p99:.0f} us; torch median {th_med:.0f} us, p99 {th_p99:.0f} us; "
+        f"numpy {th_med / np_med:.1f}x faster (medians)"
+    )
 
 
 def percentiles(samples_s: list[float]) -> tuple[float, float]:
@@ -83,34 +152,45 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = save(trained, Path(tmp) / "model.npz")
         model = runtime.load(path)
-        _, inverse, meta = load_networks(path)
+        forward, inverse, meta = load_networks(path)
         norm = meta["normalization_object"]
         session = runtime.ControllerSession(model)
         session.prime(np.full(6, 80.0))
         target = np.asarray(model.workspace["center_m"])
-        numpy_s, torch_s = [], []
         t_in = torch.as_tensor(norm.p_to_z(target)[None], dtype=torch.float32)
         p_in = torch.as_tensor(norm.p_to_z(session.position_history_m)[None], dtype=torch.float32)
         u_in = torch.as_tensor(
             norm.u_to_z(session.pressure_history_kpa)[None], dtype=torch.float32
         )
+        numpy_s, torch_s = [], []
         with torch.no_grad():
-            for _ in range(steps):
-                t0 = time.perf_counter()
-                session.command(target)
-                t1 = time.perf_counter()
-                u_z = inverse(t_in, p_in, u_in)
-                norm.u_from_z(u_z.numpy())
-                t2 = time.perf_counter()
-                numpy_s.append(t1 - t0)
-                torch_s.append(t2 - t1)
-        np_med, np_p99 = percentiles(numpy_s)
-        th_med, th_p99 = percentiles(torch_s)
-        print(
-            f"inverse step latency over {steps} steps: numpy runtime median {np_med:.0f} us, "
-            f"p99 {np_p99:.0f} us; torch median {th_med:.0f} us, p99 {th_p99:.0f} us; "
-            f"ratio numpy/torch {np_med / th_med:.2f}x (median)"
-        )
+            for _ in range(steps):  # interleaved, so both see the same machine
+                numpy_s += timed(lambda: session.command(target), 1)
+                torch_s += timed(lambda: norm.u_from_z(inverse(t_in, p_in, u_in).numpy()), 1)
+        report("inverse step (G alone)", numpy_s, torch_s)
+
+        torch_model = TorchModel(forward, inverse, norm, model.max_pressure_kpa)
+        torch_session = runtime.ControllerSession(torch_model)
+        torch_session.prime(np.full(6, 80.0))
+        command = session.command(target)
+        numpy_s, torch_s = [], []
+        for _ in range(steps // 3):
+            numpy_s += timed(lambda: session.jacobian(command), 1)
+            torch_s += timed(lambda: torch_session.jacobian(command), 1)
+        report("F on the 12 probes of a Jacobian", numpy_s, torch_s)
+
+        workspace = Workspace.from_dict(model.workspace)
+        controllers = [
+            InverseController(m, workspace, closed_loop=True) for m in (model, torch_model)
+        ]
+        measured = target + 0.002
+        for controller in controllers:
+            controller.step(target)
+        numpy_s, torch_s = [], []
+        for _ in range(steps // 10):
+            numpy_s += timed(lambda: controllers[0].step(target, measured), 1)
+            torch_s += timed(lambda: controllers[1].step(target, measured), 1)
+        report("closed-loop step (G + 5 Gauss-Newton iterations)", numpy_s, torch_s)
         runtime_mb = rss_mb(RSS_RUNTIME.format(path=str(path)))
         torch_mb = rss_mb(RSS_TORCH.format(path=str(path)))
         print(

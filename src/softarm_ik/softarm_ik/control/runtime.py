@@ -93,38 +93,46 @@ def _affine(
     return function(np.eye(size)) - offset, offset
 
 
+class _Wave:
+    """The work arrays of one wave (the layers ``low`` to ``high`` it runs) for one batch."""
+
+    def __init__(self, net: _Network, batch: int, wave: int, pre: np.ndarray) -> None:
+        hidden, stacked = net.hidden, net.layers * net.hidden
+        low, high = net.active[wave]
+        width = (high - low + 1) * hidden  # of each gate block
+        self.recurrent = net.recurrent[wave]
+        self.additive = pre
+        self.gates = np.empty((batch, 4 * width))  # input | forget | output | cell
+        self.sigmoids = self.gates[:, : 3 * width]
+        self.i, self.f, self.o, self.g = (
+            self.gates[:, k * width : (k + 1) * width] for k in range(4)
+        )
+        self.tmp = np.empty((batch, width))
+        self.h_in = slice(max(low - 1, 0) * hidden, (high + 1) * hidden)
+        self.h_out = slice(low * hidden, (high + 1) * hidden)
+        self.c = slice(stacked + low * hidden, stacked + (high + 1) * hidden)
+
+
 class _Scratch:
     """The work arrays of one network for one batch size, reused call after call."""
 
     def __init__(self, net: _Network, batch: int) -> None:
-        hidden, layers, gates = net.hidden, net.layers, net.gates
-        stacked = layers * hidden
+        stacked = net.layers * net.hidden
         self.inputs = np.empty((batch, net.input_size))
         self.finite = np.empty((batch, net.input_size), dtype=bool)
         self.pre = np.empty((batch, net.matrix.shape[1]))
-        self.waves = [self.pre[:, w * gates : (w + 1) * gates] for w in range(net.waves)]
-        self.prior = self.pre[:, net.waves * gates :]
+        bounds = np.cumsum([0, *net.wave_widths])
+        self.waves = [
+            _Wave(net, batch, w, self.pre[:, bounds[w] : bounds[w + 1]]) for w in range(net.waves)
+        ]
+        self.prior = self.pre[:, bounds[-1] :]
         self.state = np.empty((batch, 2 * stacked))  # h of every layer, then c of every layer
         self.initial = np.zeros((batch, 2 * stacked))
-        self.h, self.c = self.state[:, :stacked], self.state[:, stacked:]
-        self.gates = np.empty((batch, gates))
-        self.sigmoids = self.gates[:, : 3 * stacked]  # input, forget and output gates
-        self.i, self.f, self.o, self.g = (
-            self.gates[:, k * stacked : (k + 1) * stacked] for k in range(4)
-        )
-        self.tmp = np.empty((batch, stacked))
+        for wave in self.waves:
+            wave.h_in, wave.h_out = self.state[:, wave.h_in], self.state[:, wave.h_out]
+            wave.c = self.state[:, wave.c]
+        self.top = self.state[:, stacked - net.hidden : stacked]
         self.fc = np.empty((batch, net.fc_w.shape[1]))
-        self.top = self.h[:, (layers - 1) * hidden :]
-        # After wave w < layers - 1 the layers above w have not started: back to their start.
-        self.restore = [
-            (
-                self.h[:, (w + 1) * hidden :],
-                self.initial[:, (w + 1) * hidden : stacked],
-                self.c[:, (w + 1) * hidden :],
-                self.initial[:, stacked + (w + 1) * hidden :],
-            )
-            for w in range(layers - 1)
-        ]
 
 
 class _Network:
@@ -137,10 +145,10 @@ class _Network:
     - the features, the first layer's input weights, the biases and G's task prior
       are all affine in the flat input, so one matmul gives every step's input term
       and the prior's pre-activation;
-    - the layers run as a wavefront: at wave ``w`` layer ``k`` does step ``w - k``,
-      and all layers' four gates come from one matmul of the stacked hidden states
-      with a block matrix, so ``window + layers - 1`` small matmuls, not ``window *
-      layers``;
+    - the layers run as a wavefront: at wave ``w`` layer ``k`` does step ``w - k``
+      (the layers that have a step then: ``active[w]``), and their four gates come
+      from one matmul of the stacked hidden states with a block matrix, so ``window +
+      layers - 1`` small matmuls, not ``window * layers``;
     - the gates are laid out input | forget | output | cell over all layers, with the
       sigmoid gates' weights halved so that one ``tanh`` gives all of them
       (``sigmoid(x) = (1 + tanh(x / 2)) / 2``; halving is exact in binary);
@@ -189,7 +197,7 @@ class _Network:
             if k:
                 recurrent[(k - 1) * hidden : k * hidden, columns[k]] = w_ih[k].T
             bias[columns[k]] = biases[k]
-        self.recurrent = recurrent * halve
+        recurrent *= halve
         feature_matrix, feature_offset = _affine(features, input_size)  # (in, steps, F)
         steps = feature_offset.shape[0]
         self.waves = steps + layers - 1
@@ -197,12 +205,25 @@ class _Network:
         matrix[:, :steps] = feature_matrix @ (first * halve)
         offset = np.tile(bias * halve, (self.waves, 1))
         offset[:steps] += feature_offset @ (first * halve)
-        prior_matrix, prior_offset = (
-            prior if prior is not None else (np.zeros((input_size, 0)), np.zeros(0))
-        )
+        # Each wave keeps only the columns of its active layers, and the rows of their
+        # hidden states and of the layer below the lowest.
+        self.active = [(max(0, w - steps + 1), min(w, layers - 1)) for w in range(self.waves)]
+        self.recurrent, matrices, offsets = [], [], []
+        for w, (low, high) in enumerate(self.active):
+            cols = np.concatenate(
+                [b * stacked + np.arange(low * hidden, (high + 1) * hidden) for b in range(4)]
+            )
+            rows = np.arange(max(low - 1, 0) * hidden, (high + 1) * hidden)
+            self.recurrent.append(np.ascontiguousarray(recurrent[rows][:, cols]))
+            matrices.append(matrix[:, w, cols])
+            offsets.append(offset[w, cols])
+        self.wave_widths = [len(o) for o in offsets]
+        if prior is not None:
+            matrices.append(prior[0])
+            offsets.append(prior[1])
         self.has_prior = prior is not None
-        self.matrix = np.concatenate([matrix.reshape(input_size, -1), prior_matrix], axis=1)
-        self.offset = np.concatenate([offset.ravel(), prior_offset])
+        self.matrix = np.concatenate(matrices, axis=1)
+        self.offset = np.concatenate(offsets)
         self.fc_w, self.fc_b = arrays["fc.weight"].T.copy(), arrays["fc.bias"]
         self.out_w, self.out_b = arrays["out.weight"].T.copy(), arrays["out.bias"]
         self.bounded = bounds is not None
@@ -256,24 +277,19 @@ class _Network:
 
     def _waves(self, s: _Scratch, start: int, stop: int) -> None:
         """Run waves ``start`` to ``stop - 1`` on ``s.state``."""
-        add, multiply, tanh = np.add, np.multiply, np.tanh
-        recurrent, gates, sigmoids, tmp = self.recurrent, s.gates, s.sigmoids, s.tmp
-        h, c, i, f, o, g = s.h, s.c, s.i, s.f, s.o, s.g
-        for wave in range(start, stop):
-            np.matmul(h, recurrent, gates)
-            add(gates, s.waves[wave], gates)
+        add, multiply, tanh, dot = np.add, np.multiply, np.tanh, np.dot
+        for wave in s.waves[start:stop]:
+            gates, sigmoids, c, tmp = wave.gates, wave.sigmoids, wave.c, wave.tmp
+            dot(wave.h_in, wave.recurrent, gates)
+            add(gates, wave.additive, gates)
             tanh(gates, gates)
             multiply(sigmoids, _HALF, sigmoids)
             add(sigmoids, _HALF, sigmoids)
-            multiply(f, c, c)
-            multiply(i, g, tmp)
+            multiply(wave.f, c, c)
+            multiply(wave.i, wave.g, tmp)
             add(c, tmp, c)
             tanh(c, tmp)
-            multiply(o, tmp, h)
-            if wave < len(s.restore):
-                h_later, h_start, c_later, c_start = s.restore[wave]
-                np.copyto(h_later, h_start)
-                np.copyto(c_later, c_start)
+            multiply(wave.o, tmp, wave.h_out)
 
     def _head(self, s: _Scratch) -> np.ndarray:
         """FC-ReLU, FC and the bounded (or linear) output of the top layer's last h."""
