@@ -37,6 +37,11 @@ from softarm_ik.data.dataset import from_simulation
 from softarm_ik.learn.models import ForwardModel, InverseModel
 from softarm_ik.learn.train import TrainConfig, load_networks, save, train
 
+#: Calls timed back to back before switching between numpy and torch: both run warm
+#: (one call of the other in between evicts what a call had in cache), and both see
+#: the same machine, the blocks alternating through the run.
+BLOCK = 100
+
 RSS_RUNTIME = """
 import numpy as np, psutil
 from softarm_ik.control import runtime
@@ -164,9 +169,9 @@ def main() -> None:
         )
         numpy_s, torch_s = [], []
         with torch.no_grad():
-            for _ in range(steps):  # interleaved, so both see the same machine
-                numpy_s += timed(lambda: session.command(target), 1)
-                torch_s += timed(lambda: norm.u_from_z(inverse(t_in, p_in, u_in).numpy()), 1)
+            for _ in range(steps // BLOCK):
+                numpy_s += timed(lambda: session.command(target), BLOCK)
+                torch_s += timed(lambda: norm.u_from_z(inverse(t_in, p_in, u_in).numpy()), BLOCK)
         report("inverse step (G alone)", numpy_s, torch_s)
 
         torch_model = TorchModel(forward, inverse, norm, model.max_pressure_kpa)
@@ -174,9 +179,9 @@ def main() -> None:
         torch_session.prime(np.full(6, 80.0))
         command = session.command(target)
         numpy_s, torch_s = [], []
-        for _ in range(steps // 3):
-            numpy_s += timed(lambda: session.jacobian(command), 1)
-            torch_s += timed(lambda: torch_session.jacobian(command), 1)
+        for _ in range(steps // 3 // BLOCK):
+            numpy_s += timed(lambda: session.jacobian(command), BLOCK)
+            torch_s += timed(lambda: torch_session.jacobian(command), BLOCK)
         report("F on the 12 probes of a Jacobian", numpy_s, torch_s)
 
         workspace = Workspace.from_dict(model.workspace)
@@ -187,9 +192,9 @@ def main() -> None:
         for controller in controllers:
             controller.step(target)
         numpy_s, torch_s = [], []
-        for _ in range(steps // 10):
-            numpy_s += timed(lambda: controllers[0].step(target, measured), 1)
-            torch_s += timed(lambda: controllers[1].step(target, measured), 1)
+        for _ in range(steps // 10 // 10):
+            numpy_s += timed(lambda: controllers[0].step(target, measured), 10)
+            torch_s += timed(lambda: controllers[1].step(target, measured), 10)
         report("closed-loop step (G + 5 Gauss-Newton iterations)", numpy_s, torch_s)
         runtime_mb = rss_mb(RSS_RUNTIME.format(path=str(path)))
         torch_mb = rss_mb(RSS_TORCH.format(path=str(path)))

@@ -6,10 +6,12 @@ command in its own process and checks what arrives over DDS in the probe.
 
 from __future__ import annotations
 
+import io
 import os
 import pty
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -24,6 +26,8 @@ from bagmaker import mcap_file, periodic, qos, string_cdr, write_bag
 from bagrecord import publish_streams, record
 from harness import MessageQueue, Probe, executable, wait_until
 from softarm_bag import BagMetadata, RawMessage, read_messages
+from softarm_bag.play.player import Player, PlayOptions
+from softarm_common.ros.command import CommandNode
 from softarm_msgs.msg import PressureCommand
 from softarm_tools.cli import main
 
@@ -301,3 +305,33 @@ def test_truncated_bag_and_unknown_type_are_clear_errors(tmp_path: Path, capsys)
     assert "--rate 0" in capsys.readouterr().err
     assert main(["bag", "play", str(bag), "--clock", "-5"]) == 2
     assert "--clock -5" in capsys.readouterr().err
+
+
+class StopAfter(threading.Event):
+    """A stop flag that Ctrl-C sets between its ``checks``-th and next look."""
+
+    def __init__(self, checks: int) -> None:
+        super().__init__()
+        self.looks = 0
+        self._checks = checks
+
+    def is_set(self) -> bool:
+        self.looks += 1
+        if self.looks > self._checks:
+            self.set()
+        return super().is_set()
+
+
+def test_ctrl_c_stops_a_run_of_messages_that_are_all_due(tmp_path: Path) -> None:
+    # At a rate this high every message is due at once and the player publishes them
+    # back to back; it must still look at the stop flag now and then, not only at the
+    # end of the bag. In process, so Ctrl-C lands at a known look, mid-run.
+    bag = write_bag(tmp_path / "burst", {"/burst": periodic("/burst", 1000, 3000)})
+    out = io.StringIO()
+    with CommandNode("burst_player") as ros:
+        ros.stop = StopAfter(checks=3)
+        player = Player(ros, PlayOptions(bag=bag, rate=1e9), out=out)
+        assert player.run() == 0
+    assert 0 < player.published < 3000, player.published
+    assert f"Played {player.published} messages" in out.getvalue()
+    assert "(stopped)" in out.getvalue()
