@@ -10,7 +10,8 @@
         session.push(command, measured_position_m_or_None)
 
 ``load`` reads the model file ``softarm_train`` writes (``softarm_ik.control.modelfile``); the
-networks run in float64 and match torch to about 1e-7 of the normalized outputs.
+networks run in float64 and match torch float64 to 1e-12 of the normalized outputs (torch
+float32 to about 1e-7). One step is a few dozen small numpy calls (see ``_Network``).
 Units: pressures kPa, positions metres in ``softarm_base``; histories are oldest first.
 """
 
