@@ -715,4 +715,4 @@ def _wall_clock() -> str:
 
 def main(args: list[str] | None = None) -> int:
     """Run the campaign; exit 0 once every frame happened, 2 when it cannot go on."""
-    return run_node(Collector, args)
+    return run_node(Collector, args, executor="events")

@@ -300,6 +300,9 @@ class TaskNode(Node):
                 log.info(notice.text)
             if notice.severity != "info":
                 self.notes.append(notice.text)
+        if any(n.severity != "info" for n in notices):
+            # At once, not at the next 1-s report: a lost body may stop the task sooner.
+            self.publish_health()
 
     def publish_health(self) -> None:
         """The run on ``/diagnostics``: the step, its phase, the last error."""

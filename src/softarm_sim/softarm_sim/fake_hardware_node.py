@@ -5,7 +5,8 @@ A thin node around ``softarm_sim.hardware.HardwareSim``. It owns ``/clock``.
 ``interface:=topics`` talks ROS directly: it subscribes ``pressure_command``,
 publishes ``valve_state`` and ``tip_pose`` (only valid mocap samples: a dropout
 publishes nothing) and offers ``enable``, ``vent`` and ``effector`` with the valve
-bridge's rules, and publishes ``effector_state`` with each ``valve_state``. With
+bridge's rules, and publishes ``effector_state`` with each ``valve_state`` when an
+effector is configured (``effector_kind`` not ``none``). With
 ``lockstep:=true`` every ``pressure_command`` (valid or not: a rejected one keeps
 the last valid command) covers exactly ``lockstep_period_s``
 of simulated time, simulated at once; the clock then holds until the next
@@ -514,7 +515,9 @@ class TopicsInterface:
         msg.status = event.status
         msg.detail = event.detail
         self._state_pub.publish(msg)
-        if event.effector is not None:
+        # Without an effector (kind none) no stream: a campaign's bag would hold as many
+        # effector_state messages as valve_state ones, all saying "none".
+        if event.effector is not None and event.effector.kind != "none":
             self._effector_pub.publish(effector_msg(event.effector, msg.header.stamp))
 
     def publish_pose(self, event: PoseSample) -> None:
@@ -556,7 +559,7 @@ def _pose_msg(stamp_ns: int, position_m: np.ndarray, orientation_xyzw: np.ndarra
 
 def main(args: list[str] | None = None) -> int:
     """Run the fake hardware until SIGINT or SIGTERM."""
-    return run_node(FakeHardware, args)
+    return run_node(FakeHardware, args, executor="events")
 
 
 if __name__ == "__main__":
