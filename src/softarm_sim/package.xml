@@ -11,6 +11,7 @@
   <exec_depend>softarm_driver</exec_depend>
   <exec_depend>softarm_mocap</exec_depend>
   <exec_depend>softarm_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>

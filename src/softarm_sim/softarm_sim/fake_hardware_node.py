@@ -3,8 +3,10 @@
 A thin node around ``softarm_sim.hardware.HardwareSim``. It owns ``/clock``.
 
 ``interface:=topics`` talks ROS directly: it subscribes ``pressure_command``,
-publishes ``valve_state`` and ``tip_pose`` (only valid mocap samples: a dropout
-publishes nothing) and offers ``enable`` and ``vent`` with the valve bridge's
+publishes ``valve_state``, ``tip_pose`` and the base body's world pose on
+``bodies/<base_tracker>`` (only valid mocap samples: a dropout publishes nothing;
+``base_tilt_deg``, settable while running, tilts the base about its own x axis, as a
+wearer lowering the forearm would) and offers ``enable`` and ``vent`` with the valve bridge's
 rules. With ``lockstep:=true`` every ``pressure_command`` (valid or not: a
 rejected one keeps the last valid command) covers exactly ``lockstep_period_s``
 of simulated time, simulated at once; the clock then holds until the next
@@ -30,21 +32,27 @@ one interface chosen at start; the diagnostics are ``softarm_sim.interfaces``'s.
 
 from __future__ import annotations
 
+import math
 import time
 
+import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 
 from softarm_common.arm import arm_label
 from softarm_common.errors import ConfigError
+from softarm_common.geometry import quat_from_rotation_vector, quat_multiply
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
 from softarm_common.ros.time import to_stamp
 from softarm_driver.valve_params import declare_register_map, declare_safety_config
 from softarm_driver.valves.safety import SafetyMachine
-from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY
+from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY, topic_token
 from softarm_msgs.msg import PressureCommand, ValveState
 from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.hardware import (
@@ -167,7 +175,18 @@ class FakeHardware(Node):
             self,
             "base_tracker",
             DEFAULT_BASE_BODY,
-            "devices: VRPN tracker name of the base body (the mocap node's base_body)",
+            "VRPN tracker name of the base body (the mocap node's base_body); topics: its "
+            "world pose goes out on bodies/<name>",
+        )
+        base_tilt_deg = declare(
+            self,
+            "base_tilt_deg",
+            0.0,
+            "topics: tilt of the base body about its own x axis, deg (settable while running: "
+            "a wearer changing the forearm's posture)",
+            lo=-90.0,
+            hi=90.0,
+            read_only=False,
         )
         tip_tracker = declare(
             self,
@@ -207,18 +226,22 @@ class FakeHardware(Node):
         }
         self._interface: HardwareInterface
         self._devices: DevicesInterface
+        self._topics: TopicsInterface
         if topics:
             # The valve bridge's rules run inside the simulation.
             gate = SafetyMachine(safety, enabled=start_enabled)
             self._sim = HardwareSim(self._arm, safety=gate, **timing)
-            self._interface = TopicsInterface(
+            self._interface = self._topics = TopicsInterface(
                 self,
                 self._sim,
                 gate,
                 lockstep=self._lockstep,
                 period_s=period_s,
                 pose_reliable=pose_reliable,
+                base_topic="bodies/" + topic_token(base_tracker),
             )
+            self._topics.base_tilt_deg = base_tilt_deg
+            self.add_on_set_parameters_callback(self._on_set_parameters)
         else:
             # The board applies what it is written, within the valves' limit.
             self._sim = HardwareSim(self._arm, max_pressure_kpa=safety.max_pressure_kpa, **timing)
@@ -258,6 +281,16 @@ class FakeHardware(Node):
             f"arm {arm_label(self._arm.record())}; arm max {config.max_pressure_kpa} kPa, "
             f"valves max {safety.max_pressure_kpa} kPa"
         )
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Take a new ``base_tilt_deg`` (topics): the next base poses are tilted by it."""
+        for parameter in parameters:
+            if parameter.name == "base_tilt_deg":
+                self._topics.base_tilt_deg = float(parameter.value)
+                self.get_logger().warning(
+                    f"base body tilted {parameter.value} deg about its x axis"
+                )
+        return SetParametersResult(successful=True)
 
     # ----- fault injection (devices)
     def _on_board_power(
@@ -344,6 +377,7 @@ class TopicsInterface:
         lockstep: bool,
         period_s: float,
         pose_reliable: bool,
+        base_topic: str,
     ) -> None:
         self._node = node
         self._sim = sim
@@ -351,9 +385,11 @@ class TopicsInterface:
         self._lockstep = lockstep
         self._period_s = period_s
         self._state_pub = node.create_publisher(ValveState, "valve_state", STATE_QOS)
-        self._pose_pub = node.create_publisher(
-            PoseStamped, "tip_pose", STATE_QOS if pose_reliable else POSE_QOS
-        )
+        pose_qos = STATE_QOS if pose_reliable else POSE_QOS
+        self._pose_pub = node.create_publisher(PoseStamped, "tip_pose", pose_qos)
+        self._base_pub = node.create_publisher(PoseStamped, base_topic, pose_qos)
+        #: Tilt of the base body about its own x axis, deg (``base_tilt_deg``).
+        self.base_tilt_deg = 0.0
         node.create_subscription(
             PressureCommand, "pressure_command", self._on_command, COMMAND_QOS
         )
@@ -414,19 +450,17 @@ class TopicsInterface:
         self._state_pub.publish(msg)
 
     def publish_pose(self, event: PoseSample) -> None:
-        """Publish ``tip_pose`` in ``softarm_base`` (a dropout publishes nothing)."""
+        """Publish ``tip_pose`` in ``softarm_base`` and the base in ``world`` (not a dropout)."""
         sample = event.sample
         if not sample.valid[0]:
             return
-        msg = PoseStamped()
-        msg.header.stamp = to_stamp(event.stamp_ns)
-        msg.header.frame_id = _FRAME
-        x, y, z = sample.position_m[0].tolist()
-        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
-        qx, qy, qz, qw = sample.orientation_xyzw[0].tolist()
-        orientation = msg.pose.orientation
-        orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
-        self._pose_pub.publish(msg)
+        stamp = to_stamp(event.stamp_ns)
+        tip = _pose(stamp, _FRAME, sample.position_m[0], sample.orientation_xyzw[0])
+        self._pose_pub.publish(tip)
+        position, orientation = self._sim.arm.base_pose_world()
+        tilt = quat_from_rotation_vector(np.array([math.radians(self.base_tilt_deg), 0.0, 0.0]))
+        base = quat_multiply(orientation[0], tilt)
+        self._base_pub.publish(_pose(stamp, "world", position[0], base))
 
     def report(self) -> InterfaceReport:
         """The valve gate's counters, status and rejections."""
@@ -436,6 +470,18 @@ class TopicsInterface:
         """Vent the simulated valves and say so on ``valve_state``."""
         self._sim.disable("vented on shutdown")
         self.publish_valve(self._sim.valve_sample())
+
+
+def _pose(stamp: Time, frame: str, position: np.ndarray, orientation: np.ndarray) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame
+    x, y, z = position.tolist()
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
+    qx, qy, qz, qw = orientation.tolist()
+    orientation_msg = msg.pose.orientation
+    orientation_msg.x, orientation_msg.y, orientation_msg.z, orientation_msg.w = qx, qy, qz, qw
+    return msg
 
 
 def main(args: list[str] | None = None) -> int:
