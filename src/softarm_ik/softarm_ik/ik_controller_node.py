@@ -6,7 +6,11 @@ workspace the model was trained on. Commands go out at ``first + k * period_s`` 
 node's clock (simulated time honoured; in a lock-step simulation each command lets
 the clock move one period on). What each step aims at, when it goes out and which
 pose it uses is ``softarm_ik.control.loop``; the control itself is
-``softarm_ik.control.controller``. The node declares, subscribes and publishes.
+``softarm_ik.control.controller``. The forearm's posture (``bodies/<base_body>``)
+is judged against the model's reference by ``softarm_ik.control.posture``: beyond
+``posture_warn_deg`` a warning, beyond ``posture_limit_deg`` ``posture_action``
+(``hold``: no new command until the posture is back below the warning; ``vent``: call
+``vent`` and end the run, exit code 2). The node declares, subscribes and publishes.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from std_srvs.srv import Trigger
 
 from softarm_common.arm import arm_label, load_arm
 from softarm_common.errors import ConfigError
-from softarm_common.health import Level
+from softarm_common.health import Health, Level
 from softarm_common.ros import (
     COMMAND_QOS,
     POSE_QOS,
@@ -40,8 +44,14 @@ from softarm_ik.control import runtime
 from softarm_ik.control.controller import InverseController
 from softarm_ik.control.loop import ControlLoop, Finished, StepOutcome
 from softarm_ik.control.plan import Plan
+from softarm_ik.control.posture import PostureMonitor, PostureReading, PostureState
 from softarm_ik.control.trajectories import LEAD_IN_STEPS, Workspace
+from softarm_mocap.bodies import DEFAULT_BASE_BODY, topic_token
 from softarm_msgs.msg import ControllerState, PressureCommand
+
+#: Exit code of a run ended by the posture (``posture_action: vent``).
+POSTURE_EXIT_CODE = 2
+_POSTURE_PERIOD_S = 1.0
 
 LATCHED_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -147,6 +157,38 @@ class IkController(Node):
             "start only once a recorder subscribes to every topic of the run",
         )
 
+        base_body = declare(
+            self,
+            "base_body",
+            DEFAULT_BASE_BODY,
+            "mocap body on the forearm whose world pose (bodies/<name>) is the posture; "
+            "'' = posture not watched",
+        )
+        warn_deg = declare(
+            self,
+            "posture_warn_deg",
+            10.0,
+            "posture further than this from the model's reference: warning, deg",
+            lo=0.1,
+            hi=90.0,
+        )
+        limit_deg = declare(
+            self,
+            "posture_limit_deg",
+            20.0,
+            "posture further than this from the model's reference: posture_action, deg",
+            lo=0.2,
+            hi=180.0,
+        )
+        self.posture_action = declare(
+            self,
+            "posture_action",
+            "hold",
+            "beyond posture_limit_deg: hold (no new command until back below the warning) "
+            "or vent (call vent and end the run)",
+            choices=("hold", "vent"),
+        )
+
         if not model_path:
             raise ConfigError("parameter 'model' is empty: give the model file to run")
         self.model = runtime.load(model_path)
@@ -174,6 +216,11 @@ class IkController(Node):
             lead_in_steps=lead_in_steps,
         )
         self.loop = ControlLoop(controller, plan, period_s, stale_s=stale_s)
+        self.posture: PostureMonitor | None = None
+        if base_body:
+            self.posture = PostureMonitor(
+                warn_deg, limit_deg, stale_s, reference=self.model.base_reference
+            )
 
         self.command_pub = self.create_publisher(PressureCommand, "pressure_command", COMMAND_QOS)
         self.state_pub = self.create_publisher(ControllerState, "controller_state", STATE_QOS)
@@ -186,6 +233,18 @@ class IkController(Node):
         self.create_subscription(ClockMsg, "/clock", lambda _msg: self.tick(), 10)
         self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_service(Trigger, "~/stop", self.on_stop)
+        self.vent_client = self.create_client(Trigger, "vent")
+        self.exit_code = 0
+        self.venting = False
+        if self.posture is not None:
+            self.create_subscription(
+                PoseStamped, "bodies/" + topic_token(base_body), self.on_base, POSE_QOS
+            )
+            self.create_timer(
+                _POSTURE_PERIOD_S,
+                self.publish_posture,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
 
         # The valves hear the commands; a recorder, when asked, every topic of the run.
         wanted = {"pressure_command": 1}
@@ -206,6 +265,91 @@ class IkController(Node):
             f"{arm_label(arm_record)}), {mode}, following "
             f"{plan.describe()}, one command every {period_s} s"
         )
+        self.describe_posture(base_body, warn_deg, limit_deg)
+
+    def describe_posture(self, base_body: str, warn_deg: float, limit_deg: float) -> None:
+        """Say at start what the posture is judged against (a missing reference at WARN)."""
+        log = self.get_logger()
+        reference = self.model.base_reference
+        if self.posture is None:
+            log.warning("base_body is '': the forearm's posture is not watched")
+        elif reference is None:
+            log.warning(
+                f"the model records no base orientation (its campaign bags had no "
+                f"bodies/{base_body}): the posture is judged against the base's orientation "
+                "at the start of this run"
+            )
+        else:
+            log.info(
+                f"posture: bodies/{base_body} against the campaign's base orientation "
+                f"(tilt {reference.tilt_deg:.1f} deg, {reference.samples} samples); warning "
+                f"beyond {warn_deg} deg, {self.posture_action} beyond {limit_deg} deg"
+            )
+
+    def on_base(self, msg: PoseStamped) -> None:
+        """Judge the forearm's posture on each base pose (acting at once beyond the limit)."""
+        q = msg.pose.orientation
+        held = self.posture.blocked
+        self.posture.on_base(np.array([q.x, q.y, q.z, q.w]), self.get_clock().now().nanoseconds)
+        self.judge_posture()
+        if held and not self.posture.blocked:
+            self.tick()  # the held step goes out now
+
+    def judge_posture(self) -> PostureReading:
+        """The posture now: log what changed, vent when asked to beyond the limit."""
+        reading = self.posture.judge(self.get_clock().now().nanoseconds)
+        log = self.get_logger()
+        for event in self.posture.events:
+            if reading.state is PostureState.LIMIT:
+                action = (
+                    "venting and ending the run"
+                    if self.posture_action == "vent"
+                    else "holding the last command until it is back below the warning"
+                )
+                log.error(f"{event}: {action}")
+            elif reading.state is PostureState.OK:
+                log.info(event)
+            else:
+                log.warning(event)
+        if reading.state is PostureState.LIMIT and self.posture_action == "vent":
+            self.vent(reading)
+        return reading
+
+    def publish_posture(self) -> None:
+        """The posture on ``/diagnostics`` once a second (steady clock)."""
+        if self.finished:
+            return
+        held = self.posture_action == "hold" and self.posture.blocked
+        health = self.judge_posture().health(self.posture_action, held)
+        name = self.get_fully_qualified_name() + "/posture"
+        self.diagnostics.publish(health.level, health.message, health.values, name=name)
+
+    def vent(self, reading: PostureReading) -> None:
+        """Stop commanding, call the valves' ``vent`` and end the run with the reason."""
+        if self.venting:
+            return
+        self.venting = True
+        self.loop.stop()
+        self.exit_code = POSTURE_EXIT_CODE
+        reason = (
+            f"forearm posture {reading.angle_deg:.1f} deg from the reference, beyond "
+            f"posture_limit_deg {self.posture.limit_deg}: vented, run ended"
+        )
+        health = reading.health("vent")
+        name = self.get_fully_qualified_name() + "/posture"
+        self.diagnostics.publish(Level.ERROR, reason, health.values, name=name)
+        if not self.vent_client.service_is_ready():
+            self.get_logger().error(f"{reason}; but no vent service answers: vent by hand")
+            self.finished = True
+            return
+        future = self.vent_client.call_async(Trigger.Request())
+        future.add_done_callback(lambda done: self.vented(done.result(), reason))
+
+    def vented(self, result: Trigger.Response | None, reason: str) -> None:
+        """The valves answered the vent: say so, and end the node."""
+        answer = result.message if result is not None else "no answer"
+        self.get_logger().error(f"{reason} (vent service: {answer})")
+        self.finished = True
 
     def on_pose(self, msg: PoseStamped) -> None:
         """Keep the latest measured tip position (a command may be waiting for it)."""
@@ -232,8 +376,8 @@ class IkController(Node):
 
     def tick(self) -> None:
         """Publish the next command when it is due."""
-        if self.loop.done:
-            return
+        if self.loop.done or (self.posture is not None and self.posture.blocked):
+            return  # ended, or held for the posture
         now_ns = self.get_clock().now().nanoseconds
         if not self.loop.started:
             if now_ns == 0 or not self.listeners.check():
@@ -274,6 +418,8 @@ class IkController(Node):
         for notice in outcome.notices:
             getattr(log, notice.severity)(notice.text)
         health = outcome.health
+        if self.posture is not None:
+            health = _with_posture(health, self.posture.reading)
         self.diagnostics.publish(health.level, health.message, health.values)
 
     def publish_path(self, targets: list[np.ndarray]) -> None:
@@ -288,6 +434,14 @@ class IkController(Node):
             pose.pose.orientation.w = 1.0
             path.poses.append(pose)
         self.path_pub.publish(path)
+
+
+def _with_posture(health: Health, reading: PostureReading) -> Health:
+    """A step's health with the posture's values, and its level when that is worse."""
+    message = health.message
+    if reading.level > health.level:
+        message = f"{message}; {reading.state.value}"
+    return Health(max(health.level, reading.level), message, {**health.values, **reading.values()})
 
 
 def _point(xyz: np.ndarray) -> Point:

@@ -283,10 +283,14 @@ class FakeHardware(Node):
         )
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Take a new ``base_tilt_deg`` (topics): the next base poses are tilted by it."""
+        """Take a new ``base_tilt_deg`` (topics) and publish the moved base at once.
+
+        At once, because a lock-step clock may be holding: the wearer moves anyway.
+        """
         for parameter in parameters:
             if parameter.name == "base_tilt_deg":
                 self._topics.base_tilt_deg = float(parameter.value)
+                self._topics.publish_base(self._sim.now_ns)
                 self.get_logger().warning(
                     f"base body tilted {parameter.value} deg about its x axis"
                 )
@@ -457,10 +461,14 @@ class TopicsInterface:
         stamp = to_stamp(event.stamp_ns)
         tip = _pose(stamp, _FRAME, sample.position_m[0], sample.orientation_xyzw[0])
         self._pose_pub.publish(tip)
+        self.publish_base(event.stamp_ns)
+
+    def publish_base(self, stamp_ns: int) -> None:
+        """Publish the base body's world pose, tilted by ``base_tilt_deg`` about its x axis."""
         position, orientation = self._sim.arm.base_pose_world()
         tilt = quat_from_rotation_vector(np.array([math.radians(self.base_tilt_deg), 0.0, 0.0]))
         base = quat_multiply(orientation[0], tilt)
-        self._base_pub.publish(_pose(stamp, "world", position[0], base))
+        self._base_pub.publish(_pose(to_stamp(stamp_ns), "world", position[0], base))
 
     def report(self) -> InterfaceReport:
         """The valve gate's counters, status and rejections."""

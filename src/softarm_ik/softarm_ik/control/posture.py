@@ -29,6 +29,7 @@ import numpy as np
 
 from softarm_common.errors import ConfigError
 from softarm_common.geometry import quat_normalize, quat_rotate
+from softarm_common.health import Health, Level
 
 #: The world's up axis (the mocap ``world`` frame is Z up).
 WORLD_UP = np.array([0.0, 0.0, 1.0])
@@ -128,6 +129,13 @@ class PostureReading:
     tilt_deg: float = math.nan
     angle_deg: float = math.nan
 
+    @property
+    def level(self) -> Level:
+        """ERROR beyond the limit; WARN beyond the warning or when the posture is unknown."""
+        if self.state is PostureState.LIMIT:
+            return Level.ERROR
+        return Level.OK if self.state is PostureState.OK else Level.WARN
+
     def values(self) -> dict[str, object]:
         """The reading's key-values for ``/diagnostics``."""
         return {
@@ -135,6 +143,20 @@ class PostureReading:
             "base_tilt_deg": round(self.tilt_deg, 2),
             "posture_angle_deg": round(self.angle_deg, 2),
         }
+
+    def health(self, action: str, held: bool = False) -> Health:
+        """The reading on ``/diagnostics``.
+
+        ``action`` is what happens beyond the limit; ``held``: commands are held for it.
+        """
+        message = self.state.value
+        if math.isfinite(self.angle_deg):
+            message += f": {self.angle_deg:.1f} deg from the reference"
+        if self.state is PostureState.LIMIT:
+            message += f" ({action})"
+        if held:
+            message += "; commands held until it is back below the warning"
+        return Health(self.level, message, {**self.values(), "commands_held": held})
 
 
 class PostureMonitor:
@@ -168,7 +190,8 @@ class PostureMonitor:
         self.blocked = False
         self._orientation: np.ndarray | None = None
         self._received_ns = 0
-        self._last = PostureState.NONE
+        #: The latest judgement.
+        self.reading = PostureReading(PostureState.NONE)
         self.events: list[str] = []
 
     def on_base(self, orientation_xyzw: np.ndarray, received_ns: int) -> None:
@@ -202,14 +225,14 @@ class PostureMonitor:
         return reading
 
     def _note(self, reading: PostureReading) -> None:
-        state, before = reading.state, self._last
+        state, before = reading.state, self.reading.state
+        self.reading = reading
         if state is PostureState.LIMIT:
             self.blocked = True
         elif state is PostureState.OK:
             self.blocked = False
         if state is before:
             return
-        self._last = state
         angle = f"{reading.angle_deg:.1f} deg from the reference (tilt {reading.tilt_deg:.1f} deg)"
         if state is PostureState.LIMIT:
             self.events.append(f"forearm posture {angle}: beyond the limit {self.limit_deg} deg")

@@ -25,6 +25,7 @@ import numpy as np
 from softarm_common.arm import arm_label, check_same_arm, description_of, upgrade_record
 from softarm_common.errors import ConfigError
 from softarm_ik.control.modelfile import Normalization, normalization_from_meta, read_model_file
+from softarm_ik.control.posture import BaseReference
 
 #: Pressure step of the numeric Jacobian (kPa), small beside the hysteresis dead bands.
 JACOBIAN_STEP_KPA = 0.5
@@ -116,6 +117,8 @@ class DualModel:
         self.window: int = int(shape["window"])
         self.normalization: Normalization = normalization_from_meta(meta)
         self.workspace: dict[str, Any] = dict(meta.get("workspace", {}))
+        #: The campaign's mean base orientation (posture reference), None if not recorded.
+        self.base_reference = BaseReference.from_meta(meta.get("base_orientation"))
         self.max_pressure_kpa = description_of(self.arm_config, "model").max_pressure_kpa
         self.metrics: dict[str, Any] = dict(meta.get("metrics", {}))
         self._layers = int(shape["layers"])
