@@ -1,5 +1,7 @@
 """Writing small campaign bags (pressure_command, valve_state, tip_pose) with chosen values.
 
+With ``base_xyzw`` (one base orientation per frame), ``bodies/arm_base`` too.
+
 Without ROS: ``BagWriter`` and the rosbags type store. One command every 3 s; valve
 states 1, 2 and 2.9 s after each command (enabled, at the command) and a tip pose
 2.5 s after it, so every frame is valid by the dataset's rules (``FrameRules``).
@@ -40,6 +42,7 @@ def campaign_bag(
     *,
     custom_data: Mapping[str, str] | None = None,
     stamps_ns: np.ndarray | None = None,
+    base_xyzw: np.ndarray | None = None,
 ) -> Path:
     """A bag of ``len(commands_kpa)`` frames (default 8 frames of modest values)."""
     commands = np.asarray(
@@ -57,6 +60,10 @@ def campaign_bag(
         ("tip_pose", "geometry_msgs/msg/PoseStamped"),
     ):
         writer.add_topic(TopicInfo(f"{NS}/{topic}", msgtype, [qos_profile()]))
+    if base_xyzw is not None:
+        writer.add_topic(
+            TopicInfo(f"{NS}/bodies/arm_base", "geometry_msgs/msg/PoseStamped", [qos_profile()])
+        )
 
     def put(topic: str, msg: object, msgtype: str, ns: int) -> None:
         writer.write(f"{NS}/{topic}", bytes(STORE.serialize_cdr(msg, msgtype)), ns, ns)
@@ -90,5 +97,17 @@ def campaign_bag(
             ),
         )
         put("tip_pose", pose, "geometry_msgs/msg/PoseStamped", s)
+        if base_xyzw is not None:
+            qx, qy, qz, qw = (float(v) for v in base_xyzw[k])
+            world = _header(s)
+            world.frame_id = "world"
+            base = _T["geometry_msgs/msg/PoseStamped"](
+                header=world,
+                pose=_T["geometry_msgs/msg/Pose"](
+                    position=_T["geometry_msgs/msg/Point"](x=0.4, y=0.0, z=1.0),
+                    orientation=_T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+                ),
+            )
+            put("bodies/arm_base", base, "geometry_msgs/msg/PoseStamped", s)
     writer.close()
     return path

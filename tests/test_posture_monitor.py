@@ -4,17 +4,72 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
+from campaignbag import campaign_bag
 from harness import MessageQueue, Probe
+from softarm_common.geometry import quat_from_rotation_vector, quat_multiply
 from softarm_common.ros import STATE_QOS
+from softarm_ik.control import runtime
+from softarm_ik.control.posture import BaseReference, angle_between_deg
+from softarm_ik.data.dataset import Dataset, from_bags, from_simulation
 from softarm_msgs.msg import ControllerState, ValveState
 
 NS = "/softarm"
 POSTURE_STATUS = f"{NS}/ik_controller/posture"
+#: The simulated arm's base in world (sim_arm.yaml), and a few degrees about it.
+SIM_BASE = np.array([0.5, 0.5, 0.5, 0.5])
+
+
+def wobble(degrees: list[float]) -> np.ndarray:
+    """The sim's base turned by each of ``degrees`` about its x axis (one per frame)."""
+    turns = quat_from_rotation_vector(np.radians(degrees)[:, None] * [1.0, 0.0, 0.0])
+    return quat_multiply(SIM_BASE, turns)
+
+
+def test_campaign_bags_give_the_mean_base_orientation_or_say_none(tmp_path: Path) -> None:
+    with_base = campaign_bag(tmp_path / "a", base_xyzw=wobble([-4, -2, 0, 2, 4, 0, 0, 0]))
+    shifted = campaign_bag(tmp_path / "b", base_xyzw=-wobble([6] * 8))  # -q: the same
+    without = campaign_bag(tmp_path / "c")
+    one = from_bags([with_base])
+    assert angle_between_deg(np.array(one.base_reference.quaternion_xyzw), SIM_BASE) < 1e-6
+    assert one.base_reference.samples == 8
+    assert "base orientation: tilt 90.0 deg, mean of 8 samples" in one.summary()
+    both = from_bags([with_base, shifted, without])
+    mean = np.array(both.base_reference.quaternion_xyzw)
+    assert angle_between_deg(mean, SIM_BASE) == pytest.approx(3.0, abs=0.05)
+    assert both.base_reference.samples == 16
+    saved = Dataset.load(both.save(tmp_path / "both.npz"))
+    assert saved.base_reference == both.base_reference
+    joined = Dataset.concat([one, saved])
+    assert joined.base_reference.samples == 24
+    none = from_bags([without])
+    assert none.base_reference is None
+    assert "base orientation: none recorded (no bodies/arm_base)" in none.summary()
+
+
+def test_training_keeps_the_reference_in_the_model_file(tmp_path: Path) -> None:
+    import torch
+
+    from softarm_ik.learn import train
+
+    torch.set_num_threads(1)
+    dataset = from_simulation(None, 300, seed=3)
+    reference = BaseReference.from_samples(wobble([20.0]))
+    dataset.provenance["base_orientation"] = reference.to_meta()
+    config = train.TrainConfig(epochs=1, min_train_windows=16, min_val_windows=4)
+    lines: list[str] = []
+    trained = train.train([dataset], ["sim"], config, dataset.arm_config, log=lines.append)
+    model = runtime.load(train.save(trained, tmp_path / "model.npz"))
+    assert model.meta["base_orientation"]["samples"] == 1
+    got = np.array(model.base_reference.quaternion_xyzw)
+    assert angle_between_deg(got, SIM_BASE) == pytest.approx(20.0)
+    assert any("posture reference: base tilt" in line for line in lines)
 
 
 def start(launch, model_file: Path, action: str):

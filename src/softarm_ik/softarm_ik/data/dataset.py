@@ -7,7 +7,9 @@ frame, ``valid`` (False where the frame did not happen: ``softarm_ik.data.validi
 ``reason`` (why not, "" where valid) and ``episode`` (one per bag or simulated run:
 sequence models must not run across a boundary). ``provenance``
 says where the rows came from and ``arm_config`` which arm (with its
-``fingerprint``), so a model trained on it can refuse another arm.
+``fingerprint``), so a model trained on it can refuse another arm. When the bags hold
+the base body (``bodies/arm_base``), ``base_reference`` is the campaign's mean base
+orientation: the forearm posture the model will know (``softarm_ik.control.posture``).
 
 A file is one ``.npz``: the arrays plus a ``metadata`` entry holding JSON.
 
@@ -50,6 +52,7 @@ from softarm_common.arm import (
 from softarm_common.channels import N_CHANNELS
 from softarm_common.cli import command_main
 from softarm_common.errors import ConfigError
+from softarm_ik.control.posture import BaseReference
 from softarm_ik.data.campaign import simulate_campaign
 from softarm_ik.data.checks import (
     DatasetError,
@@ -255,8 +258,27 @@ class Dataset:
                     + ", ".join(f"{a} {lo[i]:.1f} to {hi[i]:.1f}" for i, a in enumerate("xyz"))
                 )
             lines.append(f"time s: {self.time_s[0]:.1f} to {self.time_s[-1]:.1f}")
+        reference = self.base_reference
+        if reference is None:
+            lines.append(
+                f"base orientation: none recorded (no {BASE_TOPIC}): a controller judges the "
+                "posture against the start of its run"
+            )
+        else:
+            lines.append(
+                f"base orientation: tilt {reference.tilt_deg:.1f} deg, mean of "
+                f"{reference.samples} samples"
+            )
         lines.extend(self.invalid_summary())
         return "\n".join(lines)
+
+    @property
+    def base_reference(self) -> BaseReference | None:
+        """The campaign's mean base orientation (``bodies/arm_base``), None if not recorded.
+
+        What the model's posture reference comes from; joined datasets join theirs.
+        """
+        return _base_reference(self.provenance)
 
     def invalid_summary(self) -> list[str]:
         """One line per reason rows are invalid: count, first and last frame time."""
@@ -310,6 +332,17 @@ TOPIC_TYPES = {
 _TOPIC_NAMES = {"command": "pressure_command", "state": "valve_state", "pose": "tip_pose"}
 #: The collector's report (``std_msgs/String``, JSON), in the namespace of the topics.
 REPORT_TOPIC = "campaign_report"
+#: The base body's world pose (optional): the forearm posture of the campaign.
+BASE_TOPIC = "bodies/arm_base"
+
+
+def _base_reference(provenance: dict[str, Any]) -> BaseReference | None:
+    """The base orientation a provenance records, joining those of a concat's parts."""
+    if "concat" in provenance:
+        parts = [_base_reference(p) for p in provenance["concat"]]
+        known = [p for p in parts if p is not None]
+        return BaseReference.combine(known) if known else None
+    return BaseReference.from_meta(provenance.get("base_orientation"))
 
 
 def from_bags(
@@ -366,6 +399,7 @@ def from_bags(
     for part, path in zip(parts, paths, strict=True):
         check_values(part, str(path))
         check_frames(part, str(path))
+    references = [p.base_reference for p in parts if p.base_reference is not None]
     arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in _ARRAYS}
     return Dataset(
         **arrays,
@@ -377,6 +411,9 @@ def from_bags(
             "episodes": [p.provenance for p in parts],
             "alignment_rule": ALIGNMENT_RULE,
             "frame_rules": asdict(rules),
+            "base_orientation": (
+                BaseReference.combine(references).to_meta() if references else None
+            ),
             "created": _now(),
         },
         arm_config=dict(first.arm_config),
@@ -388,8 +425,10 @@ def _episode(
 ) -> Dataset:
     """One bag's frames (a dataset of one episode)."""
     wanted = {topic: role for role, topic in topics.items()}
-    report_topic = topics["command"].rsplit("/", 1)[0] + "/" + REPORT_TOPIC
-    wanted[report_topic] = "report"
+    prefix = topics["command"].rsplit("/", 1)[0] + "/"
+    wanted[prefix + REPORT_TOPIC] = "report"
+    wanted[prefix + BASE_TOPIC] = "base"
+    base: list[tuple[float, ...]] = []
     rows: dict[str, list[tuple[int, tuple[float, ...]]]] = {role: [] for role in topics}
     flags: list[tuple[bool, int]] = []
     report: dict[str, Any] = {}
@@ -399,6 +438,10 @@ def _episode(
             role = wanted[message.topic]
             if role == "report":
                 report = _campaign_report(message.data, bag) or report
+                continue
+            if role == "base":
+                if message.msgtype == TOPIC_TYPES["pose"]:
+                    base.append(_header_and_doubles(message.data, bag, 0, 7)[1])
                 continue
             if role == "state":
                 flags.append(_valve_flags(message.data, bag))
@@ -446,6 +489,9 @@ def _episode(
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
     arm = _bag_arm(bag, custom_json(metadata.custom_data, ARM_CONFIG_KEY, str(bag)))
     lost = custom_json(metadata.custom_data, LOST_MESSAGES_KEY, str(bag))
+    poses = np.array(base, dtype=float).reshape(-1, 7)
+    orientations = poses[_valid_poses(poses), 3:]
+    reference = BaseReference.from_samples(orientations).to_meta() if len(orientations) else None
     return Dataset(
         time_s=command_ns / 1e9,
         commanded_kpa=commanded,
@@ -467,6 +513,7 @@ def _episode(
             "messages": {role: len(r) for role, r in rows.items()},
             "period_s": period_s,
             "lost_messages": lost,
+            "base_orientation": reference,
         },
         arm_config=arm,
     )

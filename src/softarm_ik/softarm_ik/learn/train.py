@@ -33,6 +33,7 @@ from softarm_ik.control.modelfile import (
     read_model_file,
     write_model_file,
 )
+from softarm_ik.control.posture import BaseReference
 from softarm_ik.control.trajectories import Workspace
 from softarm_ik.data.checks import check_output
 from softarm_ik.data.dataset import Dataset, DatasetError
@@ -96,6 +97,8 @@ class Trained:
     history: list[dict[str, float]]
     provenance: dict[str, Any] = field(default_factory=dict)
     workspace: dict[str, Any] = field(default_factory=dict)
+    #: The campaigns' mean base orientation (``BaseReference.to_meta``), None if not recorded.
+    base_orientation: dict[str, Any] | None = None
 
 
 def build_networks(config: TrainConfig) -> tuple[ForwardModel, InverseModel]:
@@ -261,8 +264,30 @@ def train(
         "split": frames.split,
     }
     workspace = Workspace.from_positions(frames.p_m[fit_rows]).to_dict()
+    references = [d.base_reference for d in datasets if d.base_reference is not None]
+    base_orientation = None
+    if references:
+        base_orientation = BaseReference.combine(references).to_meta()
+        log(
+            f"posture reference: base tilt {base_orientation['tilt_deg']} deg, mean of "
+            f"{base_orientation['samples']} samples"
+        )
+    else:
+        log(
+            "WARNING: no dataset records the base orientation (bodies/arm_base): the "
+            "controller will judge the posture against the start of each run"
+        )
     return Trained(
-        forward, inverse, norm, config, dict(arm_config), metrics, history, provenance, workspace
+        forward,
+        inverse,
+        norm,
+        config,
+        dict(arm_config),
+        metrics,
+        history,
+        provenance,
+        workspace,
+        base_orientation,
     )
 
 
@@ -288,6 +313,7 @@ def to_arrays_meta(trained: Trained) -> tuple[dict[str, np.ndarray], dict[str, A
         "history": trained.history,
         "provenance": trained.provenance,
         "workspace": trained.workspace,
+        "base_orientation": trained.base_orientation,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "torch_version": torch.__version__,
     }
