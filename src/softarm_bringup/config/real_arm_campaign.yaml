@@ -23,7 +23,8 @@ nodes:
       name: campaign
       # The campaign's topics only (not /rosout, /parameter_events, /diagnostics), and
       # the collector's report (frames done, redone, faults).
-      topics: [pressure_command, valve_state, tip_pose, campaign_report]
+      # bodies/arm_base: the forearm posture the model will know (docs/tasks.md#posture).
+      topics: [pressure_command, valve_state, tip_pose, bodies/arm_base, campaign_report]
   - package: softarm_driver
     executable: valve_bridge
     ready: "valve bridge to"
@@ -49,6 +50,7 @@ nodes:
       up_axis: z_up
       reliable: true             # a campaign wants every pose in the bag
       stamp_source: server       # XINGYING's capture time: a stall keeps the spacing
+      publish_world_poses: true  # bodies/arm_base: the campaign's posture, into the bag
   - package: softarm_ik
     executable: collector
     ends_run: true

@@ -44,6 +44,7 @@ nodes:
       position_scale: 0.001      # XINGYING VRPN in mm: confirm with `softarm mocap check`
       up_axis: z_up
       reliable: false            # sensor data: the newest pose matters, not every one
+      publish_world_poses: true  # bodies/arm_base: ik_controller watches the posture
   - package: softarm_ik
     executable: ik_controller
     ends_run: true

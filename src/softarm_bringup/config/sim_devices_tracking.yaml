@@ -50,6 +50,7 @@ nodes:
       tip_body: arm_tip
       base_body: arm_base
       expected_rate_hz: 100.0     # wall time: 10 Hz of sim time at 10x
+      publish_world_poses: true   # bodies/arm_base: ik_controller watches the posture
   - package: softarm_ik
     executable: ik_controller
     ends_run: true

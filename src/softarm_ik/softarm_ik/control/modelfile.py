@@ -5,8 +5,9 @@ Written by ``softarm_train`` and read by ``softarm_ik.control.runtime`` (numpy o
 buffers as float64, keyed ``forward/<name>`` and ``inverse/<name>`` exactly as torch
 names them; the JSON document under the key ``meta`` holds the format version, the
 normalization statistics, the network shapes, the training configuration, the arm
-configuration with its fingerprint, metrics and the datasets it came from. The file
-needs no pickle to load.
+configuration with its fingerprint, metrics, the datasets it came from and the
+campaign's mean base orientation (``base_orientation``, ``softarm_ik.control.posture``;
+null when the bags held none). The file needs no pickle to load.
 
 ``read_model_file`` checks a file whole before anything uses it (``check_model``): the
 meta document is a JSON object of this format with usable network shapes, a finite
