@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -72,15 +73,19 @@ def test_training_keeps_the_reference_in_the_model_file(tmp_path: Path) -> None:
     assert any("posture reference: base tilt" in line for line in lines)
 
 
-def start(launch, model_file: Path, action: str):
-    """Fake hardware in lock-step topics mode and a controller running a long path."""
+def start(launch, probe: Probe, model_file: Path, action: str) -> tuple[Any, MessageQueue]:
+    """Fake hardware in lock-step topics mode and a controller running a long path.
+
+    Returns the controller and the ``/diagnostics`` the probe hears from the start.
+    """
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
     launch.node(
         "softarm_sim",
         "fake_hardware",
         params={"interface": "topics", "lockstep": True, "pose_reliable": True},
         namespace=NS,
     )
-    return launch.node(
+    controller = launch.node(
         "softarm_ik",
         "ik_controller",
         params={
@@ -96,6 +101,7 @@ def start(launch, model_file: Path, action: str):
         },
         namespace=NS,
     )
+    return controller, diagnostics
 
 
 def posture(queue: MessageQueue, level: bytes, text: str = "") -> dict[str, str]:
@@ -123,9 +129,8 @@ def tilt(probe: Probe, degrees: float) -> None:
 def test_beyond_the_limit_vent_calls_vent_and_ends_the_run(
     launch, probe: Probe, model_file: Path
 ) -> None:
-    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
     valves = probe.subscribe(ValveState, f"{NS}/valve_state", STATE_QOS)
-    controller = start(launch, model_file, "vent")
+    controller, diagnostics = start(launch, probe, model_file, "vent")
     # The test model has no campaign reference: the start of the run is it, said at WARN.
     controller.wait_for_log("judged against the base's orientation at the start of this run")
     ok = posture(diagnostics, DiagnosticStatus.OK)
@@ -145,9 +150,8 @@ def test_beyond_the_limit_vent_calls_vent_and_ends_the_run(
 def test_beyond_the_limit_hold_stops_commands_until_back_below_the_warning(
     launch, probe: Probe, model_file: Path
 ) -> None:
-    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
     states = probe.subscribe(ControllerState, f"{NS}/controller_state", STATE_QOS)
-    controller = start(launch, model_file, "hold")
+    controller, diagnostics = start(launch, probe, model_file, "hold")
     states.wait_for(count=3)
     tilt(probe, 15.0)  # beyond the warning only: the run goes on
     warning = posture(diagnostics, DiagnosticStatus.WARN, "beyond warning")
