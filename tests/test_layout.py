@@ -42,6 +42,7 @@ ROS_ALLOWED_PREFIXES = ("softarm_common.ros.",)
 ROS_ALLOWED_MODULES = frozenset(
     {
         "softarm_driver.valve_params",  # declares the valve parameters on a node
+        "softarm_mocap.base_params",  # declares the arm base's parameters on a node
         "softarm_bag.play.player",  # the ROS side of `softarm bag play`
         "softarm_tools.cli",  # dispatches to ROS verbs (imports them lazily)
         "softarm_tools.__main__",  # python -m softarm_tools
@@ -263,3 +264,13 @@ def test_package_xml_declares_what_the_package_imports(package: str) -> None:
     assert not missing, f"{package}/package.xml lacks: " + ", ".join(
         f"{key} (imported in {where})" for key, where in sorted(missing.items())
     )
+
+
+def test_test_files_have_unique_names() -> None:
+    # pytest (rootdir-relative, no packages) cannot collect two test modules of one name.
+    seen: dict[str, Path] = {}
+    for path in sorted(
+        [*(ROOT / "tests").glob("test_*.py"), *(ROOT / "src").glob("*/test/test_*.py")]
+    ):
+        assert path.name not in seen, f"{path} and {seen[path.name]} share a name"
+        seen[path.name] = path
