@@ -3,10 +3,12 @@
 A thin node around ``softarm_sim.hardware.HardwareSim``. It owns ``/clock``.
 
 ``interface:=topics`` talks ROS directly: it subscribes ``pressure_command``,
-publishes ``valve_state`` and ``tip_pose`` (only valid mocap samples: a dropout
-publishes nothing) and offers ``enable``, ``vent`` and ``effector`` with the valve
-bridge's rules, and publishes ``effector_state`` with each ``valve_state`` when an
-effector is configured (``effector_kind`` not ``none``). With
+publishes ``valve_state``, ``tip_pose`` and the base body's world pose on
+``bodies/<base_tracker>`` (only valid mocap samples: a dropout publishes nothing;
+``base_tilt_deg``, settable while running, tilts the base about its own x axis, as a
+wearer lowering the forearm would) and offers ``enable``, ``vent`` and ``effector``
+with the valve bridge's rules, and publishes ``effector_state`` with each
+``valve_state`` when an effector is configured (``effector_kind`` not ``none``). With
 ``lockstep:=true`` every ``pressure_command`` (valid or not: a rejected one keeps
 the last valid command) covers exactly ``lockstep_period_s``
 of simulated time, simulated at once; the clock then holds until the next
@@ -37,17 +39,21 @@ one interface chosen at start; the diagnostics are ``softarm_sim.interfaces``'s.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 
 from softarm_common.arm import arm_label
 from softarm_common.errors import ConfigError
+from softarm_common.geometry import quat_from_rotation_vector, quat_multiply
 from softarm_common.ros import (
     COMMAND_QOS,
     POSE_QOS,
@@ -66,7 +72,7 @@ from softarm_driver.valve_params import (
 )
 from softarm_driver.valves.effector import EffectorRules
 from softarm_driver.valves.safety import SafetyMachine
-from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY
+from softarm_mocap.bodies import DEFAULT_BASE_BODY, DEFAULT_TIP_BODY, topic_token
 from softarm_msgs.msg import EffectorState, PressureCommand, ValveState
 from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.hardware import (
@@ -194,7 +200,18 @@ class FakeHardware(Node):
             self,
             "base_tracker",
             DEFAULT_BASE_BODY,
-            "devices: VRPN tracker name of the base body (the mocap node's base_body)",
+            "VRPN tracker name of the base body (the mocap node's base_body); topics: its "
+            "world pose goes out on bodies/<name>",
+        )
+        base_tilt_deg = declare(
+            self,
+            "base_tilt_deg",
+            0.0,
+            "topics: tilt of the base body about its own x axis, deg (settable while running: "
+            "a wearer changing the forearm's posture)",
+            lo=-90.0,
+            hi=90.0,
+            read_only=False,
         )
         tip_tracker = declare(
             self,
@@ -245,19 +262,23 @@ class FakeHardware(Node):
         }
         self._interface: HardwareInterface
         self._devices: DevicesInterface
+        self._topics: TopicsInterface
         if topics:
             # The valve bridge's rules run inside the simulation.
             gate = SafetyMachine(safety, enabled=start_enabled)
             rules = EffectorRules(effector, log)
             self._sim = HardwareSim(self._arm, safety=gate, effector=rules, **timing)
-            self._interface = TopicsInterface(
+            self._interface = self._topics = TopicsInterface(
                 self,
                 self._sim,
                 gate,
                 lockstep=self._lockstep,
                 period_s=period_s,
                 pose_reliable=pose_reliable,
+                base_topic="bodies/" + topic_token(base_tracker),
             )
+            self._topics.base_tilt_deg = base_tilt_deg
+            self.add_on_set_parameters_callback(self._on_set_parameters)
         else:
             # The board applies what it is written, within the valves' limit.
             self._sim = HardwareSim(self._arm, max_pressure_kpa=safety.max_pressure_kpa, **timing)
@@ -348,6 +369,20 @@ class FakeHardware(Node):
             return None
         return ObjectConfig(tuple(position), radius, rest, table)
 
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Take a new ``base_tilt_deg`` (topics) and publish the moved base at once.
+
+        At once, because a lock-step clock may be holding: the wearer moves anyway.
+        """
+        for parameter in parameters:
+            if parameter.name == "base_tilt_deg":
+                self._topics.base_tilt_deg = float(parameter.value)
+                self._topics.publish_base(self._sim.now_ns)
+                self.get_logger().warning(
+                    f"base body tilted {parameter.value} deg about its x axis"
+                )
+        return SetParametersResult(successful=True)
+
     # ----- fault injection (devices)
     def _on_board_power(
         self, request: SetBool.Request, response: SetBool.Response
@@ -433,6 +468,7 @@ class TopicsInterface:
         lockstep: bool,
         period_s: float,
         pose_reliable: bool,
+        base_topic: str,
     ) -> None:
         self._node = node
         self._sim = sim
@@ -441,9 +477,11 @@ class TopicsInterface:
         self._period_s = period_s
         self._state_pub = node.create_publisher(ValveState, "valve_state", STATE_QOS)
         self._effector_pub = node.create_publisher(EffectorState, "effector_state", STATE_QOS)
-        self._pose_pub = node.create_publisher(
-            PoseStamped, "tip_pose", STATE_QOS if pose_reliable else POSE_QOS
-        )
+        pose_qos = STATE_QOS if pose_reliable else POSE_QOS
+        self._pose_pub = node.create_publisher(PoseStamped, "tip_pose", pose_qos)
+        self._base_pub = node.create_publisher(PoseStamped, base_topic, pose_qos)
+        #: Tilt of the base body about its own x axis, deg (``base_tilt_deg``).
+        self.base_tilt_deg = 0.0
         # The object's true pose: reliable, so every subscriber (either QoS) gets it.
         self._object_pub = node.create_publisher(PoseStamped, "object_pose", STATE_QOS)
         node.create_subscription(
@@ -521,7 +559,7 @@ class TopicsInterface:
             self._effector_pub.publish(effector_msg(event.effector, msg.header.stamp))
 
     def publish_pose(self, event: PoseSample) -> None:
-        """Publish ``tip_pose`` (a dropout publishes none) and ``object_pose`` (softarm_base)."""
+        """Publish ``tip_pose``, the base in ``world`` (a dropout: neither), ``object_pose``."""
         if event.payload is not None:
             self._publish_object(event.stamp_ns, event.payload)
         sample = event.sample
@@ -530,6 +568,14 @@ class TopicsInterface:
         self._pose_pub.publish(
             _pose_msg(event.stamp_ns, sample.position_m[0], sample.orientation_xyzw[0])
         )
+        self.publish_base(event.stamp_ns)
+
+    def publish_base(self, stamp_ns: int) -> None:
+        """Publish the base body's world pose, tilted by ``base_tilt_deg`` about its x axis."""
+        position, orientation = self._sim.arm.base_pose_world()
+        tilt = quat_from_rotation_vector(np.array([math.radians(self.base_tilt_deg), 0.0, 0.0]))
+        base = quat_multiply(orientation[0], tilt)
+        self._base_pub.publish(_pose_msg(stamp_ns, position[0], base, frame="world"))
 
     def _publish_object(self, stamp_ns: int, payload: ObjectPose) -> None:
         self._object_pub.publish(_pose_msg(stamp_ns, payload.position_m, payload.orientation_xyzw))
@@ -544,11 +590,13 @@ class TopicsInterface:
         self.publish_valve(self._sim.valve_sample())
 
 
-def _pose_msg(stamp_ns: int, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> PoseStamped:
-    """A pose in ``softarm_base`` stamped ``stamp_ns``."""
+def _pose_msg(
+    stamp_ns: int, position_m: np.ndarray, orientation_xyzw: np.ndarray, frame: str = _FRAME
+) -> PoseStamped:
+    """A pose in ``frame`` (default ``softarm_base``) stamped ``stamp_ns``."""
     msg = PoseStamped()
     msg.header.stamp = to_stamp(stamp_ns)
-    msg.header.frame_id = _FRAME
+    msg.header.frame_id = frame
     x, y, z = position_m.tolist()
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
     qx, qy, qz, qw = orientation_xyzw.tolist()
