@@ -10,12 +10,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PointStamped, PoseStamped
+from geometry_msgs.msg import PointStamped
 
 from harness import Probe, wait_until
-from softarm_common.ros import POSE_QOS, STATE_QOS
+from softarm_common.ros import STATE_QOS
 from softarm_ik.control import runtime
 from softarm_ik.control.trajectories import Workspace
+from softarm_mocap.vrpn import VrpnServer
+from softarm_msgs.msg import ValveState
 
 NODES = Path(__file__).parent / "nodes"
 
@@ -79,12 +81,26 @@ def test_follows_a_moving_body_and_stops_when_it_is_lost(
     max_step_m = 0.004
     targets = probe.subscribe(PointStamped, "/softarm/target", STATE_QOS)
     diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics", 10)
-    hand = probe.publisher(PoseStamped, "/softarm/bodies/hand", POSE_QOS)
     task = {
         "name": "handover",
         "on_stop": "keep",
         "steps": [{"name": "to_hand", "follow": "hand", "dwell": 1000, "action": "release"}],
     }
+    # The hand's pose comes the real way: a VRPN server (the mocap's stand-in) to
+    # mocap_node, which publishes every tracker on bodies/<name> in the world frame.
+    server = VrpnServer(port=0).start()
+    launch.node(
+        "softarm_mocap",
+        "mocap_node",
+        params={
+            "port": server.port,
+            "tip_body": "arm_tip",
+            "base_body": "",
+            "publish_world_poses": True,
+        },
+        namespace="/softarm",
+    )
+    assert server.wait_for_clients(1, 30)
     moving, go = threading.Event(), threading.Event()
     moving.set()
     position = {"now": start}
@@ -96,11 +112,8 @@ def test_follows_a_moving_body_and_stops_when_it_is_lost(
                 t0 = time.monotonic()
             share = 0.0 if t0 is None else min(1.0, (time.monotonic() - t0) / 3.0)
             position["now"] = start + share * (end - start)
-            msg = PoseStamped()
-            msg.header.frame_id = "world"  # the base is the fixed identity transform here
-            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = position["now"]
-            msg.pose.orientation.w = 1.0
-            hand.publish(msg)
+            # The base is the fixed identity transform here: world = softarm_base.
+            server.publish("hand", tuple(position["now"]), (0.0, 0.0, 0.0, 1.0))
             time.sleep(0.02)
 
     publisher = threading.Thread(target=publish_hand, daemon=True)
@@ -142,6 +155,34 @@ def test_follows_a_moving_body_and_stops_when_it_is_lost(
     assert np.linalg.norm(held - end) < 0.002
     assert calls(standin.log()) == ["stop", "vent"]  # on_stop keep: no release; then vent
     assert "body hand lost for 6 periods" in node.log()
+    server.stop()
+
+
+def test_a_vent_during_a_task_releases_then_stops_with_the_reason(
+    launch, probe: Probe, tmp_path: Path, model_file: Path
+):
+    a, b = points(model_file, [(0.4, 0.0), (-0.4, 0.2)])
+    valves = probe.publisher(ValveState, "/softarm/valve_state", STATE_QOS)
+    task = {
+        "name": "carry",
+        "on_stop": "release",
+        "steps": [
+            {"name": "pick", "target": a, "dwell": 1, "action": "grip"},
+            {"name": "place", "target": b, "dwell": 1000, "action": "release"},
+        ],
+    }
+    standin, node = start_task(launch, tmp_path, model_file, task, watch_valves=True)
+    node.wait_for_log("step 2/2 place")  # gripped and carrying
+    probe.wait_for_subscribers(valves)
+    vented = ValveState(enabled=False, status=ValveState.VENTED_WATCHDOG, detail="no command")
+    wait_until(lambda: (valves.publish(vented), not node.alive())[1], timeout=20, what="a stop")
+    assert node.wait(10) == 1
+    # The effector rule first (release), then the controller stops, then the vent.
+    assert calls(standin.log()) == ["grip", "release", "stop", "vent"]
+    reason = "valves vented (status"
+    assert reason in node.log()
+    report = next((tmp_path / "reports").glob("carry-*.md")).read_text()
+    assert reason in report and "1/2 steps completed" in report
 
 
 def test_ctrl_c_releases_the_grip_stops_the_controller_then_vents(
