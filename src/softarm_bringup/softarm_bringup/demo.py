@@ -220,6 +220,8 @@ def write_report(
         "",
         trials_table(trials),
         "",
+        *[f"![{r.name}]({r.name}.png)" for r in trials[:1] if r.object_m is not None],
+        "",
         "## Training",
         "",
         "![training curves](training.png)",

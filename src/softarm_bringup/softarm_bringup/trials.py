@@ -80,17 +80,45 @@ def pick_and_place_points(task: Task) -> tuple[np.ndarray, np.ndarray]:
     return np.array(grips[0].target_m), np.array(releases[0].target_m)
 
 
+def positions(bag: Path, topic_end: str) -> np.ndarray:
+    """The positions (n, 3) of the PoseStamped topic ending in ``topic_end``, in bag order."""
+    store = typestore(POSE_TYPE)
+    found = []
+    for message in read_messages(bag):
+        if message.topic.endswith(topic_end):
+            p = store.deserialize_cdr(message.data, POSE_TYPE).pose.position
+            found.append((p.x, p.y, p.z))
+    return np.array(found).reshape(-1, 3)
+
+
 def last_object_position(bag: Path) -> np.ndarray | None:
     """The object's last position in ``bag`` (``object_pose``), or None if it has none."""
-    store = typestore(POSE_TYPE)
-    last = None
-    for message in read_messages(bag):
-        if message.topic.endswith("/object_pose"):
-            last = message
-    if last is None:
-        return None
-    p = store.deserialize_cdr(last.data, POSE_TYPE).pose.position
-    return np.array([p.x, p.y, p.z])
+    found = positions(bag, "/object_pose")
+    return found[-1] if len(found) else None
+
+
+def plot_trial(bag: Path, pick_m: np.ndarray, place_m: np.ndarray, path: Path) -> Path:
+    """A PNG of one trial from above: the tip's path, the object's, pick and place points."""
+    import matplotlib  # noqa: PLC0415 (plotting only where asked)
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt  # noqa: PLC0415
+
+    tip, carried = positions(bag, "/tip_pose") * 1e3, positions(bag, "/object_pose") * 1e3
+    figure, axis = plt.subplots(figsize=(5.5, 4.5))
+    axis.plot(tip[:, 0], tip[:, 1], "-", color="0.6", lw=1, label="tip (mocap)")
+    axis.plot(carried[:, 0], carried[:, 1], ".-", color="tab:blue", ms=4, label="object")
+    axis.plot(*pick_m[:2] * 1e3, "g^", ms=10, label="pick point")
+    axis.plot(*place_m[:2] * 1e3, "rv", ms=10, label="place point")
+    axis.add_patch(
+        plt.Circle(place_m[:2] * 1e3, TOLERANCE_M * 1e3, color="r", fill=False, ls="--")
+    )
+    axis.set(xlabel="x in softarm_base (mm)", ylabel="y (mm)", title=bag.name, aspect="equal")
+    axis.legend(loc="best", fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
 
 
 def run_trial(trial: TaskTrial, echo: Callable[[str], None] | None = None) -> TrialResult:
@@ -128,6 +156,8 @@ def run_trial(trial: TaskTrial, echo: Callable[[str], None] | None = None) -> Tr
         position = last_object_position(bag)
     except BagError as error:
         position, failure = None, failure or str(error)
+    if position is not None:
+        plot_trial(bag, pick, place, trial.out_dir / f"{trial.name}.png")
     written = sorted(reports.glob("*.md")) if reports.is_dir() else []
     return TrialResult(
         trial.name,
