@@ -37,6 +37,7 @@ from softarm_common.ros import (
     Diagnostics,
     declare,
     from_stamp,
+    log_severity,
     run_node,
 )
 from softarm_common.ros.gate import SubscriberGate
@@ -414,9 +415,8 @@ class IkController(Node):
         state.closed_loop = step.closed_loop
         self.state_pub.publish(state)
 
-        log = self.get_logger()
         for notice in outcome.notices:
-            getattr(log, notice.severity)(notice.text)
+            log_severity(self, notice.severity, notice.text)
         health = outcome.health
         if self.posture is not None:
             health = _with_posture(health, self.posture.reading)

@@ -31,7 +31,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from softarm_common.errors import ConfigError
 from softarm_common.health import Level
-from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
+from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, log_severity, run_node
 from softarm_common.ros.gate import SubscriberGate
 from softarm_ik.control.loop import Notice
 from softarm_ik.control.modelfile import read_model_file
@@ -289,15 +289,8 @@ class TaskNode(Node):
 
     def say(self, notices: list[Notice]) -> None:
         """Log the machine's notices; warnings and errors go into the report too."""
-        log = self.get_logger()
-        # rclpy refuses one call site logging at two severities: one call per severity.
         for notice in notices:
-            if notice.severity == "error":
-                log.error(notice.text)
-            elif notice.severity == "warning":
-                log.warning(notice.text)
-            else:
-                log.info(notice.text)
+            log_severity(self, notice.severity, notice.text)
             if notice.severity != "info":
                 self.notes.append(notice.text)
         if any(n.severity != "info" for n in notices):

@@ -1,7 +1,7 @@
 """Node plumbing shared by every softarm node: parameters, QoS, diagnostics, shutdown."""
 
 from softarm_common.ros.diagnostics import Diagnostics
-from softarm_common.ros.logs import node_log
+from softarm_common.ros.logs import log_severity, node_log
 from softarm_common.ros.params import declare
 from softarm_common.ros.qos import COMMAND_QOS, POSE_QOS, STATE_QOS
 from softarm_common.ros.run import run_node
@@ -14,6 +14,7 @@ __all__ = [
     "Diagnostics",
     "declare",
     "from_stamp",
+    "log_severity",
     "node_log",
     "run_node",
     "to_stamp",

@@ -1,4 +1,9 @@
-"""A node's logger as the ``(level, message)`` callback the ROS-free logic takes."""
+"""A node's logger as the ROS-free logic names its severities.
+
+rclpy refuses one call site logging at two severities (``ValueError: Logger severity
+cannot be changed between calls``), so a message whose severity is data goes through
+one call per severity here.
+"""
 
 from __future__ import annotations
 
@@ -21,3 +26,14 @@ def node_log(node: Node) -> Callable[[int, str], None]:
             logger.info(text)
 
     return log
+
+
+def log_severity(node: Node, severity: str, text: str) -> None:
+    """Log ``text`` on ``node`` at ``severity``: ``"error"``, ``"warning"`` or else info."""
+    logger = node.get_logger()
+    if severity == "error":
+        logger.error(text)
+    elif severity == "warning":
+        logger.warning(text)
+    else:
+        logger.info(text)
