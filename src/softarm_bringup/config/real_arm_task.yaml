@@ -50,6 +50,7 @@ nodes:
       closed_loop: true
       max_pressure_kpa: 250.0
       exit_when_done: false
+      wait_for_recorder: true    # nothing moves before the recorder hears every topic
   - package: softarm_ik
     executable: task_node
     ends_run: true

@@ -40,6 +40,7 @@ nodes:
       closed_loop: true
       pose_reliable: true
       exit_when_done: false     # the task node ends the run
+      wait_for_recorder: true   # nothing moves before the recorder hears every topic
   - package: softarm_ik
     executable: task_node
     ends_run: true
