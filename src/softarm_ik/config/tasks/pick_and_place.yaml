@@ -13,7 +13,7 @@ steps:
     dwell: 1
     action: grip
   - name: carry
-    target: [0.0150, 0.0120, 0.2975]
+    target: [0.0150, 0.0120, 0.2987]
     dwell: 1
   - name: place
     target: [-0.0220, 0.0164, 0.2985]
