@@ -86,7 +86,18 @@ def diagnostics_value(io, key: str, predicate, timeout: float = 10.0) -> str:
                     return True
         return False
 
-    message = io["diagnostics"].wait(find, timeout=timeout)
+    try:
+        message = io["diagnostics"].wait(find, timeout=timeout)
+    except TimeoutError as error:
+        seen = [
+            kv.value
+            for m in io["diagnostics"].messages
+            for status in m.status
+            if status.name.endswith("valve_bridge")
+            for kv in status.values
+            if kv.key == key
+        ]
+        raise TimeoutError(f"{error}; {key} was {seen[-5:]}") from None
     return next(
         kv.value
         for status in message.status

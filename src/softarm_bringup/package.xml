@@ -7,6 +7,7 @@
   <maintainer email="softarm@example.com">softarm developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>softarm_bag</exec_depend>
   <exec_depend>softarm_common</exec_depend>

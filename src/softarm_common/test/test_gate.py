@@ -70,19 +70,37 @@ def test_a_subscriber_in_the_graph_counts_once_the_own_publisher_matched_it(
     now = [100.0]
     monkeypatch.setattr(gate.time, "monotonic", lambda: now[0])
     node = FakeNode()
-    writer = FakePublisher("pressure_command", matched=1)
+    writer = FakePublisher("pressure_command", matched=0)
     node.publishers.append(writer)
     node.counts["pressure_command"] = 2  # the valves and the recorder, in the graph
     door = SubscriberGate(node, {"commands": 1}, settle_s=0.5)
-    assert not door.check()  # one matched: the wait starts
-    now[0] += 0.4
-    writer.matched = 2  # the second match restarts it: it would have missed messages
+    assert not door.check() and door.missing() == {"commands": 0}  # in the graph only
+    writer.matched = 1  # the count is reached, the second one is not matched yet
+    assert not door.check()
+    now[0] += 1.0
+    assert not door.check()  # settled, but it would miss the second subscriber's start
+    writer.matched = 2  # the match restarts the settle time
     assert not door.check()
     now[0] += 0.4
     assert not door.check()
     now[0] += 0.2
     assert door.check()
-    assert door.missing() == {}
+
+
+def test_a_subscriber_that_never_matches_delays_the_start_only_so_long(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    now = [100.0]
+    monkeypatch.setattr(gate.time, "monotonic", lambda: now[0])
+    node = FakeNode()
+    node.publishers.append(FakePublisher("pressure_command", matched=1))
+    node.counts["pressure_command"] = 2  # one of them asks for an incompatible QoS
+    door = SubscriberGate(node, {"commands": 1}, settle_s=0.5)
+    assert not door.check()
+    now[0] += gate.MATCH_GRACE_S - 0.1
+    assert not door.check()
+    now[0] += 0.2
+    assert door.check()
 
 
 def test_a_gate_that_waits_for_nobody_is_open() -> None:
