@@ -8,7 +8,12 @@
 2. Baseline, same run, same board: a bare pymodbus ``ModbusTcpClient`` doing
    ``write_registers`` of six setpoints and ``read_holding_registers`` back.
 
-Usage: ``source env.sh && python bench/bench_valve_bridge.py [samples]`` (default 300).
+Each command is stamped with the publishing node's clock, as a command source
+stamps it, so the bridge's stamp check is on the measured path.
+
+Usage: ``source env.sh && python bench/bench_valve_bridge.py [samples] [executor]``
+(default 300 samples; ``executor`` is the bridge's ``executor`` parameter, default
+the node's own: compare ``single`` against it).
 """
 
 from __future__ import annotations
@@ -41,21 +46,19 @@ def percentiles(samples_s: list[float]) -> tuple[float, float]:
     return float(np.median(ms)), float(np.percentile(ms, 99))
 
 
-def bridge_latency(board: ValveBoard, samples: int) -> list[float]:
+def bridge_latency(board: ValveBoard, samples: int, executor: str | None) -> list[float]:
     launcher = Launcher(fresh_log_dir("bench-valve-bridge"))
     probe = Probe("bench_valve_bridge")
+    params: dict[str, object] = {
+        "port": board.port,
+        "start_enabled": True,
+        "slew_rate_kpa_per_s": 1.0e6,
+        "rate_hz": 50.0,
+    }
+    if executor is not None:
+        params["executor"] = executor
     try:
-        launcher.node(
-            "softarm_driver",
-            "valve_bridge",
-            params={
-                "port": board.port,
-                "start_enabled": True,
-                "slew_rate_kpa_per_s": 1.0e6,
-                "rate_hz": 50.0,
-            },
-            namespace="/softarm",
-        )
+        launcher.node("softarm_driver", "valve_bridge", params=params, namespace="/softarm")
         publisher = probe.publisher(PressureCommand, "/softarm/pressure_command", COMMAND_QOS)
         states = probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
         probe.wait_for_subscribers(publisher)
@@ -67,6 +70,7 @@ def bridge_latency(board: ValveBoard, samples: int) -> list[float]:
             msg.header.frame_id = "softarm_base"
             msg.pressure_kpa = [kpa] * 6
             expected = [round(kpa * 100)] * 6
+            msg.header.stamp = probe.node.get_clock().now().to_msg()
             start = time.perf_counter()
             publisher.publish(msg)
             if not board.wait_for_setpoints(expected, timeout=5.0):
@@ -102,12 +106,16 @@ def bare_round_trip(board: ValveBoard, samples: int) -> list[float]:
 
 def main() -> None:
     samples = int(sys.argv[1]) if len(sys.argv) > 1 else 300
+    executor = sys.argv[2] if len(sys.argv) > 2 else None
     with ValveBoard() as board:
         bare = bare_round_trip(board, samples)
-        bridge = bridge_latency(board, samples)
+        bridge = bridge_latency(board, samples, executor)
     bridge_med, bridge_p99 = percentiles(bridge)
     bare_med, bare_p99 = percentiles(bare)
-    print(f"valve bridge, {samples} samples: PressureCommand publish -> holding registers")
+    print(
+        f"valve bridge, {samples} samples, executor {executor or 'the node default'}: "
+        "PressureCommand publish -> holding registers"
+    )
     print(f"  bridge command-to-register   median {bridge_med:7.3f} ms   p99 {bridge_p99:7.3f} ms")
     print(f"  bare pymodbus write+read     median {bare_med:7.3f} ms   p99 {bare_p99:7.3f} ms")
     print(

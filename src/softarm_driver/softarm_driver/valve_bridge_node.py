@@ -161,7 +161,8 @@ class ValveBridge(Node):
     # ----- callbacks
     def _on_command(self, msg: PressureCommand) -> None:
         stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        if not self._core.command(list(msg.pressure_kpa), stamp_s, msg.header.frame_id):
+        # The message's own float64 array: the safety machine copies what it keeps.
+        if not self._core.command(msg.pressure_kpa, stamp_s, msg.header.frame_id):
             self.get_logger().warning(
                 f"rejected pressure_command: {self._core.safety.last_rejection} "
                 f"(rejected so far: {dict(self._core.safety.rejected)})",
@@ -279,8 +280,15 @@ def _on_off(value: bool | None) -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the valve bridge until SIGINT or SIGTERM."""
-    return run_node(ValveBridge, args)
+    """Run the valve bridge until SIGINT or SIGTERM.
+
+    Under rclpy's C++ ``EventsExecutor`` by default: it hands a command to the callback
+    sooner than the single-threaded executor and, once the callback returns, releases the
+    interpreter to the link thread at once instead of rebuilding a wait set first
+    (bench/bench_valve_bridge.py; docs/results/benchmarks.md). No callback here takes
+    the message info, which rclpy 7.1's ``EventsExecutor`` cannot give.
+    """
+    return run_node(ValveBridge, args, executor="events")
 
 
 if __name__ == "__main__":

@@ -101,6 +101,27 @@ def test_a_scale_that_agrees_within_a_count_still_never_exceeds_the_limit_on_the
     assert mapping.limit_counts(120.0) == 12000  # the board's 12000 is exactly 120 kPa
 
 
+@given(
+    count=st.integers(min_value=0, max_value=65535),
+    full_scale_counts=st.integers(min_value=1000, max_value=50000),
+    full_scale_kpa=st.floats(min_value=200.0, max_value=PRESSURE_CEILING_KPA),
+)
+def test_one_count_on_the_board_scale_is_the_array_conversion_to_the_bit(
+    count: int, full_scale_counts: int, full_scale_kpa: float
+) -> None:
+    # check_counts and limit_counts judge each count with board_kpa_of: it must be
+    # exactly what board_kpa says, or a count at the limit's edge could pass one and not
+    # the other.
+    mapping = RegisterMap(
+        counts_per_kpa=full_scale_counts / full_scale_kpa,
+        full_scale_counts=full_scale_counts,
+        full_scale_kpa=full_scale_kpa,
+    )
+    one = mapping.board_kpa_of(count)
+    assert type(one) is float
+    assert one == float(mapping.board_kpa([count])[0])
+
+
 def test_check_counts_refuses_anything_above_the_limit_on_either_scale() -> None:
     assert MAP.check_counts([0, 1, 12000, 0, 0, 0], 120.0) == [0, 1, 12000, 0, 0, 0]
     with pytest.raises(ScaleError, match=r"channel 2: 12001 counts is 120\.010 kPa"):

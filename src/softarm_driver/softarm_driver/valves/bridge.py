@@ -341,8 +341,9 @@ class BridgeCore:
         valid = ~np.isnan(measured)
         tolerance = self.config.pressure_tolerance_kpa
         ceiling = self.safety.config.max_pressure_kpa + tolerance
-        over = valid & (np.nan_to_num(measured) > ceiling)
-        far = valid & (np.abs(np.nan_to_num(measured) - written) > tolerance)
+        # A NaN compares false, so the channels without a reading never count.
+        over = valid & (measured > ceiling)
+        far = valid & (np.abs(measured - written) > tolerance)
         problem = ""
         if over.any():
             problem = (

@@ -135,6 +135,14 @@ class RegisterMap:
         """Return what ``counts`` are on the board's own scale, kPa."""
         return np.asarray(counts, dtype=float) * (self.full_scale_kpa / self.full_scale_counts)
 
+    def board_kpa_of(self, count: int) -> float:
+        """What one count is on the board's own scale, kPa: ``board_kpa`` without an array.
+
+        The same float multiplication, so the same value to the last bit; the checks
+        before every write use it, where six small arrays would cost more than the rule.
+        """
+        return float(count) * (self.full_scale_kpa / self.full_scale_counts)
+
     def limit_counts(self, limit_kpa: float) -> int:
         """Return the largest count allowed under ``limit_kpa`` (itself capped at the ceiling).
 
@@ -146,7 +154,7 @@ class RegisterMap:
             raise ConfigError(f"pressure limit must be 0..{PRESSURE_CEILING_KPA} kPa, got {limit}")
         ours = math.floor(limit * self.counts_per_kpa)
         board = math.floor(limit * self.full_scale_counts / self.full_scale_kpa)
-        while board > 0 and self.board_kpa([board])[0] > limit:  # floating-point edge
+        while board > 0 and self.board_kpa_of(board) > limit:  # floating-point edge
             board -= 1
         return min(ours, board, self.full_scale_counts)
 
@@ -166,7 +174,7 @@ class RegisterMap:
         for channel, count in enumerate(values):
             if isinstance(count, bool) or not isinstance(count, int):
                 raise ScaleError(f"channel {channel}: count {count!r} is not an integer")
-            board_kpa = float(self.board_kpa([count])[0])
+            board_kpa = self.board_kpa_of(count)
             if not 0 <= count <= top or board_kpa > limit:
                 raise ScaleError(
                     f"channel {channel}: {count} counts is {board_kpa:.3f} kPa on the board's "

@@ -156,9 +156,9 @@ class SafetyMachine:
             pressures = check_pressure_kpa(values)
         except (TypeError, ValueError) as error:
             return self.reject(_reason(values, error), str(error))
-        limited = np.clip(pressures, 0.0, self.config.max_pressure_kpa)
+        limited = _clip(pressures, 0.0, self.config.max_pressure_kpa)
         self.accepted += 1
-        self.clipped += int(not np.array_equal(limited, pressures))
+        self.clipped += int(bool((limited != pressures).any()))
         if self._vent is not None:
             return True  # valid, counted, but a latched vent is never overridden
         self._target = limited
@@ -251,8 +251,8 @@ class SafetyMachine:
                     break
         if following and self._target is not None:
             step = self.config.slew_rate_kpa_per_s * dt
-            self._applied = self._applied + np.clip(self._target - self._applied, -step, step)
-            self._applied = np.clip(self._applied, 0.0, self.config.max_pressure_kpa)
+            self._applied = self._applied + _clip(self._target - self._applied, -step, step)
+            self._applied = _clip(self._applied, 0.0, self.config.max_pressure_kpa)
         else:
             self._applied = np.zeros(N_CHANNELS)
         if self._vent is not None:
@@ -293,6 +293,15 @@ class SafetyMachine:
             since = "" if self._enabled_s is None else f" (enabled at {self._enabled_s:.3f} s)"
             return f"enabled, waiting for a command{since}"
         return f"following commands (last valid one {now_s - self._last_command_s:.3f} s ago)"
+
+
+def _clip(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``values`` limited to ``[lo, hi]``: ``np.clip``'s result, without its dispatch.
+
+    On six values ``np.clip``'s argument handling costs more than the comparison;
+    this is on every command's path (docs/results/benchmarks.md, valve bridge).
+    """
+    return np.minimum(np.maximum(values, lo), hi)
 
 
 def _reason(values: object, error: Exception) -> str:
