@@ -6,7 +6,14 @@
    from publish to the register write is one sample (DDS, the safety step, the
    link's worker thread and one Modbus write).
 2. Baseline, same run, same board: a bare pymodbus ``ModbusTcpClient`` doing
-   ``write_registers`` of six setpoints and ``read_holding_registers`` back.
+   ``write_registers`` of six setpoints and ``read_holding_registers`` back. It
+   writes the setpoints the bridge last wrote, so the board's state never changes
+   under the bridge.
+
+The two alternate, one sample of each in turn, with the bridge and this process's
+ROS node running throughout: a change in the shared machine's load between the two
+halves of a run cannot make the ratio (earlier, each half ran for a few seconds on
+its own, and the ratio of one run to the next moved by half).
 
 Each command is stamped with the publishing node's clock, as a command source
 stamps it, so the bridge's stamp check is on the measured path.
@@ -37,7 +44,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 from harness import Launcher, Probe, fresh_log_dir  # noqa: E402 (tests/ is not a package)
 
-GAP_S = 0.01  # between samples, so commands never queue
+#: Between samples, s: long enough that commands never queue, drawn at random so the
+#: samples cannot lock onto the phase of the bridge's own 50 Hz tick and link cycle.
+GAP_S = (0.005, 0.015)
+WARMUP = 10  # samples of each kind not counted: the first ones warm up DDS and the link
 
 
 def percentiles(samples_s: list[float]) -> tuple[float, float]:
@@ -46,9 +56,13 @@ def percentiles(samples_s: list[float]) -> tuple[float, float]:
     return float(np.median(ms)), float(np.percentile(ms, 99))
 
 
-def bridge_latency(board: ValveBoard, samples: int, executor: str | None) -> list[float]:
+def measure(
+    board: ValveBoard, samples: int, executor: str | None
+) -> tuple[list[float], list[float]]:
+    """(bridge, bare) latencies in seconds, ``samples`` of each, taken in turn."""
     launcher = Launcher(fresh_log_dir("bench-valve-bridge"))
     probe = Probe("bench_valve_bridge")
+    client = ModbusTcpClient("127.0.0.1", port=board.port, timeout=1.0, retries=0)
     params: dict[str, object] = {
         "port": board.port,
         "start_enabled": True,
@@ -63,8 +77,11 @@ def bridge_latency(board: ValveBoard, samples: int, executor: str | None) -> lis
         states = probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
         probe.wait_for_subscribers(publisher)
         states.wait(lambda m: m.enabled, timeout=30)
-        latencies = []
-        for k in range(samples + 10):
+        if not client.connect():
+            raise RuntimeError(f"bare client: cannot connect to {board.where()}")
+        bridge, bare = [], []
+        gaps = np.random.default_rng(0).uniform(*GAP_S, size=(samples + WARMUP, 2))
+        for k in range(samples + WARMUP):
             kpa = 1.0 + (k % 200) * 0.5
             msg = PressureCommand()
             msg.header.frame_id = "softarm_base"
@@ -75,46 +92,35 @@ def bridge_latency(board: ValveBoard, samples: int, executor: str | None) -> lis
             publisher.publish(msg)
             if not board.wait_for_setpoints(expected, timeout=5.0):
                 raise RuntimeError(f"sample {k}: {expected} never reached the registers")
-            if k >= 10:  # the first few warm up DDS and the link
-                latencies.append(time.perf_counter() - start)
-            time.sleep(GAP_S)
-        return latencies
-    finally:
-        launcher.stop_all()
-        probe.close()
-
-
-def bare_round_trip(board: ValveBoard, samples: int) -> list[float]:
-    client = ModbusTcpClient("127.0.0.1", port=board.port, timeout=1.0, retries=0)
-    assert client.connect()
-    try:
-        latencies = []
-        for k in range(samples + 10):
-            counts = [(k * 7 + i) % 25000 for i in range(6)]
-            start = time.perf_counter()
-            client.write_registers(0, counts, device_id=1)
-            back = client.read_holding_registers(0, count=6, device_id=1).registers
             elapsed = time.perf_counter() - start
-            assert back == counts
-            if k >= 10:
-                latencies.append(elapsed)
-            time.sleep(GAP_S)
-        return latencies
+            time.sleep(gaps[k, 0])
+            start = time.perf_counter()
+            client.write_registers(0, expected, device_id=1)
+            back = client.read_holding_registers(0, count=6, device_id=1).registers
+            bare_elapsed = time.perf_counter() - start
+            if back != expected:
+                raise RuntimeError(f"sample {k}: bare read back {back}, wrote {expected}")
+            if k >= WARMUP:
+                bridge.append(elapsed)
+                bare.append(bare_elapsed)
+            time.sleep(gaps[k, 1])
+        return bridge, bare
     finally:
         client.close()
+        launcher.stop_all()
+        probe.close()
 
 
 def main() -> None:
     samples = int(sys.argv[1]) if len(sys.argv) > 1 else 300
     executor = sys.argv[2] if len(sys.argv) > 2 else None
     with ValveBoard() as board:
-        bare = bare_round_trip(board, samples)
-        bridge = bridge_latency(board, samples, executor)
+        bridge, bare = measure(board, samples, executor)
     bridge_med, bridge_p99 = percentiles(bridge)
     bare_med, bare_p99 = percentiles(bare)
     print(
         f"valve bridge, {samples} samples, executor {executor or 'the node default'}: "
-        "PressureCommand publish -> holding registers"
+        "PressureCommand publish -> holding registers, in turn with the bare round trip"
     )
     print(f"  bridge command-to-register   median {bridge_med:7.3f} ms   p99 {bridge_p99:7.3f} ms")
     print(f"  bare pymodbus write+read     median {bare_med:7.3f} ms   p99 {bare_p99:7.3f} ms")
