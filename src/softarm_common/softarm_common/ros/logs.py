@@ -17,13 +17,11 @@ def node_log(node: Node) -> Callable[[int, str], None]:
     """Return a callback that logs ``message`` on ``node`` at a ``logging`` level."""
 
     def log(level: int, text: str) -> None:
-        logger = node.get_logger()
         if level >= logging.ERROR:
-            logger.error(text)
-        elif level >= logging.WARNING:
-            logger.warning(text)
+            severity = "error"
         else:
-            logger.info(text)
+            severity = "warning" if level >= logging.WARNING else "info"
+        log_severity(node, severity, text)
 
     return log
 
