@@ -78,8 +78,13 @@ class FollowFilter:
             return FollowUpdate(self.target_m, projected=not inside, recovered=recovered)
         limited = distance > self.max_step_m
         step = delta * (self.max_step_m / distance) if limited else delta
-        # A chord of the curved sheet may leave it: keep the target reachable.
+        # A chord of the curved sheet may leave it: keep the target reachable. The
+        # projection can lengthen the step by a hair; the limit holds over it.
         target, _ = self.workspace.project(self.target_m + step)
+        moved = target - self.target_m
+        length = float(np.linalg.norm(moved))
+        if length > self.max_step_m:
+            target = self.target_m + moved * (self.max_step_m / length)
         self.target_m = target
         return FollowUpdate(
             target, moved=True, limited=limited, projected=not inside, recovered=recovered
