@@ -76,6 +76,7 @@ def test_runs_a_trajectory_in_lock_step_and_exits(launch, probe: Probe, model_fi
     pressures = np.array([list(c.pressure_kpa) for c in commands.wait_for(count=7)])
     assert pressures.min() >= 0.0 and pressures.max() <= 180.0
     assert not any(s.closed_loop for s in got)
+    assert {s.mode for s in got} == {"open"}
     # The mocap saw the arm: the measured tip is reported each step after the first.
     assert all(math.isfinite(s.measured.x) for s in got[1:])
     assert "trajectory star done: 7 steps" in controller.log()
@@ -108,5 +109,6 @@ def test_closed_loop_without_mocap_falls_back_to_open_loop(
         time.sleep(0.02)
     got = states.wait_for(count=4, timeout=5)
     assert not any(s.closed_loop for s in got)
+    assert {s.mode for s in got} == {"closed"}  # still a closed-loop run: scored as one
     assert all(math.isnan(s.measured.x) for s in got)
     controller.wait_for_log("closed loop falls back to open loop")

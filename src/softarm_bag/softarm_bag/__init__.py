@@ -4,6 +4,8 @@ No rclpy here: the recorder node feeds ``BagWriter``; the dataset builder and th
 bag CLI read with ``read_messages``; ``recover`` completes a bag a crash truncated.
 """
 
+from rosbags.serde import SerdeError
+
 from softarm_bag.mcapscan import BagError, ChannelRecord, DamagedChunk, McapScan, SchemaRecord
 from softarm_bag.metadata import (
     METADATA_FILE,
@@ -12,7 +14,13 @@ from softarm_bag.metadata import (
     FileInfo,
     TopicInfo,
 )
-from softarm_bag.msgdefs import UnknownTypeError, message_definition, type_hash, typestore
+from softarm_bag.msgdefs import (
+    UnknownTypeError,
+    message_definition,
+    type_hash,
+    typestore,
+    typestore_before,
+)
 from softarm_bag.reader import (
     DamagedBagError,
     DamagedBagWarning,
@@ -48,6 +56,7 @@ __all__ = [
     "RawMessage",
     "RecoveryReport",
     "SchemaRecord",
+    "SerdeError",
     "TopicInfo",
     "TruncatedBagError",
     "TruncatedBagWarning",
@@ -59,4 +68,5 @@ __all__ = [
     "recover",
     "type_hash",
     "typestore",
+    "typestore_before",
 ]

@@ -146,6 +146,24 @@ def typestore(*msgtypes: str) -> Typestore:
 
 
 @cache
+def typestore_before(msgtype: str, field: str) -> Typestore:
+    """A Jazzy typestore whose ``msgtype`` ends before ``field``: for bags recorded earlier.
+
+    Fields are only ever added at the end of our messages, so an older message is
+    today's definition cut before the field that came later.
+    """
+    lines = msg_path(msgtype).read_text().splitlines()
+    cut = next(
+        (k for k, line in enumerate(lines) if line.split("#")[0].split()[1:2] == [field]), None
+    )
+    if cut is None:
+        raise UnknownTypeError(f"{msgtype} has no field {field!r}")
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg("\n".join(lines[:cut]) + "\n", msgtype))
+    return store
+
+
+@cache
 def _base_typestore() -> Typestore:
     store = get_typestore(Stores.ROS2_JAZZY)
     for name in ("PressureCommand", "ValveState", "ControllerState"):

@@ -197,3 +197,24 @@ def test_a_full_disk_is_a_clear_error_naming_the_file(tmp_path) -> None:
     with pytest.raises(BagWriteError, match="disk is full") as error:
         writer.flush()
     assert "b_0.mcap" in str(error.value)
+
+
+def test_an_older_message_definition_reads_what_was_recorded_before_a_field() -> None:
+    """typestore_before cuts today's ControllerState before ``mode``; unknown fields fail."""
+    from softarm_bag import SerdeError, UnknownTypeError, typestore, typestore_before
+
+    state = "softarm_msgs/msg/ControllerState"
+    old = typestore_before(state, "mode")
+    names = [name for name, _ in old.fielddefs[state][1]]
+    assert names[-1] == "closed_loop" and "mode" not in names
+    header = old.types["std_msgs/msg/Header"](
+        stamp=old.types["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id="b"
+    )
+    point = old.types["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.3)
+    message = old.types[state](header, 7, "circle", point, point, point, np.zeros(6), True)
+    data = old.serialize_cdr(message, state)
+    with pytest.raises(SerdeError):
+        typestore(state).deserialize_cdr(data, state)
+    assert old.deserialize_cdr(data, state).step == 7
+    with pytest.raises(UnknownTypeError, match="no field 'colour'"):
+        typestore_before(state, "colour")

@@ -170,6 +170,7 @@ def overall(summaries: Sequence[dict]) -> list[dict]:
                 "trajectory": "**all four**",
                 "mode": mode,
                 "steps": sum(s["steps"] for s in mine),
+                "open_loop_steps": sum(s.get("open_loop_steps", 0) for s in mine),
                 "mean_mm": mean,
                 "std_mm": math.sqrt(max(square / total - mean**2, 0.0)),
                 "max_mm": max(s["max_mm"] for s in mine),

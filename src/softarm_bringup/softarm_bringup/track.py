@@ -24,7 +24,7 @@ from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 from softarm_ik.control import runtime
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES, Workspace, trajectory_targets
-from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking, read_tracking
+from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking, read_tracking, steps_cell
 
 MODES = {"open": False, "closed": True}
 
@@ -84,7 +84,7 @@ def results_table(summaries: Sequence[dict[str, Any]]) -> str:
         "|---|---|---:|---:|---:|---:|",
     ]
     lines += [
-        f"| {s['trajectory']} | {s['mode']} | {s['steps']} | {s['mean_mm']:.1f} | "
+        f"| {s['trajectory']} | {s['mode']} | {steps_cell(s)} | {s['mean_mm']:.1f} | "
         f"{s['std_mm']:.1f} | {s['max_mm']:.1f} |"
         for s in summaries
     ]

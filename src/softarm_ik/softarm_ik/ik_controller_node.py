@@ -413,6 +413,7 @@ class IkController(Node):
         state.measured = _point(measured if measured is not None else np.full(3, math.nan))
         state.pressure_kpa = command.pressure_kpa
         state.closed_loop = step.closed_loop
+        state.mode = "closed" if self.loop.controller.closed_loop else "open"
         self.state_pub.publish(state)
 
         for notice in outcome.notices:

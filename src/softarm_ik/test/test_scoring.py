@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
 
 from softarm_bag import BagError, BagWriter, TopicInfo, typestore
 from softarm_ik.control.trajectories import Workspace, planar_path
@@ -26,13 +28,20 @@ def write_run(
     lead_in: int = 1,
     drop: int | None = None,
     gap: int | None = None,
+    *,
+    mode: str = "open",
+    fell_back: tuple[int, ...] = (),
+    store: Typestore | None = None,
 ) -> None:
     """A circle run: targets on a circle, tips off by ``errors_m`` along x at period end.
 
     Each step has a pose 1 s into its period (0.3 m off) and one at its end. Step
     ``drop`` loses its period-end pose; step ``gap`` loses both (no pose in its period).
+    ``mode`` is the controller's; in a closed run the steps ``fell_back`` ran open loop.
+    ``store``: a typestore with an older ControllerState (then ``mode`` is not written).
     """
-    store = typestore(STATE_TYPE, POSE_TYPE)
+    store = store or typestore(STATE_TYPE, POSE_TYPE)
+    has_mode = any(name == "mode" for name, _ in store.fielddefs[STATE_TYPE][1])
     state_cls = store.types[STATE_TYPE]
     header_cls, time_cls = (
         store.types["std_msgs/msg/Header"],
@@ -53,16 +62,17 @@ def write_run(
         target = np.array([0.05 * np.cos(k), 0.05 * np.sin(k), 0.28])
         header = header_cls(stamp=time_cls(sec=t // SEC, nanosec=0), frame_id="softarm_base")
         nan = point_cls(x=np.nan, y=np.nan, z=np.nan)
-        state = state_cls(
-            header=header,
-            step=k,
-            trajectory=label,
-            target=point_cls(*target),
-            predicted=nan,
-            measured=nan,
-            pressure_kpa=np.full(6, 10.0 * k),
-            closed_loop=False,
-        )
+        fields = {
+            "header": header,
+            "step": k,
+            "trajectory": label,
+            "target": point_cls(*target),
+            "predicted": nan,
+            "measured": nan,
+            "pressure_kpa": np.full(6, 10.0 * k),
+            "closed_loop": mode == "closed" and k not in fell_back,
+        }
+        state = state_cls(**fields, **({"mode": mode} if has_mode else {}))
         writer.write("/softarm/controller_state", store.serialize_cdr(state, STATE_TYPE), t, t)
         for offset, wrong in ((1 * SEC, 0.3), (3 * SEC, error)):  # mid-period, then period end
             if k == gap or (k == drop and offset == 3 * SEC):
@@ -135,3 +145,37 @@ def test_plot_writes_a_png(tmp_path: Path) -> None:
         run, planar_path("circle", 8), Workspace.from_positions(cloud), tmp_path / "fig/circle.png"
     )
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+#: ControllerState as it was before the ``mode`` field (bags recorded until 2026-12-18).
+OLD_STATE = """std_msgs/Header header
+uint32 step
+string trajectory
+geometry_msgs/Point target
+geometry_msgs/Point predicted
+geometry_msgs/Point measured
+float64[6] pressure_kpa
+bool closed_loop
+"""
+
+
+def test_a_closed_run_that_fell_back_is_one_run_and_says_how_often(tmp_path: Path) -> None:
+    """Keyed by the controller's mode: stale-mocap steps stay in their closed-loop run."""
+    write_run(tmp_path / "bag", [0.001] * 6, mode="closed", fell_back=(2, 4))
+    (run,) = read_tracking(tmp_path / "bag")
+    assert run.closed_loop and len(run.time_s) == 6
+    summary = run.summary()
+    assert summary["mode"] == "closed" and summary["open_loop_steps"] == 2
+    open_run = tmp_path / "open"
+    write_run(open_run, [0.001] * 3, mode="open")
+    assert read_tracking(open_run)[0].summary()["open_loop_steps"] == 3
+
+
+def test_a_bag_recorded_before_the_mode_field_still_scores(tmp_path: Path) -> None:
+    """Older ControllerState messages (no ``mode``): each step's closed_loop is the mode."""
+    old = get_typestore(Stores.ROS2_JAZZY)
+    old.register(get_types_from_msg(OLD_STATE, STATE_TYPE))
+    write_run(tmp_path / "bag", [0.002, 0.004], mode="closed", store=old)
+    (run,) = read_tracking(tmp_path / "bag")
+    assert run.closed_loop and run.open_loop_steps == 0
+    np.testing.assert_allclose(run.errors_mm, [2.0, 4.0], atol=1e-6)

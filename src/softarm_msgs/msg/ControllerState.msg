@@ -8,3 +8,5 @@ geometry_msgs/Point predicted   # forward-model prediction for the command, metr
 geometry_msgs/Point measured    # measured tip position, metres, softarm_base; NaN when no mocap
 float64[6] pressure_kpa         # command published this step, gauge kPa
 bool closed_loop                # true when the measured pose corrected this command
+string mode                     # how the controller runs: "open" or "closed" (a closed run's
+                                # step with closed_loop false fell back to open loop)

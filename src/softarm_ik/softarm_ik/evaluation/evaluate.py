@@ -31,7 +31,7 @@ from softarm_ik.control.trajectories import (
     Workspace,
     trajectory_targets,
 )
-from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking
+from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking, steps_cell
 from softarm_sim import SimulatedArm, SimulatorConfig
 
 
@@ -56,7 +56,7 @@ def track_trajectory(
     )
     plan = np.vstack([np.repeat(targets[:1], lead_in, axis=0), targets])
     measured: np.ndarray | None = None
-    times, tips, commands = [], [], []
+    times, tips, commands, corrected = [], [], [], []
     for target in plan:
         step = controller.step(target, measured)
         times.append(arm.time_s)
@@ -65,6 +65,7 @@ def track_trajectory(
         measured = sample.position_m[0].copy() if bool(sample.valid[0]) else None
         tips.append(np.full(3, np.nan) if measured is None else measured)
         commands.append(step.pressure_kpa)
+        corrected.append(step.closed_loop)
     return TrackingRun(
         trajectory=trajectory,
         closed_loop=closed_loop,
@@ -72,6 +73,7 @@ def track_trajectory(
         target_m=targets,
         measured_m=np.asarray(tips[lead_in:]),
         pressure_kpa=np.asarray(commands[lead_in:]),
+        corrected=np.asarray(corrected[lead_in:]),
     )
 
 
@@ -82,6 +84,8 @@ def summarize(runs: Sequence[TrackingRun]) -> dict[str, Any]:
         "trajectories": [run.summary() for run in runs],
         "overall": {
             "steps": int(sum(len(run.time_s) for run in runs)),
+            "mode": "closed" if all(run.closed_loop for run in runs) else "open",
+            "open_loop_steps": int(sum(run.open_loop_steps for run in runs)),
             "missing": int(sum(run.missing for run in runs)),
             "mean_mm": float(errors.mean()),
             "std_mm": float(errors.std()),
@@ -111,7 +115,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     ]
     for row in [*summary["trajectories"], {"trajectory": "overall", **summary["overall"]}]:
         lines.append(
-            f"| {row['trajectory']} | {row['steps']} | {row['mean_mm']:.2f} | "
+            f"| {row['trajectory']} | {steps_cell(row)} | {row['mean_mm']:.2f} | "
             f"{row['std_mm']:.2f} | {row['max_mm']:.2f} |"
         )
     return "\n".join(lines)

@@ -7,6 +7,12 @@ same rule that makes training frames from bags. The step's error is the 3-D dist
 between that position and the target; a step without a pose in its period is counted
 as missing, not scored. Lead-in steps (the arm travelling from rest to the path's
 start) are not scored.
+
+A run is keyed by the mode the controller ran in (``ControllerState.mode``), not by
+each step's ``closed_loop``: a closed-loop run whose mocap went stale for a few steps
+is still one closed-loop run, and its summary says how many of its steps fell back to
+open loop. Bags recorded before ``mode`` existed are read with the older message
+definition, and each step's ``closed_loop`` stands for the mode.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from softarm_bag import BagError, read_messages, typestore
+from softarm_bag import BagError, SerdeError, read_messages, typestore, typestore_before
 from softarm_ik.control.trajectories import LEAD_IN, Workspace
 from softarm_ik.data.dataset import last_in_frames
 
@@ -29,11 +35,22 @@ class TrackingRun:
     """The scored steps of one trajectory run (lead-in removed), in step order."""
 
     trajectory: str
-    closed_loop: bool
+    closed_loop: bool  #: the mode the controller ran in
     time_s: np.ndarray  #: (K,) command times
     target_m: np.ndarray  #: (K, 3)
     measured_m: np.ndarray  #: (K, 3), NaN where no pose fell in the step's period
     pressure_kpa: np.ndarray  #: (K, 6)
+    #: (K,) whether a measurement corrected each step's command (None: as the mode says)
+    corrected: np.ndarray | None = None
+
+    @property
+    def open_loop_steps(self) -> int:
+        """Steps whose command was not corrected by a measurement (all, in open loop)."""
+        if not self.closed_loop:
+            return len(self.time_s)
+        if self.corrected is None:
+            return 0
+        return int((~np.asarray(self.corrected, dtype=bool)).sum())
 
     @property
     def errors_mm(self) -> np.ndarray:
@@ -55,6 +72,7 @@ class TrackingRun:
             "trajectory": self.trajectory,
             "mode": "closed" if self.closed_loop else "open",
             "steps": len(self.time_s),
+            "open_loop_steps": self.open_loop_steps,
             "missing": self.missing,
             "mean_mm": float(errors.mean()),
             "std_mm": float(errors.std()),
@@ -62,13 +80,24 @@ class TrackingRun:
         }
 
 
+def steps_cell(summary: dict) -> str:
+    """A summary's step count for a table: a closed-loop run says how many fell back."""
+    fell_back = summary.get("open_loop_steps", 0) if summary.get("mode") == "closed" else 0
+    return f"{summary['steps']} ({fell_back} open loop)" if fell_back else str(summary["steps"])
+
+
 def read_tracking(bag: str | Path, period_s: float = 3.0) -> list[TrackingRun]:
     """Read every trajectory run in ``bag`` (a directory or ``.mcap``), one per name and mode."""
-    store = typestore(STATE_TYPE, POSE_TYPE)
+    store, legacy = typestore(STATE_TYPE, POSE_TYPE), None
     states, poses = [], []
     for message in read_messages(bag):
         if message.msgtype == STATE_TYPE:
-            states.append(store.deserialize_cdr(message.data, STATE_TYPE))
+            try:
+                state = store.deserialize_cdr(message.data, STATE_TYPE)
+            except SerdeError:  # shorter than today's message: recorded before ``mode``
+                legacy = legacy or typestore_before(STATE_TYPE, "mode")
+                state = legacy.deserialize_cdr(message.data, STATE_TYPE)
+            states.append(state)
         elif message.msgtype == POSE_TYPE and message.topic.endswith("tip_pose"):
             msg = store.deserialize_cdr(message.data, POSE_TYPE)
             p = msg.pose.position
@@ -77,10 +106,10 @@ def read_tracking(bag: str | Path, period_s: float = 3.0) -> list[TrackingRun]:
         raise BagError(f"{bag}: no {STATE_TYPE} messages: not a tracking run")
     pose_array = np.array(sorted(poses)) if poses else np.empty((0, 4))
     runs = []
-    keys = sorted({(s.trajectory, s.closed_loop) for s in states if s.trajectory != LEAD_IN})
+    keys = sorted({(s.trajectory, _closed_mode(s)) for s in states if s.trajectory != LEAD_IN})
     for name, closed in keys:
         steps = sorted(
-            (s for s in states if (s.trajectory, s.closed_loop) == (name, closed)),
+            (s for s in states if (s.trajectory, _closed_mode(s)) == (name, closed)),
             key=lambda s: s.step,
         )
         step_ns = np.array([_ns(s.header.stamp) for s in steps])
@@ -93,14 +122,23 @@ def read_tracking(bag: str | Path, period_s: float = 3.0) -> list[TrackingRun]:
         runs.append(
             TrackingRun(
                 trajectory=name,
-                closed_loop=bool(closed),
+                closed_loop=closed,
                 time_s=step_ns / 1e9,
                 target_m=np.array([[s.target.x, s.target.y, s.target.z] for s in steps]),
                 measured_m=measured,
                 pressure_kpa=np.array([list(s.pressure_kpa) for s in steps]),
+                corrected=np.array([bool(s.closed_loop) for s in steps]),
             )
         )
     return runs
+
+
+def _closed_mode(state: object) -> bool:
+    """Whether the controller that sent ``state`` ran closed loop (older bags: the step)."""
+    mode = getattr(state, "mode", "")
+    if mode not in ("", "open", "closed"):
+        raise BagError(f"controller_state step {state.step}: unknown mode {mode!r}")
+    return mode == "closed" if mode else bool(state.closed_loop)
 
 
 def plot_tracking(
