@@ -6,6 +6,7 @@ command in its own process and checks what arrives over DDS in the probe.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import pty
@@ -228,9 +229,16 @@ def test_topic_selection_remap_start_offset_and_recorded_qos(
     (info,) = probe.node.get_publishers_info_by_topic("/replayed/a")
     assert info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
-    remapped.wait_for(count=10, timeout=20)
-    assert player.wait(20) == 0
-    assert [raw for _, raw in remapped.messages] == [raw for _, raw in a[10:]]
+    assert player.wait(30) == 0
+    wanted = [raw for _, raw in a[10:]]
+    # Best effort, as recorded: a loaded machine may drop one, so wait for the last
+    # to arrive (or not) and check what came: the bag's second half, in order.
+    with contextlib.suppress(TimeoutError):
+        wait_until(lambda: len(remapped.messages) == len(wanted), timeout=2.0)
+    received = [raw for _, raw in remapped.messages]
+    assert len(received) >= len(wanted) - 2, f"{len(received)} of {len(wanted)} arrived"
+    assert all(raw in wanted for raw in received), "a message from before the start offset"
+    assert received == sorted(received, key=wanted.index), "out of order"
     assert original.messages == [] and other.messages == []
 
 

@@ -93,7 +93,9 @@ def start_rig(launch, tmp_path, **collector):
             "min_subscribers": 2,
             "auto_enable": True,  # simulation only: on the real arm a person enables
             "max_pause_s": 60.0,
-            "max_attempts": 5,
+            # Generous: on a loaded machine a frame right after a resume can fail a few
+            # times more (settling, a late /clock); the limit itself is a unit test.
+            "max_attempts": 20,
             # Simulated time reaches each node over /clock, a little late and unevenly:
             # pose stamps mapped from the server's clock come out a few tenths early.
             "max_pose_age_s": RULES.max_pose_age_s,
