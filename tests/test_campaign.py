@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import signal
 import time
 
 import numpy as np
@@ -16,10 +18,12 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from bagrecord import start_recorder
-from softarm_bag import BagMetadata
+from softarm_bag import BagMetadata, read_messages
 from softarm_common.arm import ArmDescription
+from softarm_common.ros import COMMAND_QOS
 from softarm_ik.data.campaign import CollectionConfig, Schedule
 from softarm_ik.data.dataset import from_bags
+from softarm_msgs.msg import PressureCommand
 
 NS = "/softarm"
 
@@ -39,7 +43,23 @@ def test_the_full_13000_frame_campaign(launch, tmp_path) -> None:
     print(f"13,000-frame campaign and dataset: {time.monotonic() - started:.1f} s wall")
 
 
-def run_campaign(launch, tmp_path, frames: int) -> None:
+def test_an_interrupted_campaign_exits_130_and_reports_it(launch, probe, tmp_path) -> None:
+    """Ctrl-C mid-campaign: exit 130 (not 0, which would pass the bag off as whole)."""
+    commands = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    hardware, recorder, collector = start_campaign(launch, tmp_path, 100_000)
+    commands.wait_for(count=20, timeout=60)
+    assert collector.stop(signal.SIGINT, timeout=20) == 130
+    assert re.search(r"campaign interrupted: resume with start_frame:=\d+", collector.log())
+    assert recorder.stop() == 0
+    assert hardware.stop() == 0
+    reports = list(read_messages(tmp_path / "campaign", {f"{NS}/campaign_report": "r"}))
+    report = json.loads(reports[-1].data[8:].rstrip(b"\x00").decode())
+    assert report["outcome"] == "interrupted"
+    assert 0 < report["frames"]["done"] < report["frames"]["total"] == 100_000
+
+
+def start_campaign(launch, tmp_path, frames: int):
+    """fake_hardware (lock-step), a recorder of the campaign topics, and a collector."""
     hardware = launch.node(
         "softarm_sim", "fake_hardware", namespace=NS, params={"pose_reliable": True}
     )
@@ -47,7 +67,7 @@ def run_campaign(launch, tmp_path, frames: int) -> None:
         launch,
         tmp_path,
         "campaign",
-        ["pressure_command", "valve_state", "tip_pose"],
+        ["pressure_command", "valve_state", "tip_pose", "campaign_report"],
         namespace=NS,
         use_sim_time=True,
     )
@@ -65,6 +85,11 @@ def run_campaign(launch, tmp_path, frames: int) -> None:
             "wait_for_data": False,  # lock-step: nothing moves before the first command
         },
     )
+    return hardware, recorder, collector
+
+
+def run_campaign(launch, tmp_path, frames: int) -> None:
+    hardware, recorder, collector = start_campaign(launch, tmp_path, frames)
     assert collector.wait(30 + frames * 0.5) == 0
     log = collector.log()
     assert f"{frames}/{frames} done" in log and "campaign done" in log

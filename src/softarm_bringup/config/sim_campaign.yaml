@@ -24,12 +24,6 @@ nodes:
       lockstep: true
       lockstep_period_s: 3.0
       pose_reliable: true       # a campaign wants every pose in the bag
-      # One sample a second of arm time is all a frame needs (the pose at its end, a
-      # valve_state in its last 1.5 s); at the default 2 Hz the campaign took 1.4 x as
-      # long, most of it in moving messages (bench/bench_campaign.py)
-      pose_rate_hz: 1.0
-      state_rate_hz: 1.0
-      clock_step_s: 1.0
       seed: 0                   # which simulated arm (part of its identity)
   - package: softarm_ik
     executable: collector

@@ -27,6 +27,7 @@ from softarm_bringup.supervisor import Supervisor, load_config
 from softarm_bringup.track import TrackingJob, results_table, run_job
 from softarm_bringup.trials import TaskTrial, TrialResult, run_trial, trials_table
 from softarm_common.cli import command_main
+from softarm_common.errors import SoftarmError
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES
 from softarm_ik.data.dataset import from_bags
 from softarm_ik.learn import train
@@ -90,6 +91,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     stages.begin("2/6 bag to dataset")
     dataset = from_bags([out / "campaign"])
+    if int(dataset.valid.sum()) < args.frames:
+        raise SoftarmError(
+            f"the campaign in {out / 'campaign'} has {int(dataset.valid.sum())} valid frames "
+            f"of {args.frames}: see {out / 'logs' / 'campaign'}"
+        )
     dataset.save(out / "dataset.npz")
     print(dataset.summary(), flush=True)
     stages.end(f"{len(dataset)} frames")

@@ -40,7 +40,7 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from softarm_common.arm import arm_label, description_of, load_arm
-from softarm_common.cli import EXIT_ERROR
+from softarm_common.cli import EXIT_ERROR, EXIT_INTERRUPTED
 from softarm_common.periodic import PeriodicSchedule
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
 from softarm_common.ros.diagnostics import ERROR, OK, WARN
@@ -573,8 +573,16 @@ class Collector(Node):
             self.get_logger().info(f"campaign report: fault {fault.line()}")
 
     def close(self) -> None:
-        """Interrupted (Ctrl-C): report what is left and how to resume."""
-        if self.finished or self.slots is None:
+        """Interrupted (Ctrl-C, SIGTERM): report what is left, how to resume, and exit 130.
+
+        The exit code matters: a supervisor or script that sees 0 takes the bag for a
+        whole campaign.
+        """
+        if self.finished:
+            return
+        self.exit_code = EXIT_INTERRUPTED
+        if self.slots is None:
+            self.get_logger().warning("campaign interrupted before its first frame")
             return
         now = self.get_clock().now().nanoseconds
         self.get_logger().warning(

@@ -65,7 +65,8 @@ def run_node(
     the node's ``executors`` attribute if it has one (the ones it can run under).
 
     The node may define ``close()`` (called once on the way out, ROS still up),
-    ``finished`` (a bool property: true ends the loop) and ``exit_code``.
+    ``finished`` (a bool property: true ends the loop) and ``exit_code`` (read after
+    ``close()``, which may set it: a run stopped by a signal before its job was done).
     A ``SoftarmError`` while building the node is reported as one line
     (``<executable>: error: <message>``) and exit code 2, not a traceback: it is
     the user's configuration to fix (``softarm_common.cli``'s rule).
@@ -82,6 +83,7 @@ def run_node(
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
     spinner: Executor | None = None
+    refused: int | None = None
     try:
         try:
             node = make_node()
@@ -94,12 +96,12 @@ def run_node(
             )
             refuse_undeclared(node)
         except SoftarmError as error:
-            return report_error(Path(sys.argv[0]).name, error)
-        spinner = make_executor(kind)
-        spinner.add_node(node)
-        while not stop.is_set() and rclpy.ok() and not getattr(node, "finished", False):
-            spinner.spin_once(timeout_sec=_SPIN_PERIOD_S)
-        return int(getattr(node, "exit_code", 0))
+            refused = report_error(Path(sys.argv[0]).name, error)
+        else:
+            spinner = make_executor(kind)
+            spinner.add_node(node)
+            while not stop.is_set() and rclpy.ok() and not getattr(node, "finished", False):
+                spinner.spin_once(timeout_sec=_SPIN_PERIOD_S)
     finally:
         if node is not None:
             close = getattr(node, "close", None)
@@ -113,3 +115,5 @@ def run_node(
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    # Read after close(): a node interrupted before its job was done says so there.
+    return refused if refused is not None else int(getattr(node, "exit_code", 0))
