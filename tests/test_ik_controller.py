@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import signal
 import time
 from pathlib import Path
 
@@ -112,3 +113,6 @@ def test_closed_loop_without_mocap_falls_back_to_open_loop(
     assert {s.mode for s in got} == {"closed"}  # still a closed-loop run: scored as one
     assert all(math.isnan(s.measured.x) for s in got)
     controller.wait_for_log("closed loop falls back to open loop")
+    # The clock holds: the last period never ends, and Ctrl-C interrupts the run.
+    assert controller.stop(signal.SIGINT, timeout=10) == 130
+    assert "trajectory circle interrupted after 4 of 4 steps" in controller.log()

@@ -201,7 +201,7 @@ def test_ctrl_c_releases_the_grip_stops_the_controller_then_vents(
     wait_until(lambda: "grip" in calls(standin.log()), timeout=30)
     node.wait_for_log("step 2/2")
     node.send(signal.SIGINT)
-    assert node.wait(30) == 0
+    assert node.wait(30) == 130  # interrupted: not a task that finished
     assert calls(standin.log()) == ["grip", "release", "stop", "vent"]
     report = next((tmp_path / "reports").glob("hold-*.md")).read_text()
     assert "stopped at step 2: stopped on request (SIGINT or SIGTERM)" in report

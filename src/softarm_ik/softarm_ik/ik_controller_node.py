@@ -28,6 +28,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from softarm_common.arm import arm_label, load_arm
+from softarm_common.cli import EXIT_INTERRUPTED
 from softarm_common.errors import ConfigError
 from softarm_common.health import Health, Level
 from softarm_common.ros import (
@@ -374,6 +375,21 @@ class IkController(Node):
         self.get_logger().warning(f"stop requested: {response.message}")
         self.diagnostics.publish(Level.WARN, "stopped on request", {"stopped": True})
         return response
+
+    def close(self) -> None:
+        """Stopped by a signal before its trajectory ended: say so, and exit 130.
+
+        A run that ends with its trajectory (``exit_when_done``) and exits 0 is taken
+        for a whole run by whatever scores its bag.
+        """
+        stopped_early = not (self.finished or self.loop.done or self.loop.plan.follows_target)
+        if self.exit_when_done and stopped_early and self.exit_code == 0:
+            sent = self.loop.schedule.sent
+            self.get_logger().warning(
+                f"trajectory {self.loop.plan.name} interrupted after {sent} of "
+                f"{self.loop.plan.length} steps"
+            )
+            self.exit_code = EXIT_INTERRUPTED
 
     def tick(self) -> None:
         """Publish the next command when it is due."""

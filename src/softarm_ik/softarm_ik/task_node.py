@@ -29,6 +29,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_srvs.srv import SetBool, Trigger
 
+from softarm_common.cli import EXIT_INTERRUPTED
 from softarm_common.errors import ConfigError
 from softarm_common.health import Level
 from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, log_severity, run_node
@@ -341,6 +342,8 @@ class TaskNode(Node):
             self._call(self.vent, Trigger.Request(), "vent")
             self.get_logger().error(f"task {self.task.name} stopped: {stop.reason}")
             self.finish()
+            if self.exit_code == 0:  # a signal, not a fault, ended the task
+                self.exit_code = EXIT_INTERRUPTED
 
     def _call(self, client: Client, request: object, what: str) -> None:
         """Call a service while closing (nothing else spins); say when it fails."""
