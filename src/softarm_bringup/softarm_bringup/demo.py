@@ -86,7 +86,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "collector": {"n_frames": args.frames, "seed": args.seed},
     }
     specs = load_config("sim_campaign", overrides)
-    Supervisor(specs, out / "logs" / "campaign", echo=show_progress).run()
+    if Supervisor(specs, out / "logs" / "campaign", echo=show_progress).run():
+        raise KeyboardInterrupt  # the run was interrupted: stop here, exit 130
     stages.end(f"bag {out / 'campaign'}")
 
     stages.begin("2/6 bag to dataset")

@@ -35,6 +35,7 @@ from softarm_common.arm import (
     read_yaml_mapping,
     share_config_path,
 )
+from softarm_common.cli import EXIT_INTERRUPTED
 from softarm_common.errors import ConfigError, SoftarmError
 from softarm_common.launching import find_executable, node_command, write_params_file
 from softarm_sim.config import SimulatorConfig
@@ -428,7 +429,9 @@ class Supervisor:
     """Runs a node set until a node ends the run, a required node fails, or a signal.
 
     ``run()`` returns 0 for a clean end (a node marked ``ends_run`` exited 0, or a
-    SIGINT/SIGTERM), and raises ``NodeFailedError`` when a required node failed.
+    SIGINT/SIGTERM to a set that has no such node), 130 (``EXIT_INTERRUPTED``) when a
+    signal stopped the set before its ``ends_run`` node was done (its bag is not a whole
+    run), and raises ``NodeFailedError`` when a required node failed.
     """
 
     def __init__(
@@ -497,12 +500,15 @@ class Supervisor:
                 if any(c.spec.ends_run and c.process.returncode == 0 for c in ended):
                     break
         finally:
+            interrupted = self._stop.is_set()
             self.stop()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
         if failure is not None:
             raise NodeFailedError(failure)
-        return 0
+        ends_run = {spec.label for spec in self.specs if spec.ends_run}
+        unfinished = any(self.exit_codes.get(label, 0) != 0 for label in ends_run)
+        return EXIT_INTERRUPTED if interrupted and unfinished else 0
 
     def stop(self) -> dict[str, int]:
         """Stop every node, newest first; return their exit codes."""

@@ -66,7 +66,8 @@ def run_job(job: TrackingJob, echo: Callable[[str], None] | None = None) -> Trac
     if bag.exists():
         raise SoftarmError(f"bag {bag} exists already: choose another --out")
     specs = load_config(job.config, overrides)
-    Supervisor(specs, job.out_dir / "logs" / job.name, echo=echo).run(timeout_s=job.timeout_s)
+    if Supervisor(specs, job.out_dir / "logs" / job.name, echo=echo).run(timeout_s=job.timeout_s):
+        raise KeyboardInterrupt  # the run was interrupted: stop here, exit 130
     runs = [r for r in read_tracking(bag) if r.closed_loop == job.closed_loop]
     if len(runs) != 1:
         raise SoftarmError(f"{bag}: expected one {job.name} run, found {len(runs)}")

@@ -147,9 +147,10 @@ def run_trial(trial: TaskTrial, echo: Callable[[str], None] | None = None) -> Tr
     specs = load_config(trial.config, overrides)
     failure = ""
     try:
-        Supervisor(specs, trial.out_dir / "logs" / trial.name, echo=echo).run(
+        if Supervisor(specs, trial.out_dir / "logs" / trial.name, echo=echo).run(
             timeout_s=trial.timeout_s
-        )
+        ):
+            raise KeyboardInterrupt  # the trial was interrupted: no result, exit 130
     except NodeFailedError as error:
         failure = str(error)
     try:

@@ -7,6 +7,7 @@ import os
 import stat
 import sys
 import textwrap
+import threading
 from pathlib import Path
 
 import pytest
@@ -25,7 +26,8 @@ from softarm_common.errors import ConfigError, SoftarmError
 from softarm_common.launching import find_executable
 from softarm_sim import SimulatorConfig
 
-# A "node" that notes its start and its SIGINT in a shared file, then behaves as told.
+# A "node" that notes its start and its SIGINT in a shared file, then behaves as told
+# ("long": a run with an end of its own, which a signal interrupts: exit 130).
 NODE = textwrap.dedent(
     """\
     #!{python}
@@ -35,7 +37,7 @@ NODE = textwrap.dedent(
         with open(journal, "a") as f:
             f.write(f"{{name}} {{what}}\\n")
     def on_int(*_):
-        note("stopped"); sys.exit(0)
+        note("stopped"); sys.exit(130 if behaviour == "long" else 0)
     signal.signal(signal.SIGINT, on_int)
     signal.signal(signal.SIGTERM, on_int)
     note("started")
@@ -91,6 +93,22 @@ def test_a_finished_node_ends_the_run_and_the_rest_stop_newest_first(prefix: Pat
     assert "bridge running" in (prefix / "logs/bridge.log").read_text()
     params = prefix / "logs/bridge.params.yaml"
     assert not params.exists()  # no parameters, no file
+
+
+def test_a_signal_before_the_run_ends_returns_130_only_if_the_run_had_an_end(
+    prefix: Path,
+) -> None:
+    journal = prefix / "journal"
+    for ends_run, expected in ((True, 130), (False, 0)):
+        supervisor = Supervisor(
+            [spec("recorder", journal), spec("collector", journal, "long", ends_run=ends_run)],
+            prefix / f"logs-{ends_run}",
+            echo=None,
+        )
+        supervisor.start()
+        threading.Timer(0.3, supervisor.request_stop).start()  # as Ctrl-C does
+        assert supervisor.run() == expected
+        assert supervisor.exit_codes == {"collector": 130, "recorder": 0}
 
 
 def test_a_failed_required_node_stops_the_set_and_says_which(prefix: Path) -> None:
