@@ -24,12 +24,13 @@ from pathlib import Path
 import torch
 
 from softarm_bringup.supervisor import Supervisor, load_config
-from softarm_bringup.track import TrackingJob, results_table, run_job
+from softarm_bringup.track import TrackingJob, results_table, run_job, worst_steps_table
 from softarm_bringup.trials import TaskTrial, TrialResult, run_trial, trials_table
 from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES
 from softarm_ik.data.dataset import from_bags
+from softarm_ik.evaluation.scoring import write_steps_csv
 from softarm_ik.learn import train
 from softarm_ik.tasks.taskfile import find_task, packaged_tasks
 from softarm_sim import SimulatorConfig
@@ -111,19 +112,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     stages.end(f"model {model}")
 
     stages.begin("4/6 tracking the four trajectories through ROS, open and closed loop")
-    summaries = []
+    runs, summaries = [], []
     for trajectory in TRAJECTORY_NAMES:
         for closed in (False, True):
             job = TrackingJob(
                 model, trajectory, closed, out, n_steps=args.steps, seed=args.seed + 1
             )
-            summary = run_job(job, echo=show_progress).summary()
+            runs.append(run_job(job, echo=show_progress))
+            summary = runs[-1].summary()
             summaries.append(summary)
             print(
                 f"   {job.name}: mean {summary['mean_mm']:.1f} mm, max {summary['max_mm']:.1f} mm",
                 flush=True,
             )
-    stages.end()
+    write_steps_csv(runs, out / "steps.csv")
+    stages.end(f"every step in {out / 'steps.csv'}")
 
     stages.begin(f"5/6 pick and place: {args.trials} trials, arm seeds {args.seed + 1} on")
     task = find_task("pick_and_place", packaged_tasks())
@@ -216,6 +219,11 @@ def write_report(
         "",
         f"The paper, open loop over the same four trajectories: mean {mean} mm, std {std} mm,"
         f" max {peak} mm (Table I, f+c: {' / '.join(map(str, PAPER['table_f+c']))}).",
+        "",
+        "Where each run's worst step is (steps counted from the first after the lead-in; "
+        "every step's target, tip and error: steps.csv):",
+        "",
+        worst_steps_table(summaries),
         "",
         "## Pick and place",
         "",

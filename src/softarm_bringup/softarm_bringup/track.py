@@ -92,6 +92,20 @@ def results_table(summaries: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def worst_steps_table(summaries: Sequence[dict[str, Any]]) -> str:
+    """Where each run's worst step is, beside its first scored step (is the lead-in enough?)."""
+    lines = [
+        "| trajectory | mode | worst step | its error (mm) | first step's error (mm) |",
+        "|---|---|---:|---:|---:|",
+    ]
+    lines += [
+        f"| {s['trajectory']} | {s['mode']} | {s['worst_step']} of {s['steps']} | "
+        f"{s['max_mm']:.1f} | {s['first_mm']:.1f} |"
+        for s in summaries
+    ]
+    return "\n".join(lines)
+
+
 @command_main("softarm_track")
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the softarm_track command line."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from softarm_ik.evaluation.scoring import (
     STATE_TYPE,
     plot_tracking,
     read_tracking,
+    write_steps_csv,
 )
 
 SEC = 1_000_000_000
@@ -179,3 +181,16 @@ def test_a_bag_recorded_before_the_mode_field_still_scores(tmp_path: Path) -> No
     (run,) = read_tracking(tmp_path / "bag")
     assert run.closed_loop and run.open_loop_steps == 0
     np.testing.assert_allclose(run.errors_mm, [2.0, 4.0], atol=1e-6)
+
+
+def test_the_worst_step_and_every_step_are_reported(tmp_path: Path) -> None:
+    """summary names the worst scored step; steps.csv has one row a step, gaps left empty."""
+    write_run(tmp_path / "bag", [0.002, 0.009, 0.001, 0.004], gap=3)  # bag step 3: run step 2
+    (run,) = read_tracking(tmp_path / "bag")
+    summary = run.summary()
+    assert summary["worst_step"] == 1 and summary["first_mm"] == pytest.approx(2.0, abs=1e-6)
+    rows = list(csv.DictReader(write_steps_csv([run], tmp_path / "steps.csv").open()))
+    assert [r["step"] for r in rows] == ["0", "1", "2", "3"]
+    assert [r["error_mm"] for r in rows] == ["2.00", "9.00", "", "4.00"]
+    assert rows[2]["measured_x_mm"] == "" and rows[1]["mode"] == "open"
+    assert float(rows[1]["measured_x_mm"]) - float(rows[1]["target_x_mm"]) == pytest.approx(9.0)

@@ -17,6 +17,8 @@ definition, and each step's ``closed_loop`` stands for the mode.
 
 from __future__ import annotations
 
+import csv
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,16 +70,54 @@ class TrackingRun:
         errors = self.errors_mm
         if len(errors) == 0:
             raise BagError(f"{self.trajectory}: no step has a measured tip pose to score")
+        measured = np.isfinite(self.measured_m).all(axis=1)
+        worst = int(np.flatnonzero(measured)[int(np.argmax(errors))])
         return {
             "trajectory": self.trajectory,
             "mode": "closed" if self.closed_loop else "open",
             "steps": len(self.time_s),
+            "worst_step": worst,
+            "first_mm": float(errors[0]) if measured[0] else float("nan"),
             "open_loop_steps": self.open_loop_steps,
             "missing": self.missing,
             "mean_mm": float(errors.mean()),
             "std_mm": float(errors.std()),
             "max_mm": float(errors.max()),
         }
+
+
+def write_steps_csv(runs: Sequence[TrackingRun], path: str | Path) -> Path:
+    """Every scored step of ``runs`` as CSV: where a run's worst steps are, and why.
+
+    One row per step: trajectory, mode, step (0 = the first after the lead-in), whether
+    a measurement corrected its command, target and measured tip (mm) and the error
+    (mm, empty when no pose fell in its period).
+    """
+    path = Path(path)
+    with path.open("w", newline="") as stream:
+        out = csv.writer(stream)
+        out.writerow(
+            ["trajectory", "mode", "step", "corrected"]
+            + [f"{k}_{a}_mm" for k in ("target", "measured") for a in "xyz"]
+            + ["error_mm"]
+        )
+        for run in runs:
+            mode = "closed" if run.closed_loop else "open"
+            corrected = (
+                np.full(len(run.time_s), run.closed_loop)
+                if run.corrected is None
+                else np.asarray(run.corrected, dtype=bool)
+            )
+            for k, (target, measured) in enumerate(zip(run.target_m, run.measured_m, strict=True)):
+                seen = bool(np.isfinite(measured).all())
+                error = float(np.linalg.norm(measured - target)) * 1000.0 if seen else None
+                out.writerow(
+                    [run.trajectory, mode, k, int(corrected[k])]
+                    + [f"{v * 1000.0:.2f}" for v in target]
+                    + [f"{v * 1000.0:.2f}" if seen else "" for v in measured]
+                    + ["" if error is None else f"{error:.2f}"]
+                )
+    return path
 
 
 def steps_cell(summary: dict) -> str:
