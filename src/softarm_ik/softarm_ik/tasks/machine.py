@@ -257,7 +257,8 @@ class TaskRun:
             Notice(
                 "warning",
                 f"step {self.step.name}: target {np.round(requested_m, 4).tolist()} m is "
-                f"outside the workspace: projected to {np.round(target, 4).tolist()} m",
+                f"outside the workspace: projected to {np.round(target, 4).tolist()} m "
+                f"({np.linalg.norm(target - requested_m) * 1000:.1f} mm away)",
             )
         ]
 
