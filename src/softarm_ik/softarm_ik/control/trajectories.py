@@ -26,9 +26,11 @@ TRAJECTORY_NAMES: tuple[str, ...] = ("circle", "u_shape", "figure8", "star")
 #: Label of the steps that bring the arm from rest to a path's start (not scored).
 LEAD_IN = "lead_in"
 #: How many such steps a run makes before the path, by default. From rest the first
-#: command is open loop and the closed loop needs a few more to settle on the start;
-#: with 2, the first scored step was often a run's worst (offline: 15 mm of 14.6 max).
-LEAD_IN_STEPS = 4
+#: command is open loop and the closed loop needs a few more to settle on the start
+#: (the actuators creep for seconds after each command). Offline, the demo's model on
+#: arm seeds 1 to 3, closed loop: the first scored step's error was 5.7 mm on average
+#: (up to 9.7) with 4 steps, 2.1 (up to 3.0) with 8; with 2, often a run's worst.
+LEAD_IN_STEPS = 8
 
 #: Fewer tip positions than this cannot define a workspace.
 MIN_WORKSPACE_POINTS = 20
