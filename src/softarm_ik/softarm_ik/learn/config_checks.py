@@ -30,6 +30,9 @@ _POSITIVE = ("learning_rate", "grad_clip")
 #: Options that must be finite and 0 or more.
 _NON_NEGATIVE = ("consistency_weight", "min_delta")
 _OUTPUTS = ("sigmoid", "linear")
+#: Early-stopping rules (``softarm_ik.learn.train.stopping_value``): the loss set's own
+#: validation loss, or one figure for every loss set (F mm + F(G) mm on validation).
+STOPPING_RULES = ("loss", "common")
 
 
 def _flag(name: str) -> str:
@@ -54,6 +57,10 @@ def check_config(config: Any) -> None:
     if values["forward_output"] not in _OUTPUTS:
         raise DatasetError(
             f"--forward-output {values['forward_output']!r}: must be one of {', '.join(_OUTPUTS)}"
+        )
+    if values["stopping"] not in STOPPING_RULES:
+        raise DatasetError(
+            f"--stopping {values['stopping']!r}: must be one of {', '.join(STOPPING_RULES)}"
         )
     val = values["val_fraction"]
     if not (isinstance(val, int | float) and math.isfinite(val) and 0.0 < val < 0.5):

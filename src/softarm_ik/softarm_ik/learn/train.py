@@ -5,8 +5,9 @@
 Inputs are datasets (``.npz`` from ``softarm_ik.data.dataset``) or bag directories (read
 with ``softarm_ik.data.dataset.from_bags``). ``train`` reads top to bottom: check and split
 the frames, fit the normalization, build F and G, then epochs of shuffled batches of
-training windows with validation after each epoch, early stopping on the validation
-loss, and the best epoch's weights kept. The output is one ``.npz`` model file
+training windows with validation after each epoch, early stopping on a validation
+figure (``stopping_value``: the loss set's own loss, or F mm + F(G) mm for every loss
+set), and the best epoch's weights kept (``select_epoch``). The output is one ``.npz`` model file
 (``softarm_ik.control.modelfile``) and a PNG of the training curves beside it.
 """
 
@@ -38,7 +39,7 @@ from softarm_ik.control.trajectories import Workspace
 from softarm_ik.data.checks import check_output
 from softarm_ik.data.dataset import Dataset, DatasetError
 from softarm_ik.data.windows import Frames, frames_from_datasets, window_targets, z_statistics
-from softarm_ik.learn.config_checks import check_config, check_threads
+from softarm_ik.learn.config_checks import STOPPING_RULES, check_config, check_threads
 from softarm_ik.learn.losses import LOSS_SETS, loss_terms, rollout
 from softarm_ik.learn.models import (
     ForwardModel,
@@ -65,8 +66,11 @@ class TrainConfig:
     batch_size: int = 32
     learning_rate: float = 2e-3
     epochs: int = 30  #: upper bound; early stopping usually ends sooner
-    patience: int = 5  #: epochs without a better validation loss before stopping
-    min_delta: float = 1e-4  #: improvement that counts, relative to the best loss
+    patience: int = 5  #: epochs without a better stopping figure before stopping
+    min_delta: float = 1e-4  #: improvement that counts, relative to the best figure
+    #: what selects the epoch: ``loss`` (the loss set's own validation loss) or
+    #: ``common`` (F mm + F(G) mm on validation, the same figure for every loss set)
+    stopping: str = "loss"
     grad_clip: float = 1.0
     val_fraction: float = 0.15
     split: str = "auto"  #: auto (by episode when >= 3 episodes, else time), episode, time
@@ -148,6 +152,34 @@ def validate(
     }
 
 
+def stopping_value(validation: Mapping[str, float], stopping: str) -> float:
+    """The validation figure the stopping rule ``stopping`` minimises (lower is better).
+
+    ``loss``: the loss set's own validation loss, so f+i, f+i+c and f+c are selected by
+    different numbers. ``common``: mean F error plus mean F(G) error in mm, one number
+    every loss set is selected by.
+    """
+    if stopping not in STOPPING_RULES:
+        raise DatasetError(f"stopping {stopping!r}: must be one of {', '.join(STOPPING_RULES)}")
+    if stopping == "common":
+        return validation["forward_mean_mm"] + validation["consistency_mean_mm"]
+    return validation["loss"]
+
+
+def select_epoch(history: Sequence[Mapping[str, float]], stopping: str, min_delta: float) -> int:
+    """The epoch (1-based) training keeps under the rule ``stopping``.
+
+    The last epoch whose stopping figure beat the best before it by more than
+    ``min_delta`` (relative); 0 if no figure was finite.
+    """
+    best_value, best_epoch = float("inf"), 0
+    for row in history:
+        value = stopping_value(row, stopping)
+        if value < best_value * (1.0 - min_delta):
+            best_value, best_epoch = value, int(row["epoch"])
+    return best_epoch
+
+
 def train(
     datasets: Sequence[Dataset],
     names: Sequence[str],
@@ -204,7 +236,7 @@ def train(
 
     initial = validate(forward, inverse, u_z=u_z, p_z=p_z, targets=val_t, config=config, norm=norm)
     history: list[dict[str, float]] = []
-    best_loss, best_epoch, best_state = float("inf"), 0, None
+    best_epoch, best_state = 0, None
     for epoch in range(1, config.epochs + 1):
         forward.train()
         inverse.train()
@@ -229,9 +261,9 @@ def train(
             running += float(loss.detach()) * len(u)
         val = validate(forward, inverse, u_z=u_z, p_z=p_z, targets=val_t, config=config, norm=norm)
         history.append({"epoch": epoch, "train_loss": running / len(order), **val})
-        improved = val["loss"] < best_loss * (1.0 - config.min_delta)
+        improved = select_epoch(history, config.stopping, config.min_delta) == epoch
         if improved:
-            best_loss, best_epoch = val["loss"], epoch
+            best_epoch = epoch
             best_state = (copy.deepcopy(forward.state_dict()), copy.deepcopy(inverse.state_dict()))
         log(
             f"epoch {epoch:3d}  train {running / len(order):.4f}  val {val['loss']:.4f}  "
@@ -239,12 +271,17 @@ def train(
             f"G {val['inverse_rmse_kpa']:.1f} kPa{'  *' if improved else ''}"
         )
         if epoch - best_epoch >= config.patience:
-            log(f"early stop: no better validation loss for {config.patience} epochs")
+            log(
+                f"early stop: no better validation {config.stopping} figure for "
+                f"{config.patience} epochs"
+            )
             break
 
     # Keep the best epoch.
     if best_state is None:
-        raise DatasetError("training diverged: the validation loss was never finite")
+        raise DatasetError(
+            f"training diverged: the validation {config.stopping} figure was never finite"
+        )
     forward.load_state_dict(best_state[0])
     inverse.load_state_dict(best_state[1])
     metrics = {
