@@ -1,8 +1,15 @@
-"""Offline evaluation on the simulated arm, the baselines, and the ablation command."""
+"""Offline evaluation on the simulated arm, the baselines, and the ablation command.
+
+The orderings the docs claim (every LSTM loss set beats the memoryless MLP; closed loop's
+maximum error is no larger than open loop's for f+c) are a reduced ablation, slow, run
+with SOFTARM_SLOW_ORDERING=1; docs/results/ablation.md quotes its figures.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +22,7 @@ from softarm_ik.data.dataset import from_simulation
 from softarm_ik.data.windows import frames_from_datasets
 from softarm_ik.evaluation import ablation, evaluate
 from softarm_ik.learn.baselines import ConstantCurvatureModel, MemorylessModel, MlpModel
+from softarm_ik.learn.losses import LOSS_SETS
 from softarm_ik.learn.train import TrainConfig, save, train
 from softarm_sim import SimulatedArm, SimulatorConfig
 
@@ -115,23 +123,112 @@ def test_evaluate_command_reports_each_trajectory(tmp_path: Path, capsys) -> Non
     assert "trained on arm" in capsys.readouterr().err
 
 
-def test_ablation_command_end_to_end(tmp_path: Path) -> None:
+def test_ablation_trains_on_campaign_arms_and_tracks_on_a_held_out_arm(tmp_path: Path) -> None:
     report, raw = tmp_path / "ablation.md", tmp_path / "ablation.json"
+    long_arm = Path(__file__).parents[1] / "src/softarm_sim/config/sim_arm_long.yaml"
     code = ablation.main(
         [
-            "-o", str(report), "--json", str(raw), "--frames", "300",
-            "--seeds", "0", "1", "2", "--epochs", "1", "--steps", "5",
-            "--trajectories", "circle", "u_shape",
+            "-o", str(report), "--json", str(raw), "--frames", "300", "--arm", str(long_arm),
+            "--campaign-seeds", "3", "4", "--seeds", "0", "1", "--test-arm-seed", "7",
+            "--epochs", "1", "--steps", "5", "--trajectories", "circle", "u_shape",
+            "--min-train-windows", "32",
         ]
     )  # fmt: skip
     assert code == 0
     table = report.read_text()
     rows = [line for line in table.splitlines() if line.startswith("| ") and "---" not in line]
-    assert [row.split("|")[1].strip() for row in rows[1:]] == list(ablation.METHODS)
-    results = json.loads(raw.read_text())["results"]
-    for method in ablation.METHODS:
-        expected = 1 if method == ablation.CC else 3
-        assert len(results[method]) == expected
-        for run in results[method]:
-            assert np.isfinite(run["overall"]["mean_mm"]) and run["overall"]["mean_mm"] > 0
-    assert "±" in rows[1]  # learned methods show the spread over seeds
+    expected = [f"{m} | {s}" for s in ("loss", "common") for m in LOSS_SETS]
+    expected += [f"{ablation.CC} | -", f"{ablation.MLP} | -"]
+    assert ["|".join(row.split("|")[1:3]).strip() for row in rows[1:]] == expected
+    config = SimulatorConfig.load(long_arm)
+    for seed in (3, 4, 7):  # every arm instance named with its seed and fingerprint
+        assert f"seed {seed} ({config.fingerprint(seed)}" in table
+    data = json.loads(raw.read_text())
+    runs = data["runs"]
+    assert len(runs) == 2 * (1 + 2 * (2 * 3 + 1))  # campaigns x (CC + seeds x (6 LSTM + MLP))
+    for run in runs:
+        assert run["trained_on"] == config.fingerprint(run["campaign_seed"])
+        assert run["tested_on"] == config.fingerprint(7) != run["trained_on"]
+    assert {(r["campaign_seed"], r["seed"]) for r in runs if r["method"] == "f+c"} == {
+        (3, 0), (3, 1), (4, 0), (4, 1)
+    }  # fmt: skip
+    # The JSON's rows are the table's: f+c under the loss rule, pooled over its 4 runs.
+    fc = next(r for r in data["rows"] if (r["method"], r["stopping"]) == ("f+c", "loss"))
+    pooled = np.concatenate(
+        [
+            np.concatenate(list(r["errors_mm"].values()))
+            for r in runs
+            if (r["method"], r["stopping"]) == ("f+c", "loss")
+        ]
+    )
+    assert fc["runs"] == 4 and fc["mean_mm"] == pytest.approx(pooled.mean())
+    assert (
+        f"| f+c | loss | {pooled.mean():.2f} | {pooled.std():.2f} | {pooled.max():.2f} |" in table
+    )
+
+
+def test_ablation_refuses_to_test_on_a_campaign_arm(tmp_path: Path, capsys) -> None:
+    argv = ["-o", str(tmp_path / "a.md"), "--campaign-seeds", "0", "1", "--test-arm-seed", "1"]
+    assert ablation.main(argv) == 2
+    error = capsys.readouterr().err
+    assert "--test-arm-seed 1 is also a campaign seed" in error and "outside" in error
+    assert not (tmp_path / "a.md").exists()
+    with pytest.raises(ablation.AblationError, match="repeated"):
+        ablation.check_seeds([0, 0], [1], 100)
+
+
+def _run(campaign: int, seed: int | None, errors: list[float]) -> dict:
+    return {
+        "campaign_seed": campaign,
+        "seed": seed,
+        "errors_mm": {"circle": errors[:2], "star": errors[2:]},
+        "missing": 0,
+        "train_seconds": 1.0,
+    }
+
+
+def test_aggregate_pools_the_steps_and_spreads_over_campaigns_and_seeds() -> None:
+    runs = [
+        _run(0, 0, [1.0, 1.0, 1.0, 1.0]),
+        _run(0, 1, [3.0, 3.0, 3.0, 3.0]),
+        _run(1, 0, [5.0, 5.0, 5.0, 5.0]),
+        _run(1, 1, [11.0, 11.0, 11.0, 11.0]),
+    ]
+    row = ablation.aggregate(runs, ["circle", "star"])
+    assert row["mean_mm"] == pytest.approx(5.0) and row["max_mm"] == 11.0
+    # Every run is constant, so a mean of per-run stds would be 0: the pooled one is not.
+    assert row["std_mm"] == pytest.approx(np.std([1, 3, 5, 11]))
+    assert row["campaign_std_mm"] == pytest.approx(np.std([2.0, 8.0], ddof=1))  # per campaign
+    assert row["seed_std_mm"] == pytest.approx(np.std([3.0, 7.0], ddof=1))  # per seed
+    assert row["trajectory_mean_mm"] == {"circle": 5.0, "star": 5.0}
+    unseeded = ablation.aggregate([_run(0, None, [1.0] * 4), _run(1, None, [2.0] * 4)], ["star"])
+    assert np.isnan(unseeded["seed_std_mm"]) and unseeded["campaign_std_mm"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+@pytest.mark.skipif(
+    not os.environ.get("SOFTARM_SLOW_ORDERING"), reason="set SOFTARM_SLOW_ORDERING=1 (minutes)"
+)
+def test_the_claimed_orderings_hold_on_a_held_out_arm() -> None:
+    started = time.monotonic()
+    report = ablation.run_ablation(
+        n_frames=3000,
+        campaign_seeds=(0, 1),
+        seeds=(0, 1),
+        test_arm_seed=100,
+        loops=("open", "closed"),
+        log=lambda _: None,
+    )
+    report["rows"] = ablation.rows(report)
+    print(ablation.format_table(report))
+    print(f"reduced ablation: {time.monotonic() - started:.0f} s wall")
+    row = {(r["method"], r["stopping"], r["loop"]): r for r in report["rows"]}
+    mlp = row[(ablation.MLP, None, "open")]["mean_mm"]
+    for stopping in report["setup"]["stoppings"]:
+        for losses in LOSS_SETS:
+            lstm = row[(losses, stopping, "open")]["mean_mm"]
+            assert lstm < mlp, f"{losses} ({stopping}) {lstm:.2f} mm vs the MLP's {mlp:.2f} mm"
+        closed = row[("f+c", stopping, "closed")]["max_mm"]
+        opened = row[("f+c", stopping, "open")]["max_mm"]
+        assert closed <= opened, f"f+c ({stopping}) max: closed {closed:.2f} vs open {opened:.2f}"

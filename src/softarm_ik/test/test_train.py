@@ -15,7 +15,7 @@ from softarm_ik.control import runtime
 from softarm_ik.data.dataset import Dataset, DatasetError, from_simulation
 from softarm_ik.data.windows import frames_from_datasets, window_targets
 from softarm_ik.learn.models import state_arrays
-from softarm_ik.learn.train import TrainConfig, main, train
+from softarm_ik.learn.train import TrainConfig, main, select_epoch, stopping_value, train
 from softarm_sim import SimulatorConfig
 
 torch.set_num_threads(1)
@@ -113,15 +113,45 @@ def test_bad_input_is_a_clear_error(campaign, arm) -> None:
 def test_command_line_writes_one_model_file_and_a_plot(campaign, tmp_path: Path, capsys) -> None:
     data = campaign.save(tmp_path / "campaign.npz")
     out = tmp_path / "model.npz"
-    code = main([str(data), "-o", str(out), "--epochs", "2", "--losses", "f+i+c", "--quiet"])
-    assert code == 0
+    argv = [str(data), "-o", str(out), "--epochs", "4", "--losses", "f+i+c", "--quiet"]
+    assert main([*argv, "--stopping", "common"]) == 0
     assert out.is_file() and out.with_suffix(".png").stat().st_size > 1000
     model = runtime.load(out)
     assert model.meta["training"]["losses"] == "f+i+c"
+    assert model.meta["training"]["stopping"] == "common"  # the rule is in the record
+    kept = model.meta["metrics"]["best_epoch"]
+    assert kept == select_epoch(model.meta["history"], "common", 1e-4)
     assert model.meta["provenance"]["inputs"] == [str(data)]
     assert "wrote" in capsys.readouterr().out
     assert main([str(tmp_path / "none.npz"), "-o", str(out)]) == 2
     assert "no such dataset" in capsys.readouterr().err
+
+
+def _epoch(epoch: int, loss: float, forward_mm: float, consistency_mm: float) -> dict:
+    return {
+        "epoch": epoch,
+        "loss": loss,
+        "forward_mean_mm": forward_mm,
+        "consistency_mean_mm": consistency_mm,
+    }
+
+
+def test_the_common_stopping_rule_selects_on_f_and_f_of_g_millimetres() -> None:
+    # The loss keeps falling while F + F(G) is lowest at epoch 2: the rules disagree.
+    history = [
+        _epoch(1, 1.00, 20.0, 15.0),
+        _epoch(2, 0.80, 12.0, 9.0),
+        _epoch(3, 0.70, 13.0, 11.0),
+        _epoch(4, 0.69, 14.0, 12.0),
+    ]
+    assert select_epoch(history, "loss", 1e-4) == 4
+    assert select_epoch(history, "common", 1e-4) == 2
+    assert stopping_value(history[1], "common") == pytest.approx(21.0)
+    # An improvement inside min_delta does not count; a never-finite figure keeps none.
+    assert select_epoch(history, "loss", 0.05) == 3
+    assert select_epoch([_epoch(1, float("nan"), 1.0, 1.0)], "loss", 1e-4) == 0
+    with pytest.raises(DatasetError, match="--stopping"):
+        TrainConfig(stopping="val")
 
 
 def _write_bag(path: Path, data: Dataset, arm_config: dict) -> None:
