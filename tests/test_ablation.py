@@ -225,10 +225,14 @@ def test_the_claimed_orderings_hold_on_a_held_out_arm() -> None:
     print(f"reduced ablation: {time.monotonic() - started:.0f} s wall")
     row = {(r["method"], r["stopping"], r["loop"]): r for r in report["rows"]}
     mlp = row[(ablation.MLP, None, "open")]["mean_mm"]
+    broken = []  # every ordering that fails, not only the first
     for stopping in report["setup"]["stoppings"]:
         for losses in LOSS_SETS:
             lstm = row[(losses, stopping, "open")]["mean_mm"]
-            assert lstm < mlp, f"{losses} ({stopping}) {lstm:.2f} mm vs the MLP's {mlp:.2f} mm"
+            if not lstm < mlp:
+                broken.append(f"{losses} ({stopping}) mean {lstm:.2f} mm >= the MLP's {mlp:.2f}")
         closed = row[("f+c", stopping, "closed")]["max_mm"]
         opened = row[("f+c", stopping, "open")]["max_mm"]
-        assert closed <= opened, f"f+c ({stopping}) max: closed {closed:.2f} vs open {opened:.2f}"
+        if not closed <= opened:
+            broken.append(f"f+c ({stopping}) max: closed {closed:.2f} mm > open {opened:.2f}")
+    assert not broken, "; ".join(broken)
