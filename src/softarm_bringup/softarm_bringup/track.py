@@ -24,7 +24,7 @@ from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 from softarm_ik.control import runtime
 from softarm_ik.control.trajectories import TRAJECTORY_NAMES, Workspace, trajectory_targets
-from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking, read_tracking
+from softarm_ik.evaluation.scoring import TrackingRun, plot_tracking, read_tracking, steps_cell
 
 MODES = {"open": False, "closed": True}
 
@@ -66,7 +66,8 @@ def run_job(job: TrackingJob, echo: Callable[[str], None] | None = None) -> Trac
     if bag.exists():
         raise SoftarmError(f"bag {bag} exists already: choose another --out")
     specs = load_config(job.config, overrides)
-    Supervisor(specs, job.out_dir / "logs" / job.name, echo=echo).run(timeout_s=job.timeout_s)
+    if Supervisor(specs, job.out_dir / "logs" / job.name, echo=echo).run(timeout_s=job.timeout_s):
+        raise KeyboardInterrupt  # the run was interrupted: stop here, exit 130
     runs = [r for r in read_tracking(bag) if r.closed_loop == job.closed_loop]
     if len(runs) != 1:
         raise SoftarmError(f"{bag}: expected one {job.name} run, found {len(runs)}")
@@ -84,8 +85,22 @@ def results_table(summaries: Sequence[dict[str, Any]]) -> str:
         "|---|---|---:|---:|---:|---:|",
     ]
     lines += [
-        f"| {s['trajectory']} | {s['mode']} | {s['steps']} | {s['mean_mm']:.1f} | "
+        f"| {s['trajectory']} | {s['mode']} | {steps_cell(s)} | {s['mean_mm']:.1f} | "
         f"{s['std_mm']:.1f} | {s['max_mm']:.1f} |"
+        for s in summaries
+    ]
+    return "\n".join(lines)
+
+
+def worst_steps_table(summaries: Sequence[dict[str, Any]]) -> str:
+    """Where each run's worst step is, beside its first scored step (is the lead-in enough?)."""
+    lines = [
+        "| trajectory | mode | worst step | its error (mm) | first step's error (mm) |",
+        "|---|---|---:|---:|---:|",
+    ]
+    lines += [
+        f"| {s['trajectory']} | {s['mode']} | {s['worst_step']} of {s['steps']} | "
+        f"{s['max_mm']:.1f} | {s['first_mm']:.1f} |"
         for s in summaries
     ]
     return "\n".join(lines)
