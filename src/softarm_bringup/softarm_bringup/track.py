@@ -78,32 +78,50 @@ def run_job(job: TrackingJob, echo: Callable[[str], None] | None = None) -> Trac
     return runs[0]
 
 
+#: A table column: its header, its markdown alignment, and its cell of a summary.
+Column = tuple[str, str, Callable[[dict[str, Any]], str]]
+
+
+def _mm(key: str) -> Callable[[dict[str, Any]], str]:
+    return lambda s: f"{s[key]:.1f}"
+
+
+_RUN: tuple[Column, ...] = (
+    ("trajectory", "---", lambda s: s["trajectory"]),
+    ("mode", "---", lambda s: s["mode"]),
+)
+_RESULTS: tuple[Column, ...] = (
+    *_RUN,
+    ("steps", "---:", steps_cell),
+    ("mean (mm)", "---:", _mm("mean_mm")),
+    ("std (mm)", "---:", _mm("std_mm")),
+    ("max (mm)", "---:", _mm("max_mm")),
+)
+_WORST: tuple[Column, ...] = (
+    *_RUN,
+    ("worst step", "---:", lambda s: f"{s['worst_step']} of {s['steps']}"),
+    ("its error (mm)", "---:", _mm("max_mm")),
+    ("first step's error (mm)", "---:", _mm("first_mm")),
+)
+
+
+def _table(columns: Sequence[Column], summaries: Sequence[dict[str, Any]]) -> str:
+    lines = [
+        "| " + " | ".join(header for header, _, _ in columns) + " |",
+        "|" + "|".join(align for _, align, _ in columns) + "|",
+    ]
+    lines += ["| " + " | ".join(cell(s) for _, _, cell in columns) + " |" for s in summaries]
+    return "\n".join(lines)
+
+
 def results_table(summaries: Sequence[dict[str, Any]]) -> str:
     """A markdown table of tracking results, one row per run."""
-    lines = [
-        "| trajectory | mode | steps | mean (mm) | std (mm) | max (mm) |",
-        "|---|---|---:|---:|---:|---:|",
-    ]
-    lines += [
-        f"| {s['trajectory']} | {s['mode']} | {steps_cell(s)} | {s['mean_mm']:.1f} | "
-        f"{s['std_mm']:.1f} | {s['max_mm']:.1f} |"
-        for s in summaries
-    ]
-    return "\n".join(lines)
+    return _table(_RESULTS, summaries)
 
 
 def worst_steps_table(summaries: Sequence[dict[str, Any]]) -> str:
     """Where each run's worst step is, beside its first scored step (is the lead-in enough?)."""
-    lines = [
-        "| trajectory | mode | worst step | its error (mm) | first step's error (mm) |",
-        "|---|---|---:|---:|---:|",
-    ]
-    lines += [
-        f"| {s['trajectory']} | {s['mode']} | {s['worst_step']} of {s['steps']} | "
-        f"{s['max_mm']:.1f} | {s['first_mm']:.1f} |"
-        for s in summaries
-    ]
-    return "\n".join(lines)
+    return _table(_WORST, summaries)
 
 
 @command_main("softarm_track")
