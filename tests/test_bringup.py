@@ -118,7 +118,9 @@ def test_ctrl_c_of_the_bringup_vents_the_valves_and_completes_the_bag(
         finally:
             if bringup.poll() is None:
                 bringup.kill()
-        assert bringup.returncode == 0, output
+        # 130: Ctrl-C stopped the run before its trajectory (the ends_run node) was done.
+        assert bringup.returncode == 130, output
+        assert "'ik_controller': 130" in output
         # Vented: every setpoint zero and the enable coil off.
         assert board.setpoint_counts() == [0] * 6 and not board.enabled()
     # The bag is complete (metadata written at close) and ends with the vent.
