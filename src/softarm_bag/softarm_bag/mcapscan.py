@@ -225,15 +225,8 @@ class McapScan:
                     raise IndexError(f"a message record of {length} bytes has no header")
                 _, _, channel, sequence, log_time, publish_time = message_header(data, pos)
                 if channel not in skip:
-                    append(
-                        (
-                            channel,
-                            sequence,
-                            log_time,
-                            publish_time,
-                            bytes(data[pos + _MESSAGE_RECORD.size : stop]),
-                        )
-                    )
+                    payload = data[pos + _MESSAGE_RECORD.size : stop]
+                    append((channel, sequence, log_time, publish_time, payload))
             else:
                 self._record(opcode, memoryview(data)[pos + 9 : stop])
             pos = stop
