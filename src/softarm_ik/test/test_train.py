@@ -222,3 +222,17 @@ def test_command_line_trains_from_a_bag_and_refuses_another_arm(
     arm_file.write_text(yaml.safe_dump(ArmDescription.default().to_dict()))
     assert main([str(other), "-o", str(tmp_path / "x.npz"), "--arm", str(arm_file)]) == 2
     assert "records arm simulated 'other'" in capsys.readouterr().err
+
+
+def test_every_training_option_says_what_it_means() -> None:
+    """softarm_train --help: each TrainConfig field has a description and its default."""
+    import argparse
+    from dataclasses import fields
+
+    from softarm_ik.learn.train import FIELD_HELP, TrainConfig, add_config_arguments
+
+    assert set(FIELD_HELP) == {f.name for f in fields(TrainConfig)}
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser)
+    text = " ".join(parser.format_help().split())  # argparse wraps its lines
+    assert "lambda in L = L_forward + lambda * L_consistency (default: 1.0)" in text

@@ -52,28 +52,29 @@ from softarm_ik.learn.models import (
 
 @dataclass
 class TrainConfig:
-    """Everything that decides a training run (recorded in the model file)."""
+    """Everything that decides a training run (recorded in the model file).
 
-    losses: str = "f+c"  #: loss set: f+i, f+i+c or f+c (paper Table I)
-    consistency_weight: float = 1.0  #: lambda in L = L_forward + lambda * L_consistency
-    consistency_updates_forward: bool = False  #: let L_consistency train F too
-    rollout: int = 1  #: target steps per window (> 1: multi-step consistency rollout)
-    window: int = 3  #: steps F sees: two past steps and the target step
+    What each field means: ``FIELD_HELP`` (also ``softarm_train --help``).
+    """
+
+    losses: str = "f+c"
+    consistency_weight: float = 1.0
+    consistency_updates_forward: bool = False
+    rollout: int = 1
+    window: int = 3
     hidden: int = 32
     layers: int = 2
     fc: int = 16
-    forward_output: str = "sigmoid"  #: F's output layer: sigmoid (bounded) or linear
+    forward_output: str = "sigmoid"
     batch_size: int = 32
     learning_rate: float = 2e-3
-    epochs: int = 30  #: upper bound; early stopping usually ends sooner
-    patience: int = 5  #: epochs without a better stopping figure before stopping
-    min_delta: float = 1e-4  #: improvement that counts, relative to the best figure
-    #: what selects the epoch: ``loss`` (the loss set's own validation loss) or
-    #: ``common`` (F mm + F(G) mm on validation, the same figure for every loss set)
+    epochs: int = 30
+    patience: int = 5
+    min_delta: float = 1e-4
     stopping: str = "loss"
     grad_clip: float = 1.0
     val_fraction: float = 0.15
-    split: str = "auto"  #: auto (by episode when >= 3 episodes, else time), episode, time
+    split: str = "auto"
     seed: int = 0
     min_train_windows: int = 64
     min_val_windows: int = 16
@@ -439,6 +440,35 @@ def load_inputs(
     return datasets, names
 
 
+#: What each TrainConfig field means (``softarm_train --help`` shows it).
+FIELD_HELP: dict[str, str] = {
+    "losses": "loss set: f+i, f+i+c or f+c (the paper's Table I)",
+    "consistency_weight": "lambda in L = L_forward + lambda * L_consistency",
+    "consistency_updates_forward": "let L_consistency train F too (F's weights detached if not)",
+    "rollout": "target steps per window (> 1: multi-step consistency rollout)",
+    "window": "steps F sees: the past steps and the target step",
+    "hidden": "LSTM width of F and G",
+    "layers": "LSTM layers of F and G",
+    "fc": "width of the fully connected layer after the LSTM",
+    "forward_output": "F's output layer: sigmoid (bounded to the training tips' box, "
+    "widened) or linear",
+    "batch_size": "training windows per batch",
+    "learning_rate": "Adam's learning rate",
+    "epochs": "upper bound on epochs; early stopping usually ends sooner",
+    "patience": "epochs without a better stopping figure before stopping",
+    "min_delta": "improvement that counts, relative to the best stopping figure",
+    "stopping": "what selects the epoch: loss (the loss set's own validation loss) or "
+    "common (F mm + F(G) mm on validation, the same figure for every loss set)",
+    "grad_clip": "gradient norm clipped to this (a deviation from the paper)",
+    "val_fraction": "share of the frames held out for validation",
+    "split": "validation split: auto (by episode with >= 3 episodes, else by time), "
+    "episode or time",
+    "seed": "seed of the weights' initialisation and the batches' order",
+    "min_train_windows": "fewer training windows than this is an error",
+    "min_val_windows": "fewer validation windows than this is an error",
+}
+
+
 def add_config_arguments(parser: argparse.ArgumentParser, exclude: Iterable[str] = ()) -> None:
     """The one definition of the training options: one per TrainConfig field.
 
@@ -449,10 +479,15 @@ def add_config_arguments(parser: argparse.ArgumentParser, exclude: Iterable[str]
         if name in exclude:
             continue
         flag = "--" + name.replace("_", "-")
+        text = f"{FIELD_HELP[name]} (default: %(default)s)"
         if isinstance(value, bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=value)
+            parser.add_argument(
+                flag, action=argparse.BooleanOptionalAction, default=value, help=text
+            )
         else:
-            parser.add_argument(flag, type=type(value), default=value, metavar=name.upper())
+            parser.add_argument(
+                flag, type=type(value), default=value, metavar=name.upper(), help=text
+            )
 
 
 def config_options(args: argparse.Namespace) -> dict[str, Any]:
