@@ -294,6 +294,10 @@ def test_a_replayed_bag_cannot_actuate(tmp_path: Path, launch, probe: Probe, io,
             "play",
             str(bag),
             "--wait-for-subscribers",
+            # The gate sees our publisher match the bridge; on a loaded machine the
+            # bridge can take a while longer to match it back, and takes nothing till then.
+            "--delay",
+            "1.0",
             "--allow-actuation",
         ]
     )

@@ -52,11 +52,8 @@ from softarm_common.ros.qos import to_rclpy
 
 #: Longest sleep between looks at the stop flag and the keyboard.
 _POLL_S = 0.1
-#: How long to wait, at the end, for reliable subscribers to acknowledge. Generous: a
-#: subscriber our publisher has matched may not yet have matched it back (discovery
-#: on a loaded machine took over 2 s in CI), and until it has, it acknowledges
-#: nothing; the wait ends as soon as every one has.
-_ACK_TIMEOUT_S = 10.0
+#: How long to wait, at the end, for reliable subscribers to acknowledge.
+_ACK_TIMEOUT_S = 2.0
 #: Messages published back to back before the stop flag and the ticker are looked at again.
 _CHECK_EVERY = 256
 
