@@ -25,17 +25,23 @@ Q_Z90 = (0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5))
 
 
 class Feeder:
-    """Publishes the current poses of named bodies at ``rate_hz`` from a thread."""
+    """Publishes the current poses of named bodies at ``rate_hz`` from a thread.
+
+    ``burst`` reports go out back to back every ``burst / rate_hz`` seconds, as a server
+    that batches its writes sends them.
+    """
 
     def __init__(
         self,
         server: VrpnServer,
         rate_hz: float,
         server_clock: Callable[[], float] | None = None,
+        burst: int = 1,
     ) -> None:
         self.server = server
         self.poses: dict[str, tuple] = {}
-        self._period = 1.0 / rate_hz
+        self._period = burst / rate_hz
+        self._burst = burst
         self._clock = server_clock
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -44,9 +50,10 @@ class Feeder:
     def _run(self) -> None:
         next_time = time.monotonic()
         while not self._stop.is_set():
-            for name, (position, quat) in list(self.poses.items()):
-                stamp = self._clock() if self._clock else None
-                self.server.publish(name, position, quat, time_s=stamp)
+            for _ in range(self._burst):
+                for name, (position, quat) in list(self.poses.items()):
+                    stamp = self._clock() if self._clock else None
+                    self.server.publish(name, position, quat, time_s=stamp)
             next_time += self._period
             self._stop.wait(max(0.0, next_time - time.monotonic()))
 
@@ -187,20 +194,26 @@ def test_y_up_server_fixed_base_and_server_stamps(launch, probe: Probe) -> None:
         tip_z_up = Pose.of([0.1, 0.05, 0.7], [1.0, 0.0, 0.0, 0.0])
         tip_y_up = Y_UP_TO_Z_UP.inverse().compose(tip_z_up)
         np.testing.assert_allclose(tip_y_up.position, [0.1, 0.7, -0.05], atol=1e-12)
-        # The server's clock is 100 s behind ours.
-        feeder = Feeder(server, rate_hz=200, server_clock=lambda: time.time() - 100.0)
+        # The server's clock is 100 s behind ours and ticks 5 ms per report, whenever the
+        # report leaves (a loaded machine delays the sends, never their stamps); its
+        # reports go out four at a time, so arrival times bunch.
+        start, sends = time.time() - 100.0, itertools.count()
+        feeder = Feeder(
+            server, rate_hz=200, server_clock=lambda: start + 0.005 * next(sends), burst=4
+        )
         try:
             feeder.poses["Tip"] = (tuple(tip_y_up.position), tuple(tip_y_up.orientation))
             got = tips.wait_for(lambda m: near(m, [0.1, -0.05, 0.3]), timeout=20, count=60)
         finally:
             feeder.stop()
         stamps = [from_stamp(m.header.stamp) for m in got]
-        assert all(b > a for a, b in itertools.pairwise(stamps))
+        # Never back in time; equal only while the first bunched arrivals set the offset.
+        assert all(b >= a for a, b in itertools.pairwise(stamps))
         # Mapped onto our clock (not 100 s back), never later than arrival.
         assert abs(stamps[-1] * 1e-9 - time.time()) < 1.0
-        # The last stamps are 5 ms apart like the server's sends, not bunched by reads.
+        # The last stamps are 5 ms apart like the server's, not bunched like the arrivals.
         gaps_ms = np.diff(stamps[-20:]) * 1e-6
-        assert np.median(gaps_ms) == pytest.approx(5.0, abs=1.0)
+        assert np.median(gaps_ms) == pytest.approx(5.0, abs=0.1), gaps_ms
         assert node.stop(signal.SIGINT) == 0
 
 
