@@ -11,10 +11,10 @@ every process maps among them); meanwhile a subscriber here stamps each
 ``tip_pose`` on arrival against the server's send time (the mocap path's latency with
 the rest of the node set beside it). The hardware stand-ins are reported, not counted.
 
-The set runs twice in this process: first with every node under the single-threaded
-executor (the baseline: every node before executors were chosen), then with each
-node's own default (``run_node(..., executor=...)``). The goal for our processes
-together is <= 25 % of one core and <= 300 MB.
+The set runs twice in this process: first as before issue 16 (the baseline: every
+node under the single-threaded executor, the recorder taking each message as it
+arrives), then with each node's own defaults (its executor, the recorder's take
+timer). The goal for our processes together is <= 25 % of one core and <= 300 MB.
 
 Usage: ``python bench/bench_node_set.py [seconds]`` (default 60).
 """
@@ -151,8 +151,15 @@ class Poses:
         self.server.stop()
 
 
+#: The baseline's parameters: the node set before issue 16.
+BEFORE = {
+    **{name: {"executor": "single"} for name in OURS},
+    "recorder": {"executor": "single", "take_period_s": 0.0},
+}
+
+
 def run_set(
-    executors: Mapping[str, str | None], model: Path, seconds: float
+    overrides: Mapping[str, Mapping[str, Any]], model: Path, seconds: float
 ) -> tuple[dict[str, dict[str, float]], np.ndarray, int]:
     """Run the set once; per process CPU % of one core and RSS MB, and tip latencies (ms)."""
     import rclpy
@@ -183,9 +190,7 @@ def run_set(
     threading.Thread(target=spinner.spin, daemon=True).start()
     try:
         for name in ("fake_valve_board", *OURS):
-            values: dict[str, Any] = dict(params[name])
-            if executors.get(name):
-                values["executor"] = executors[name]
+            values: dict[str, Any] = {**params[name], **overrides.get(name, {})}
             file = write_params_file(out / f"{name}.yaml", values)
             exe = find_executable(
                 PACKAGES[name], name, prefixes=[ROOT / "install" / PACKAGES[name]]
@@ -268,10 +273,9 @@ def report(
 def main() -> None:
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 60.0
     model = train_model(Path(tempfile.mkdtemp(prefix="bench-node-set-model-")) / "model.npz")
-    single = dict.fromkeys(OURS, "single")
-    base = report("every node single-threaded (baseline)", *run_set(single, model, seconds))
-    chosen = report("each node's own executor", *run_set({}, model, seconds))
-    print(f"ratio own / single-threaded CPU: {chosen / base:.2f}")
+    base = report("before issue 16 (baseline)", *run_set(BEFORE, model, seconds))
+    chosen = report("each node's own defaults", *run_set({}, model, seconds))
+    print(f"ratio own defaults / before CPU: {chosen / base:.2f}")
 
 
 if __name__ == "__main__":

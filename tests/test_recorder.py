@@ -220,3 +220,34 @@ def test_every_topic_of_known_type_new_ones_found_and_splits_drop_nothing(
     with Reader(tmp_path / "all") as reader:
         texts = [bytes(raw) for c, _t, raw in reader.messages() if c.topic == "/chatter"]
     assert len(texts) == 50 and b"hello 49" in texts[-1]
+
+
+def test_taken_by_timer_each_message_keeps_its_receive_time_and_arrival_order(
+    launch, probe, tmp_path
+) -> None:
+    from std_msgs.msg import String
+
+    chatter_topic = "/softarm/chatter"
+    # Taken twice a second: the time of the take would be up to 0.5 s late.
+    recorder = bagrecord.start_recorder(
+        launch, tmp_path, "timed", [TOPIC, chatter_topic], take_period_s=0.5
+    )
+    commands = connect(probe, recorder)
+    chatter = probe.publisher(String, chatter_topic, QoSProfile(depth=1000))
+    recorder.wait_for_log(f"recording {chatter_topic}")
+    probe.wait_for_subscribers(chatter)
+    for i in range(200):
+        commands.publish(command(i))
+        chatter.publish(String(data=str(i)))
+        time.sleep(0.01)
+    assert recorder.stop() == 0
+    messages = list(read_messages(tmp_path / "timed"))
+    assert len(messages) == 400
+    # Alternating, as published: the takes, topic by topic, were put back in order.
+    assert [m.topic for m in messages] == [TOPIC, chatter_topic] * 200
+    log_times = [m.log_time_ns for m in messages]
+    assert log_times == sorted(log_times)
+    # Stamped on receipt (within milliseconds of the publish), not at the take.
+    delays_ms = sorted((m.log_time_ns - m.publish_time_ns) * 1e-6 for m in messages)
+    assert delays_ms[0] >= 0
+    assert delays_ms[len(delays_ms) // 2] < 20, delays_ms

@@ -2,9 +2,12 @@
 
 Subscribes raw to the chosen topics (or to every topic of a known type, found
 again every ``discovery_period_s``), with each topic's publishers' QoS recorded.
-The callback only queues the bytes as they came with the receive time on the node
-clock (sim time under ``use_sim_time``) and the publisher's source time; a writer
-thread writes them (``softarm_bag.recording``). SIGINT or SIGTERM: every
+Every ``take_period_s`` a wall-clock timer takes all the messages waiting on the
+subscriptions and queues the bytes as they came, in the order they arrived, with
+the middleware's receive time and the publisher's source time; under
+``use_sim_time`` (or ``take_period_s`` 0) each message is taken as it arrives,
+with the node clock's time then. A writer thread writes them
+(``softarm_bag.recording``). SIGINT or SIGTERM: every
 received message is written and the bag is finished. The arm's record (``arm``:
 an arm description, or the record bringup passes for a simulated arm) goes into
 ``custom_data`` as ``softarm_arm_config``, so a dataset made from the bag knows
@@ -19,6 +22,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -31,7 +35,7 @@ from softarm_bag import (
     TopicInfo,
     message_definition,
 )
-from softarm_bag.recording import Recording
+from softarm_bag.recording import ArrivalOrder, Recording, Taken
 from softarm_common.arm import arm_label, load_arm
 from softarm_common.cli import EXIT_ERROR
 from softarm_common.errors import ConfigError, SoftarmError
@@ -40,6 +44,23 @@ from softarm_common.qos import parse_offered_qos, subscription_qos
 from softarm_common.ros import Diagnostics, declare, run_node
 from softarm_common.ros.diagnostics import ERROR, OK, WARN
 from softarm_common.ros.qos import offered_qos, to_rclpy
+
+
+class TakenByTimer(CallbackGroup):
+    """The group of subscriptions the executor never waits on: a timer takes them.
+
+    The executor wakes, builds its wait set in Python and runs one callback per ready
+    entity; at hundreds of messages a second that wake, not the bag, is the
+    recorder's cost. Its subscriptions in this group stay out of the wait set.
+    """
+
+    def can_execute(self, entity: object) -> bool:
+        """Never: the take timer takes this group's messages."""
+        return False
+
+    def beginning_execution(self, entity: object) -> bool:
+        """Never: the take timer takes this group's messages."""
+        return False
 
 
 class Recorder(Node):
@@ -116,6 +137,16 @@ class Recorder(Node):
         diag_s = declare(
             self, "diagnostics_period_s", 1.0, "period of /diagnostics, s", lo=0.1, hi=60.0
         )
+        take_s = declare(
+            self,
+            "take_period_s",
+            0.02,
+            "take the waiting messages this often (wall clock), s, stamped with their "
+            "receive times; 0: each as it arrives (so always under use_sim_time, whose "
+            "log time is the sim clock at arrival)",
+            lo=0.0,
+            hi=1.0,
+        )
         self._topics = {self.resolve_topic_name(t) for t in (topics or []) if t}
         self._exclude = {self.resolve_topic_name(t) for t in (exclude or []) if t}
         name = name or time.strftime("softarm_%Y%m%d_%H%M%S", time.gmtime())
@@ -143,16 +174,27 @@ class Recorder(Node):
         self._diagnostics = Diagnostics(self)
         self._failed = False
         self.exit_code = 0
+        sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.take_period_s = 0.0 if sim_time else take_s
+        self._by_timer = TakenByTimer() if self.take_period_s else None
+        self._arrivals = ArrivalOrder()
         self._discover()
         # Housekeeping runs on the wall clock: under use_sim_time a lock-step clock holds
         # still until the first command, which may wait for this recorder to subscribe.
         wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.take_period_s:
+            self.create_timer(self.take_period_s, self._take_batch, clock=wall)
         self.create_timer(self._discovery_s, self._discover, clock=wall)
         self.create_timer(diag_s, self._publish_diagnostics, clock=wall)
         self.get_logger().info(
             f"recording into {self.path}: "
             + (", ".join(sorted(self._topics)) if self._topics else "every topic of known type")
-            + f"; arm {self.arm_label}"
+            + f"; arm {self.arm_label}; "
+            + (
+                f"taking messages every {self.take_period_s * 1e3:g} ms"
+                if self.take_period_s
+                else "taking each message as it arrives"
+            )
         )
 
     @property
@@ -195,7 +237,7 @@ class Recorder(Node):
         self.recording.add_topic(TopicInfo(topic, msgtype, offered))
         self._publisher_counts[topic] = len(publishers)
         self._recorded[topic] = self.create_subscription(
-            cls, topic, self._callback(topic), qos, raw=True
+            cls, topic, self._callback(topic), qos, raw=True, callback_group=self._by_timer
         )
         self.get_logger().info(f"recording {topic} ({msgtype}, {len(publishers)} publishers)")
 
@@ -203,44 +245,52 @@ class Recorder(Node):
         self._skipped.add(topic)
         self.get_logger().warning(f"not recording {topic}: {why}")
 
-    def _pusher(self, topic: str) -> Callable[[bytes, dict[str, int]], None]:
-        """What hands one received message of ``topic`` (raw bytes, info) to the bag."""
-        recording, clock, publishers = self.recording, self.get_clock(), self._publisher_counts
-
-        def push(data: bytes, info: dict[str, int]) -> None:
-            recording.push(
-                topic,
-                data,
-                clock.now().nanoseconds,
-                int(info["source_timestamp"]),
-                sequence=int(info["publication_sequence_number"]),
-                publishers=publishers.get(topic, 1),
-            )
-
-        return push
+    def _push(self, topic: str, data: bytes, info: dict[str, int], log_time_ns: int) -> None:
+        """Hand one received message of ``topic`` (raw bytes, info) to the bag."""
+        self.recording.push(
+            topic,
+            data,
+            log_time_ns,
+            int(info["source_timestamp"]),
+            sequence=int(info["publication_sequence_number"]),
+            publishers=self._publisher_counts.get(topic, 1),
+        )
 
     def _callback(self, topic: str) -> Callable[[bytes, dict[str, int]], None]:
-        """The subscription callback: the message it is given, then all the queue holds.
+        """The subscription callback (each message as it arrives): it, then all waiting.
 
-        The executor wakes, builds its wait set and runs one callback per message; at
-        thousands of messages a second that, not the bag, is the ceiling. So each call
-        takes every message already waiting on the subscription (``take_message``, the
-        raw bytes and their info) before it returns to the executor.
+        The executor runs one callback per wake; each call takes every message already
+        waiting before it returns, so at thousands a second the wake is paid per batch.
         """
-        push = self._pusher(topic)
+        clock = self.get_clock()
 
         def on_message(data: bytes, info: dict[str, int]) -> None:
-            push(data, info)
-            self._take_waiting(topic, push)
+            now = clock.now().nanoseconds
+            self._push(topic, data, info, now)
+            for waiting, waiting_info in self._take(topic):
+                self._push(topic, waiting, waiting_info, now)
 
         return on_message
 
-    def _take_waiting(self, topic: str, push: Callable[[bytes, dict[str, int]], None]) -> None:
-        """Hand every message waiting on ``topic``'s subscription to ``push``."""
-        subscription = self._recorded[topic]
+    def _take(self, topic: str) -> list[tuple[bytes, dict[str, int]]]:
+        """Every message waiting on ``topic``'s subscription, oldest first."""
+        subscription, taken = self._recorded[topic], []
         with subscription.handle:
-            while taken := subscription.handle.take_message(subscription.msg_type, True):
-                push(*taken)
+            while message := subscription.handle.take_message(subscription.msg_type, True):
+                taken.append(message)
+        return taken
+
+    def _take_batch(self, final: bool = False) -> None:
+        """Queue every waiting message of every topic, in the order they arrived."""
+        began = time.time_ns()  # the clock the middleware stamps receive times with
+        taken: list[Taken] = []
+        for topic in self._recorded:
+            for data, info in self._take(topic):
+                taken.append((int(info["received_timestamp"]) or began, topic, data, info))
+        for log_time_ns, topic, data, info in self._arrivals.release(
+            taken, None if final else began
+        ):
+            self._push(topic, data, info, log_time_ns)
 
     def _publish_diagnostics(self) -> None:
         recording = self.recording
@@ -252,6 +302,7 @@ class Recorder(Node):
             "bag": self.path,
             "files": len(recording.writer.files),
             "queued": recording.queued,
+            "take period s": self.take_period_s,
             "written": recording.written,
         }
         for topic, stats in recording.stats.items():
@@ -269,8 +320,13 @@ class Recorder(Node):
 
     def _drain_subscriptions(self) -> None:
         """Take what the middleware holds for us: received, so it belongs in the bag."""
+        if self.take_period_s:
+            self._take_batch(final=True)
+            return
+        now = self.get_clock().now().nanoseconds
         for topic in self._recorded:
-            self._take_waiting(topic, self._pusher(topic))
+            for data, info in self._take(topic):
+                self._push(topic, data, info, now)
 
     def close(self) -> None:
         """Write every received message and finish the bag."""

@@ -4,11 +4,13 @@ The subscription callback only calls ``Recording.push`` (an append to a
 deque); a writer thread drains the deque into a ``BagWriter``, closes the open chunk
 every ``flush_s`` seconds and stops at ``close()`` only once every queued message
 is written. Losses are counted per topic from gaps in the publishers'
-publication sequence numbers (``LossCounter``).
+publication sequence numbers (``LossCounter``); messages taken topic by topic
+in batches are put back in the order they arrived (``ArrivalOrder``).
 """
 
 from __future__ import annotations
 
+import bisect
 import json
 import threading
 import time
@@ -19,6 +21,39 @@ from softarm_bag import LOST_MESSAGES_KEY, BagError, BagMetadata, BagWriter, Top
 
 #: How long the writer thread sleeps when the queue is empty.
 _IDLE_S = 0.005
+
+#: A message taken off a subscription: its receive time (ns), topic, bytes and info.
+Taken = tuple[int, str, bytes, dict[str, int]]
+
+
+def _received(taken: Taken) -> int:
+    return taken[0]
+
+
+class ArrivalOrder:
+    """Batches of messages taken topic by topic, released in the order they arrived.
+
+    A take that begins at time ``b`` holds every message that arrived before ``b``
+    (they were waiting), and some that arrived during the take. Every later take's
+    messages arrived after ``b``; so the ones before ``b`` go out now, sorted, and
+    the rest are held to sort among the next take's. Log times never go back.
+    """
+
+    def __init__(self) -> None:
+        self._held: list[Taken] = []
+
+    def release(self, taken: list[Taken], began_ns: int | None) -> list[Taken]:
+        """Add one take (begun at ``began_ns``); the messages due, oldest first.
+
+        ``began_ns`` None: the last take, so every message is due.
+        """
+        batch = self._held + taken
+        batch.sort(key=_received)
+        due = len(batch)
+        if began_ns is not None:
+            due = bisect.bisect_left(batch, began_ns, key=_received)
+        self._held = batch[due:]
+        return batch[:due]
 
 
 class LossCounter:

@@ -1,0 +1,52 @@
+"""ArrivalOrder: messages taken topic by topic in batches go out in the order they arrived."""
+
+from __future__ import annotations
+
+import random
+
+from softarm_bag.recording import ArrivalOrder, Taken
+
+
+def taken(received_ns: int, topic: str) -> Taken:
+    return (received_ns, topic, b"", {})
+
+
+def test_a_message_that_arrived_during_a_take_waits_for_the_next() -> None:
+    order = ArrivalOrder()
+    # Take 1 begins at 100; 105 arrived after that, before /a's turn in the take.
+    first = order.release([taken(90, "/a"), taken(105, "/a"), taken(95, "/b")], 100)
+    assert [t[0] for t in first] == [90, 95]
+    # 102 on /b arrived during take 1 after /b's turn: it comes in take 2, before 105.
+    second = order.release([taken(150, "/a"), taken(102, "/b")], 200)
+    assert [(t[0], t[1]) for t in second] == [(102, "/b"), (105, "/a"), (150, "/a")]
+    assert order.release([], None) == []
+
+
+def test_the_last_take_releases_everything_held() -> None:
+    order = ArrivalOrder()
+    assert order.release([taken(300, "/a"), taken(120, "/b")], 200) == [taken(120, "/b")]
+    assert order.release([taken(250, "/b")], None) == [taken(250, "/b"), taken(300, "/a")]
+
+
+def test_simulated_takes_of_three_topics_give_every_message_in_arrival_order() -> None:
+    rng = random.Random(7)
+    topics = ("/tip_pose", "/valve_state", "/pressure_command")
+    arrivals = sorted((t, rng.choice(topics)) for t in rng.sample(range(1_000_000), 5000))
+    order = ArrivalOrder()
+    out: list[Taken] = []
+    waiting = list(arrivals)
+    began = 0
+    while waiting:
+        began += rng.randrange(5_000, 30_000)
+        # Each topic's turn in the take comes a little after the take began: a message
+        # is taken at the first turn of its topic at or after its arrival.
+        turns, turn = {}, began
+        for topic in topics:
+            turn += rng.randrange(0, 3_000)
+            turns[topic] = turn
+        now = [m for m in waiting if m[0] <= turns[m[1]]]
+        waiting = [m for m in waiting if m[0] > turns[m[1]]]
+        rng.shuffle(now)  # the take's topic by topic order is not arrival order
+        out += order.release([taken(t, s) for t, s in now], began)
+    out += order.release([], None)
+    assert [(t[0], t[1]) for t in out] == arrivals
