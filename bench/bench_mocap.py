@@ -86,9 +86,9 @@ def bench_stages(n: int = 20_000) -> dict[str, float]:
     import rclpy
     from geometry_msgs.msg import PoseStamped
 
+    from softarm_common.ros import PoseMessage
     from softarm_mocap.bodies import BodyTracker
     from softarm_mocap.frames import Pose, WorldFrame
-    from softarm_mocap.mocap_node import _pose_msg
 
     stream = make_stream(n)
     head = len(make_stream(0))
@@ -108,7 +108,9 @@ def bench_stages(n: int = 20_000) -> dict[str, float]:
     ]
     times["transform"] = time.perf_counter() - start
     start = time.perf_counter()
-    built = [_pose_msg(u.world, "world", 1_700_000_000_000_000_000) for u in updates]
+    # One message filled in place, as mocap_node does: the list holds it once per pose.
+    filler = PoseMessage("world")
+    built = [filler.of(*u.world, 1_700_000_000_000_000_000) for u in updates]
     times["build message"] = time.perf_counter() - start
     rclpy.init()
     node = rclpy.create_node("bench_mocap_stages")

@@ -13,6 +13,7 @@ from softarm_common.errors import ConfigError
 from softarm_common.geometry import quat_rotate
 from softarm_mocap.bodies import BodyTracker
 from softarm_mocap.frames import (
+    Y_UP_TO_Z_UP,
     Pose,
     WorldFrame,
     fit_rigid,
@@ -33,6 +34,26 @@ def test_pose_inverse_and_tip_in_base(pb: list, qb: list, pt: list, qt: list) ->
     back = base.compose(relative)
     np.testing.assert_allclose(back.position, tip.position, atol=1e-9)
     assert same_rotation(back.orientation, tip.orientation)
+
+
+@settings(max_examples=60, deadline=None)
+@given(vectors, quaternions, vectors, quaternions)
+def test_the_float_paths_equal_the_pose_algebra(pb: list, qb: list, pt: list, qt: list) -> None:
+    # world_pose and tip_in_base compute on Python floats; Pose's numpy algebra is the
+    # reference they must agree with.
+    base, tip = Pose.of(pb, qb), Pose.of(pt, qt)
+    reference = base.inverse().compose(tip)
+    got = tip_in_base(base, tip)
+    np.testing.assert_allclose(got.position, reference.position, atol=1e-12)
+    np.testing.assert_allclose(got.orientation, reference.orientation, atol=1e-12)
+    for scale, up_axis in ((0.001, "y"), (1.0, "z")):
+        raw = [c * 1000 for c in pt]
+        reference = Pose.of(np.asarray(raw) * scale, qt)
+        if up_axis == "y":
+            reference = Y_UP_TO_Z_UP.compose(reference)
+        got = WorldFrame(scale, up_axis).world_pose(raw, qt)
+        np.testing.assert_allclose(got.position, reference.position, atol=1e-12)
+        np.testing.assert_allclose(got.orientation, reference.orientation, atol=1e-12)
 
 
 def test_tip_in_base_for_a_known_geometry() -> None:
@@ -79,6 +100,10 @@ def test_y_up_becomes_z_up() -> None:
         ((0, 0, 0), (0, 0, math.inf, 1), "nan"),
         ((0, 0, 0), (0, 0, 0, 0), "zero_quaternion"),
         ((0, 0, 0), (0, 0, 0, 0.5), "non_unit_quaternion"),
+        # Magnitudes that sum past the sentinel, none of them at it: usable (mm units).
+        ((60000.0, -60000.0, 1.0), (0, 0, 0, 1), None),
+        ((60000.0, -60000.0, 1.0), (0, 0, 0, 0.5), "non_unit_quaternion"),
+        ((60000.0, math.nan, 1.0), (0, 0, 0, 1), "nan"),
     ],
 )
 def test_invalid_poses_are_told_apart(position: tuple, quat: tuple, reason: str | None) -> None:

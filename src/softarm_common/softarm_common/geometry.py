@@ -9,6 +9,7 @@ orientation)`` maps points of its child frame into its parent frame:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -28,35 +29,56 @@ def _join(parts: tuple, batched: bool) -> np.ndarray:
     return np.stack(parts, axis=-1) if batched else np.array(parts)
 
 
+# The algebra on components: each argument is a sequence of components, each one a
+# float or an array of them, so one formula serves a single pose and a batch alike.
+
+
+def hamilton(a: Sequence, b: Sequence) -> tuple:
+    """Components of the Hamilton product ``a * b`` of quaternions (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def cross(a: Sequence, b: Sequence) -> tuple:
+    """Components of the cross product of 3-vectors ``a`` and ``b``."""
+    ax, ay, az = a
+    bx, by, bz = b
+    return (ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)
+
+
+def rotate(q: Sequence, v: Sequence) -> tuple:
+    """Components of 3-vector ``v`` rotated by unit quaternion ``q`` (x, y, z, w)."""
+    u, w = q[:3], q[3]
+    t = tuple(2.0 * c for c in cross(u, v))
+    tu = cross(u, t)
+    return tuple(vi + w * ti + ci for vi, ti, ci in zip(v, t, tu, strict=True))
+
+
+def unit(q: Sequence[float]) -> tuple[float, ...]:
+    """One quaternion (x, y, z, w) of floats scaled to unit length, with w >= 0."""
+    x, y, z, w = q
+    scale = 1.0 / math.sqrt(x * x + y * y + z * z + w * w)
+    if w < 0:
+        scale = -scale
+    return (x * scale, y * scale, z * scale, w * scale)
+
+
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` of quaternions ``(..., 4)`` (apply ``b`` first, then ``a``)."""
-    (ax, ay, az, aw), (bx, by, bz, bw), batched = _components(
-        np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    )
-    return _join(
-        (
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ),
-        batched,
-    )
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` of (..., 3) vectors without its per-call overhead."""
-    (ax, ay, az), (bx, by, bz), batched = _components(a, b)
-    return _join((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), batched)
+    a_parts, b_parts, batched = _components(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    return _join(hamilton(a_parts, b_parts), batched)
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors ``v`` (..., 3) by unit quaternions ``q`` (..., 4)."""
-    q = np.asarray(q, dtype=float)
-    v = np.asarray(v, dtype=float)
-    u = q[..., :3]
-    t = 2.0 * _cross(u, v)
-    return v + q[..., 3:4] * t + _cross(u, t)
+    q_parts, v_parts, batched = _components(np.asarray(q, dtype=float), np.asarray(v, dtype=float))
+    return _join(rotate(q_parts, v_parts), batched)
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:

@@ -27,10 +27,13 @@ import numpy as np
 from softarm_common.errors import ConfigError
 from softarm_common.geometry import (
     compose,
+    hamilton,
     invert,
     matrix_to_quat,
     quat_normalize,
     quat_to_matrix,
+    rotate,
+    unit,
 )
 
 #: Any coordinate at or above this (in the server's units) means lost tracking.
@@ -86,11 +89,20 @@ def invalid_reason(position: Sequence[float], orientation_xyzw: Sequence[float])
     raw value.
     """
     values = [*position, *orientation_xyzw]
+    # The usual case in one pass: a sum of magnitudes below the sentinel is finite and
+    # has no component at or above it (a NaN or an infinity makes the test false).
+    if sum(map(abs, values)) < SENTINEL:
+        norm = math.sqrt(sum(v * v for v in orientation_xyzw))
+        return _quaternion_reason(norm)
     if any(not math.isfinite(v) for v in values):
         return "nan"
     if any(abs(v) >= SENTINEL for v in values):
         return "sentinel"
-    norm = math.sqrt(sum(v * v for v in orientation_xyzw))
+    return _quaternion_reason(math.sqrt(sum(v * v for v in orientation_xyzw)))
+
+
+def _quaternion_reason(norm: float) -> str | None:
+    """Why a quaternion of this norm is no rotation, or None."""
     if norm < UNIT_TOLERANCE:
         return "zero_quaternion"
     if abs(norm - 1.0) > UNIT_TOLERANCE:
@@ -116,14 +128,34 @@ class WorldFrame:
             raise ConfigError(f"up_axis must be 'y' or 'z', got {self.up_axis!r}")
 
     def world_pose(self, position: Sequence[float], orientation_xyzw: Sequence[float]) -> Pose:
-        """The world pose of a raw server pose (check ``invalid_reason`` first)."""
-        pose = Pose.of(np.asarray(position, dtype=float) * self.position_scale, orientation_xyzw)
-        return Y_UP_TO_Z_UP.compose(pose) if self.up_axis == "y" else pose
+        """The world pose of a raw server pose (check ``invalid_reason`` first).
+
+        On Python floats, as ``Y_UP_TO_Z_UP.compose(Pose.of(...))`` computes it: one
+        pose hundreds of times a second, where numpy's per-call cost would dominate.
+        """
+        scale = self.position_scale
+        p = [float(c) * scale for c in position]
+        q = unit([float(c) for c in orientation_xyzw])
+        if self.up_axis == "y":
+            p, q = rotate(_Y_UP_Q, p), unit(hamilton(_Y_UP_Q, q))
+        return Pose(np.array(p), np.array(q))
+
+
+#: ``Y_UP_TO_Z_UP``'s rotation as floats.
+_Y_UP_Q = tuple(Y_UP_TO_Z_UP.orientation.tolist())
 
 
 def tip_in_base(base_world: Pose, tip_world: Pose) -> Pose:
-    """The tip's pose in ``softarm_base``, from both bodies' world poses."""
-    return base_world.inverse().compose(tip_world)
+    """The tip's pose in ``softarm_base``, from both bodies' world poses.
+
+    ``base_world.inverse().compose(tip_world)``, on Python floats (see ``world_pose``).
+    """
+    bx, by, bz, bw = base_world.orientation.tolist()
+    inverse = (-bx, -by, -bz, bw)
+    offset = (tip_world.position - base_world.position).tolist()
+    position = rotate(inverse, offset)
+    orientation = unit(hamilton(inverse, tip_world.orientation.tolist()))
+    return Pose(np.array(position), np.array(orientation))
 
 
 def fit_rigid(layout: np.ndarray, observed: np.ndarray) -> tuple[Pose, float]:

@@ -19,7 +19,14 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from softarm_common.ros import POSE_QOS, STATE_QOS, Diagnostics, declare, run_node, to_stamp
+from softarm_common.ros import (
+    POSE_QOS,
+    STATE_QOS,
+    Diagnostics,
+    PoseMessage,
+    declare,
+    run_node,
+)
 from softarm_mocap.base_params import declare_base
 from softarm_mocap.bodies import (
     DEFAULT_MAX_REACH_M,
@@ -29,7 +36,7 @@ from softarm_mocap.bodies import (
     name_list,
     topic_token,
 )
-from softarm_mocap.frames import Pose, WorldFrame
+from softarm_mocap.frames import WorldFrame
 from softarm_mocap.health import ClientStatus, mocap_health
 from softarm_mocap.stamping import ServerClockOffset
 from softarm_mocap.vrpn import DEFAULT_PORT, ConnectionState, TrackerReport, VrpnClient
@@ -122,6 +129,8 @@ class MocapNode(Node):
         self._server_stamps = ServerClockOffset() if stamp_source == "server" else None
         self._qos = STATE_QOS if reliable else POSE_QOS
         self._tip_pub = self.create_publisher(PoseStamped, "tip_pose", self._qos)
+        self._tip_msg = PoseMessage(BASE_FRAME)
+        self._world_msg = PoseMessage(WORLD_FRAME)
         self._body_pubs: dict[str, object] = {}
         self._lock = threading.Lock()
         self._published = 0
@@ -192,11 +201,9 @@ class MocapNode(Node):
         if update.recovered:
             self.get_logger().info(f"body {update.body!r} tracked again")
         if update.tip is not None:
-            self._tip_pub.publish(_pose_msg(update.tip, BASE_FRAME, stamp_ns))
+            self._tip_pub.publish(self._tip_msg.of(*update.tip, stamp_ns))
         if self._world_poses:
-            self._body_publisher(update.body).publish(
-                _pose_msg(update.world, WORLD_FRAME, stamp_ns)
-            )
+            self._body_publisher(update.body).publish(self._world_msg.of(*update.world, stamp_ns))
 
     def _body_publisher(self, body: str) -> object:
         publisher = self._body_pubs.get(body)
@@ -271,16 +278,6 @@ class MocapNode(Node):
                 no_clock=self._no_clock,
             )
         self._diagnostics.publish(health.level, health.message, health.values)
-
-
-def _pose_msg(pose: Pose, frame_id: str, stamp_ns: int) -> PoseStamped:
-    msg = PoseStamped()
-    msg.header.frame_id = frame_id
-    msg.header.stamp = to_stamp(stamp_ns)
-    position, orientation = msg.pose.position, msg.pose.orientation
-    position.x, position.y, position.z = pose.position.tolist()
-    orientation.x, orientation.y, orientation.z, orientation.w = pose.orientation.tolist()
-    return msg
 
 
 def main(args: list[str] | None = None) -> int:

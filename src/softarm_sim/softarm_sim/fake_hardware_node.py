@@ -59,11 +59,12 @@ from softarm_common.ros import (
     POSE_QOS,
     STATE_QOS,
     Diagnostics,
+    PoseMessage,
     declare,
     node_log,
     run_node,
+    to_stamp,
 )
-from softarm_common.ros.time import to_stamp
 from softarm_driver.valve_bridge_node import effector_msg
 from softarm_driver.valve_params import (
     declare_effector_config,
@@ -484,6 +485,9 @@ class TopicsInterface:
         self.base_tilt_deg = 0.0
         # The object's true pose: reliable, so every subscriber (either QoS) gets it.
         self._object_pub = node.create_publisher(PoseStamped, "object_pose", STATE_QOS)
+        self._tip_msg = PoseMessage(_FRAME)
+        self._base_msg = PoseMessage("world")
+        self._object_msg = PoseMessage(_FRAME)
         node.create_subscription(
             PressureCommand, "pressure_command", self._on_command, COMMAND_QOS
         )
@@ -566,7 +570,7 @@ class TopicsInterface:
         if not sample.valid[0]:
             return
         self._pose_pub.publish(
-            _pose_msg(event.stamp_ns, sample.position_m[0], sample.orientation_xyzw[0])
+            self._tip_msg.of(sample.position_m[0], sample.orientation_xyzw[0], event.stamp_ns)
         )
         self.publish_base(event.stamp_ns)
 
@@ -575,10 +579,12 @@ class TopicsInterface:
         position, orientation = self._sim.arm.base_pose_world()
         tilt = quat_from_rotation_vector(np.array([math.radians(self.base_tilt_deg), 0.0, 0.0]))
         base = quat_multiply(orientation[0], tilt)
-        self._base_pub.publish(_pose_msg(stamp_ns, position[0], base, frame="world"))
+        self._base_pub.publish(self._base_msg.of(position[0], base, stamp_ns))
 
     def _publish_object(self, stamp_ns: int, payload: ObjectPose) -> None:
-        self._object_pub.publish(_pose_msg(stamp_ns, payload.position_m, payload.orientation_xyzw))
+        self._object_pub.publish(
+            self._object_msg.of(payload.position_m, payload.orientation_xyzw, stamp_ns)
+        )
 
     def report(self) -> InterfaceReport:
         """The valve gate's counters, status and rejections."""
@@ -588,21 +594,6 @@ class TopicsInterface:
         """Vent the simulated valves and say so on ``valve_state``."""
         self._sim.disable("vented on shutdown")
         self.publish_valve(self._sim.valve_sample())
-
-
-def _pose_msg(
-    stamp_ns: int, position_m: np.ndarray, orientation_xyzw: np.ndarray, frame: str = _FRAME
-) -> PoseStamped:
-    """A pose in ``frame`` (default ``softarm_base``) stamped ``stamp_ns``."""
-    msg = PoseStamped()
-    msg.header.stamp = to_stamp(stamp_ns)
-    msg.header.frame_id = frame
-    x, y, z = position_m.tolist()
-    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
-    qx, qy, qz, qw = orientation_xyzw.tolist()
-    orientation = msg.pose.orientation
-    orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
-    return msg
 
 
 def main(args: list[str] | None = None) -> int:
