@@ -40,6 +40,7 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from softarm_common.arm import arm_label, description_of, load_arm
+from softarm_common.cdr import CdrError, header_and_doubles
 from softarm_common.cli import EXIT_ERROR, EXIT_INTERRUPTED
 from softarm_common.periodic import PeriodicSchedule
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
@@ -274,8 +275,8 @@ class Collector(Node):
             self.create_subscription(ValveState, "valve_state", self._on_state, STATE_QOS)
         if self.watch_pose:
             # Reliable or best effort, whatever the mocap offers (a sensor-data reader
-            # matches both).
-            self.create_subscription(PoseStamped, "tip_pose", self._on_pose, POSE_QOS)
+            # matches both); raw, its stamp and pose read from the bytes.
+            self.create_subscription(PoseStamped, "tip_pose", self._on_pose, POSE_QOS, raw=True)
         self.enable_client = self.create_client(SetBool, "enable")
         self.slots: PeriodicSchedule | None = None
         self.finished = self.campaign.finished
@@ -317,11 +318,15 @@ class Collector(Node):
             )
         )
 
-    def _on_pose(self, msg: PoseStamped) -> None:
-        p, q = msg.pose.position, msg.pose.orientation
-        values = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+    def _on_pose(self, data: bytes) -> None:
+        try:
+            stamp_ns, values = header_and_doubles(data, 7)
+        except CdrError as error:
+            # Not evidence of a pose: the frame it belongs to is judged without it.
+            self.get_logger().error(f"tip_pose dropped: {error}", throttle_duration_sec=10.0)
+            return
         if all(math.isfinite(v) for v in values) and any(abs(v) > 1e-6 for v in values[3:]):
-            self.evidence.add_pose(from_stamp(msg.header.stamp))
+            self.evidence.add_pose(stamp_ns)
 
     # ----- the loop
     def _tick(self) -> None:

@@ -28,6 +28,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from softarm_common.arm import arm_label, load_arm
+from softarm_common.cdr import CdrError, header_and_doubles
 from softarm_common.cli import EXIT_INTERRUPTED
 from softarm_common.errors import ConfigError
 from softarm_common.health import Health, Level
@@ -37,7 +38,6 @@ from softarm_common.ros import (
     STATE_QOS,
     Diagnostics,
     declare,
-    from_stamp,
     log_severity,
     run_node,
 )
@@ -228,8 +228,14 @@ class IkController(Node):
         self.state_pub = self.create_publisher(ControllerState, "controller_state", STATE_QOS)
         self.path_pub = self.create_publisher(Path, "mapped_path", LATCHED_QOS)
         self.diagnostics = Diagnostics(self, hardware_id=model_path)
+        # Raw: at the mocap's 360 Hz, building each message's Python objects would be
+        # most of this node's work; the stamp and position are read from the bytes.
         self.create_subscription(
-            PoseStamped, "tip_pose", self.on_pose, STATE_QOS if pose_reliable else POSE_QOS
+            PoseStamped,
+            "tip_pose",
+            self.on_pose,
+            STATE_QOS if pose_reliable else POSE_QOS,
+            raw=True,
         )
         self.create_subscription(PointStamped, "target", self.on_target, STATE_QOS)
         self.create_subscription(ClockMsg, "/clock", lambda _msg: self.tick(), 10)
@@ -238,6 +244,7 @@ class IkController(Node):
         self.vent_client = self.create_client(Trigger, "vent")
         self.exit_code = 0
         self.venting = False
+        self.malformed_poses = 0
         if self.posture is not None:
             self.create_subscription(
                 PoseStamped, "bodies/" + topic_token(base_body), self.on_base, POSE_QOS
@@ -353,12 +360,19 @@ class IkController(Node):
         self.get_logger().error(f"{reason} (vent service: {answer})")
         self.finished = True
 
-    def on_pose(self, msg: PoseStamped) -> None:
+    def on_pose(self, data: bytes) -> None:
         """Keep the latest measured tip position (a command may be waiting for it)."""
-        p = msg.pose.position
         received_ns = self.get_clock().now().nanoseconds
-        position = np.array([p.x, p.y, p.z])
-        if self.loop.on_pose(position, received_ns, from_stamp(msg.header.stamp)):
+        try:
+            stamp_ns, position = header_and_doubles(data, 3)
+        except CdrError as error:
+            self.malformed_poses += 1
+            self.get_logger().error(
+                f"tip_pose dropped ({self.malformed_poses} so far): {error}",
+                throttle_duration_sec=10.0,
+            )
+            return
+        if self.loop.on_pose(np.array(position), received_ns, stamp_ns):
             self.tick()
 
     def on_target(self, msg: PointStamped) -> None:
@@ -437,7 +451,10 @@ class IkController(Node):
         health = outcome.health
         if self.posture is not None:
             health = _with_posture(health, self.posture.reading)
-        self.diagnostics.publish(health.level, health.message, health.values)
+        values = health.values
+        if self.malformed_poses:
+            values = {**values, "tip_pose malformed": self.malformed_poses}
+        self.diagnostics.publish(health.level, health.message, values)
 
     def publish_path(self, targets: list[np.ndarray]) -> None:
         """Publish the mapped path once (latched), for viewers and the bag."""

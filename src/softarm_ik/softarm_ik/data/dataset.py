@@ -49,6 +49,7 @@ from softarm_common.arm import (
     load_arm,
     upgrade_record,
 )
+from softarm_common.cdr import CdrError, header_and_doubles, header_end
 from softarm_common.channels import N_CHANNELS
 from softarm_common.cli import command_main
 from softarm_common.errors import ConfigError
@@ -580,19 +581,12 @@ def _by_reason(reason: np.ndarray, command_ns: np.ndarray) -> dict[str, dict[str
     return out
 
 
-def _cdr_body(data: bytes, bag: Path) -> tuple[str, int]:
-    """The byte order and the offset of what follows a leading ``std_msgs/Header``."""
-    try:
-        endian = "<" if data[1] == 1 else ">"
-        (length,) = struct.unpack_from(endian + "I", data, 12)
-    except (struct.error, IndexError) as error:
-        raise DatasetError(f"{bag}: a message too short for its type: {error}") from error
-    return endian, 12 + length  # CDR offsets count from after the 4-byte encapsulation
-
-
 def _valve_flags(data: bytes, bag: Path) -> tuple[bool, int]:
     """``enabled`` and ``status`` of a ``ValveState``: the two bytes after its 12 float64s."""
-    _, body = _cdr_body(data, bag)
+    try:
+        _, body = header_end(data)
+    except CdrError as error:
+        raise DatasetError(f"{bag}: {error}") from error
     offset = 4 + body + (-body % 8) + 12 * 8
     if len(data) < offset + 2:
         raise DatasetError(f"{bag}: a valve_state too short for its type")
@@ -614,21 +608,12 @@ def _campaign_report(data: bytes, bag: Path) -> dict[str, Any]:
 def _header_and_doubles(
     data: bytes, bag: Path, start: int, stop: int
 ) -> tuple[int, tuple[float, ...]]:
-    """Return the header stamp (ns) and float64 fields ``start:stop`` after the header.
-
-    ``PressureCommand``, ``ValveState`` and ``PoseStamped`` all begin with a
-    ``std_msgs/Header`` followed by float64s, so reading the CDR bytes directly gives
-    those numbers without deserializing each message.
-    """
+    """Return the header stamp (ns) and float64 fields ``start:stop`` after the header."""
     try:
-        endian = "<" if data[1] == 1 else ">"
-        sec, nanosec, length = struct.unpack_from(endian + "iII", data, 4)
-        body = 12 + length  # CDR offsets count from after the 4-byte encapsulation
-        body += -body % 8
-        values = struct.unpack_from(f"{endian}{stop}d", data, 4 + body)
-    except (struct.error, IndexError) as error:
-        raise DatasetError(f"{bag}: a message too short for its type: {error}") from error
-    return sec * 1_000_000_000 + nanosec, values[start:]
+        stamp_ns, values = header_and_doubles(data, stop)
+    except CdrError as error:
+        raise DatasetError(f"{bag}: {error}") from error
+    return stamp_ns, values[start:]
 
 
 def _valid_poses(values: np.ndarray) -> np.ndarray:

@@ -1,0 +1,44 @@
+"""Numbers read straight from the CDR bytes of messages that begin with a header.
+
+``PressureCommand``, ``ValveState`` and ``PoseStamped`` all begin with a
+``std_msgs/Header`` followed by float64s. Reading those bytes directly gives the
+stamp and the numbers without building the message's Python objects: bags of
+hundreds of thousands of messages, and subscriptions at the mocap's rate, read them
+so. No ROS import: this works on bytes from a bag or from a raw subscription.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from softarm_common.errors import SoftarmError
+
+
+class CdrError(SoftarmError):
+    """Bytes too short for the message type they were read as."""
+
+
+def header_end(data: bytes) -> tuple[str, int]:
+    """The byte order (a ``struct`` prefix) and the offset of what follows the header.
+
+    The offset counts, as CDR does, from after the 4-byte encapsulation.
+    """
+    try:
+        endian = "<" if data[1] == 1 else ">"
+        (length,) = struct.unpack_from(endian + "I", data, 12)
+    except (struct.error, IndexError) as error:
+        raise CdrError(f"a message too short for its type: {error}") from error
+    return endian, 12 + length
+
+
+def header_and_doubles(data: bytes, count: int) -> tuple[int, tuple[float, ...]]:
+    """The header stamp (ns since the epoch) and the first ``count`` float64s after it."""
+    try:
+        endian = "<" if data[1] == 1 else ">"
+        sec, nanosec, length = struct.unpack_from(endian + "iII", data, 4)
+        body = 12 + length
+        body += -body % 8  # float64s align to 8
+        values = struct.unpack_from(f"{endian}{count}d", data, 4 + body)
+    except (struct.error, IndexError) as error:
+        raise CdrError(f"a message too short for its type: {error}") from error
+    return sec * 1_000_000_000 + nanosec, values
