@@ -251,3 +251,34 @@ def test_taken_by_timer_each_message_keeps_its_receive_time_and_arrival_order(
     delays_ms = sorted((m.log_time_ns - m.publish_time_ns) * 1e-6 for m in messages)
     assert delays_ms[0] >= 0
     assert delays_ms[len(delays_ms) // 2] < 20, delays_ms
+
+
+def test_under_sim_time_each_message_is_stamped_with_the_clock_it_arrived_at(
+    launch, probe, tmp_path
+) -> None:
+    from rosgraph_msgs.msg import Clock
+
+    # Taken twice a second, while the simulated clock moves on every 20 ms: the clock
+    # at the take would stamp several messages alike.
+    recorder = start_recorder(launch, tmp_path, "sim", use_sim_time=True, take_period_s=0.5)
+    commands = connect(probe, recorder)
+    clock = probe.publisher(Clock, "/clock", QoSProfile(depth=100))
+    # The node clock's subscription and the take timer's.
+    wait_until(lambda: clock.get_subscription_count() >= 2, 20, "the recorder on /clock")
+    # A reader may drop what comes before it has matched the writer back: tick a while.
+    warm_up = Clock()
+    warm_up.clock.sec = 1000
+    for _ in range(50):
+        clock.publish(warm_up)
+        time.sleep(0.01)
+    for k in range(1, 41):
+        tick = Clock()
+        tick.clock.sec = 1000 + k
+        clock.publish(tick)
+        time.sleep(0.01)
+        commands.publish(command(k))
+        time.sleep(0.01)
+    assert recorder.stop() == 0
+    messages = list(read_messages(tmp_path / "sim", [TOPIC]))
+    assert stamps(tmp_path / "sim") == list(range(1, 41))
+    assert [m.log_time_ns for m in messages] == [(1000 + k) * 10**9 for k in range(1, 41)]

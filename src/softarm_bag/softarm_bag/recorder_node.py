@@ -4,10 +4,11 @@ Subscribes raw to the chosen topics (or to every topic of a known type, found
 again every ``discovery_period_s``), with each topic's publishers' QoS recorded.
 Every ``take_period_s`` a wall-clock timer takes all the messages waiting on the
 subscriptions and queues the bytes as they came, in the order they arrived, with
-the middleware's receive time and the publisher's source time; under
-``use_sim_time`` (or ``take_period_s`` 0) each message is taken as it arrives,
-with the node clock's time then. A writer thread writes them
-(``softarm_bag.recording``). SIGINT or SIGTERM: every
+their receive time and the publisher's source time. The receive time is the
+middleware's stamp; under ``use_sim_time``, the time of the last ``/clock`` received
+before the message (what the node clock read then). With ``take_period_s`` 0 each
+message is taken as it arrives, stamped with the node clock. A writer thread writes
+them (``softarm_bag.recording``). SIGINT or SIGTERM: every
 received message is written and the bag is finished. The arm's record (``arm``:
 an arm description, or the record bringup passes for a simulated arm) goes into
 ``custom_data`` as ``softarm_arm_config``, so a dataset made from the bag knows
@@ -26,7 +27,9 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from softarm_bag import (
     ARM_CONFIG_KEY,
@@ -37,6 +40,7 @@ from softarm_bag import (
 )
 from softarm_bag.recording import ArrivalOrder, Recording, Taken
 from softarm_common.arm import arm_label, load_arm
+from softarm_common.cdr import CdrError, time_of
 from softarm_common.cli import EXIT_ERROR
 from softarm_common.errors import ConfigError, SoftarmError
 from softarm_common.msgtypes import MessageTypeError, message_class
@@ -44,6 +48,9 @@ from softarm_common.qos import parse_offered_qos, subscription_qos
 from softarm_common.ros import Diagnostics, declare, run_node
 from softarm_common.ros.diagnostics import ERROR, OK, WARN
 from softarm_common.ros.qos import offered_qos, to_rclpy
+
+#: The ``/clock`` messages' place in a take (a topic name no recorded topic has).
+_CLOCK = "\0clock"
 
 
 class TakenByTimer(CallbackGroup):
@@ -141,9 +148,9 @@ class Recorder(Node):
             self,
             "take_period_s",
             0.02,
-            "take the waiting messages this often (wall clock), s, stamped with their "
-            "receive times; 0: each as it arrives (so always under use_sim_time, whose "
-            "log time is the sim clock at arrival)",
+            "take the waiting messages this often (wall clock), s, each stamped with its "
+            "receive time (under use_sim_time: the last /clock received before it); "
+            "0: each as it arrives, stamped with the node clock",
             lo=0.0,
             hi=1.0,
         )
@@ -174,10 +181,22 @@ class Recorder(Node):
         self._diagnostics = Diagnostics(self)
         self._failed = False
         self.exit_code = 0
-        sim_time = bool(self.get_parameter("use_sim_time").value)
-        self.take_period_s = 0.0 if sim_time else take_s
-        self._by_timer = TakenByTimer() if self.take_period_s else None
+        self.take_period_s = take_s
+        self._by_timer = TakenByTimer() if take_s else None
         self._arrivals = ArrivalOrder()
+        #: Under use_sim_time, /clock taken with the messages: their log times come from it.
+        self._clock_subscription: Subscription | None = None
+        self._sim_now_ns = 0
+        if take_s and self.get_parameter("use_sim_time").value:
+            self._clock_subscription = self.create_subscription(
+                ClockMsg,
+                "/clock",
+                lambda _data: None,  # never run: the take timer takes it
+                # Best effort matches any /clock publisher, reliable or not.
+                QoSProfile(depth=self._depth, reliability=ReliabilityPolicy.BEST_EFFORT),
+                raw=True,
+                callback_group=self._by_timer,
+            )
         self._discover()
         # Housekeeping runs on the wall clock: under use_sim_time a lock-step clock holds
         # still until the first command, which may wait for this recorder to subscribe.
@@ -274,11 +293,7 @@ class Recorder(Node):
 
     def _take(self, topic: str) -> list[tuple[bytes, dict[str, int]]]:
         """Every message waiting on ``topic``'s subscription, oldest first."""
-        subscription, taken = self._recorded[topic], []
-        with subscription.handle:
-            while message := subscription.handle.take_message(subscription.msg_type, True):
-                taken.append(message)
-        return taken
+        return _take_waiting(self._recorded[topic])
 
     def _take_batch(self, final: bool = False) -> None:
         """Queue every waiting message of every topic, in the order they arrived."""
@@ -287,10 +302,21 @@ class Recorder(Node):
         for topic in self._recorded:
             for data, info in self._take(topic):
                 taken.append((int(info["received_timestamp"]) or began, topic, data, info))
-        for log_time_ns, topic, data, info in self._arrivals.release(
+        if self._clock_subscription is not None:
+            for data, info in _take_waiting(self._clock_subscription):
+                taken.append((int(info["received_timestamp"]) or began, _CLOCK, data, info))
+        for received_ns, topic, data, info in self._arrivals.release(
             taken, None if final else began
         ):
-            self._push(topic, data, info, log_time_ns)
+            if self._clock_subscription is None:
+                self._push(topic, data, info, received_ns)
+            elif topic != _CLOCK:
+                self._push(topic, data, info, self._sim_now_ns)
+            else:
+                try:
+                    self._sim_now_ns = time_of(data)
+                except CdrError as error:
+                    self.get_logger().error(f"/clock ignored: {error}", throttle_duration_sec=10)
 
     def _publish_diagnostics(self) -> None:
         recording = self.recording
@@ -342,6 +368,15 @@ class Recorder(Node):
             f"bag {self.path} finished: {metadata.message_count} messages in "
             f"{len(metadata.files)} files, {lost} lost upstream"
         )
+
+
+def _take_waiting(subscription: Subscription) -> list[tuple[bytes, dict[str, int]]]:
+    """Every message (raw bytes, info) waiting on ``subscription``, oldest first."""
+    taken = []
+    with subscription.handle:
+        while message := subscription.handle.take_message(subscription.msg_type, True):
+            taken.append(message)
+    return taken
 
 
 def main(args: list[str] | None = None) -> int:

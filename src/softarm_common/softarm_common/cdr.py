@@ -42,3 +42,13 @@ def header_and_doubles(data: bytes, count: int) -> tuple[int, tuple[float, ...]]
     except (struct.error, IndexError) as error:
         raise CdrError(f"a message too short for its type: {error}") from error
     return sec * 1_000_000_000 + nanosec, values
+
+
+def time_of(data: bytes) -> int:
+    """The time (ns) of a message that is one ``builtin_interfaces/Time`` (``/clock``)."""
+    try:
+        endian = "<" if data[1] == 1 else ">"
+        sec, nanosec = struct.unpack_from(endian + "iI", data, 4)
+    except (struct.error, IndexError) as error:
+        raise CdrError(f"a message too short for its type: {error}") from error
+    return sec * 1_000_000_000 + nanosec
