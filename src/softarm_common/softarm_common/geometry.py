@@ -14,19 +14,24 @@ from collections.abc import Sequence
 import numpy as np
 
 
-def _components(a: np.ndarray, b: np.ndarray) -> tuple[list, list, bool]:
-    """The last-axis components of ``a`` and ``b``, and whether either is a batch.
+def _components(a: np.ndarray, b: np.ndarray) -> tuple[list, list, tuple[int, ...] | None]:
+    """The last-axis components of ``a`` and ``b``, and the result's leading shape.
 
-    One vector or quaternion (the mocap's case, hundreds of times a second) comes as
-    Python floats: numpy's per-operation cost on 0-d arrays would be most of the work.
+    One vector or quaternion (the mocap's case, hundreds of times a second), or a batch
+    of one (the simulated arm's), comes as Python floats: numpy's per-operation cost on
+    0-d arrays would be most of the work. The leading shape is then the one the result
+    takes (``()`` for one vector); None means a batch, whose components are arrays.
     """
-    if a.ndim == 1 and b.ndim == 1:
-        return a.tolist(), b.tolist(), False
-    return [a[..., i] for i in range(a.shape[-1])], [b[..., i] for i in range(b.shape[-1])], True
+    if a.size == a.shape[-1] and b.size == b.shape[-1]:
+        lead = a.shape[:-1] if a.ndim >= b.ndim else b.shape[:-1]
+        return a.reshape(-1).tolist(), b.reshape(-1).tolist(), lead
+    return [a[..., i] for i in range(a.shape[-1])], [b[..., i] for i in range(b.shape[-1])], None
 
 
-def _join(parts: tuple, batched: bool) -> np.ndarray:
-    return np.stack(parts, axis=-1) if batched else np.array(parts)
+def _join(parts: tuple, lead: tuple[int, ...] | None) -> np.ndarray:
+    if lead is None:
+        return np.stack(parts, axis=-1)
+    return np.array(parts).reshape(*lead, len(parts))
 
 
 # The algebra on components: each argument is a sequence of components, each one a
@@ -71,14 +76,14 @@ def unit(q: Sequence[float]) -> tuple[float, ...]:
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` of quaternions ``(..., 4)`` (apply ``b`` first, then ``a``)."""
-    a_parts, b_parts, batched = _components(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
-    return _join(hamilton(a_parts, b_parts), batched)
+    a_parts, b_parts, lead = _components(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    return _join(hamilton(a_parts, b_parts), lead)
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors ``v`` (..., 3) by unit quaternions ``q`` (..., 4)."""
-    q_parts, v_parts, batched = _components(np.asarray(q, dtype=float), np.asarray(v, dtype=float))
-    return _join(rotate(q_parts, v_parts), batched)
+    q_parts, v_parts, lead = _components(np.asarray(q, dtype=float), np.asarray(v, dtype=float))
+    return _join(rotate(q_parts, v_parts), lead)
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:

@@ -61,3 +61,21 @@ def test_compose_and_invert(p: list, q: list, point: list) -> None:
     assert same_rotation(back_q, np.array([0, 0, 0, 1.0]))
     moved = quat_rotate(orientation, point) + position
     np.testing.assert_allclose(quat_to_matrix(orientation) @ point + position, moved, atol=1e-9)
+
+
+def test_one_pose_and_a_batch_of_one_give_a_batch_row_bit_for_bit() -> None:
+    # One pose, or a batch of one, is computed on Python floats; a batch on arrays. The
+    # same formula in the same order: the simulated arm's figures may not move by an ulp.
+    rng = np.random.default_rng(4)
+    q = rng.normal(size=(3, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    b, v = rng.normal(size=(3, 4)), rng.normal(size=(3, 3))
+    for single in (lambda x: x[0], lambda x: x[:1], lambda x: x[None, :1]):
+        rotated = quat_rotate(single(q), single(v))
+        multiplied = quat_multiply(single(q), single(b))
+        assert rotated.shape == single(v).shape and multiplied.shape == single(b).shape
+        assert np.array_equal(rotated.reshape(-1), quat_rotate(q, v)[0])
+        assert np.array_equal(multiplied.reshape(-1), quat_multiply(q, b)[0])
+    # A batch of rotations of one vector broadcasts as before.
+    assert quat_rotate(q, v[0]).shape == (3, 3)
+    assert np.array_equal(quat_rotate(q, v[0])[1], quat_rotate(q[1], v[0]))
