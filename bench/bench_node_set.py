@@ -11,10 +11,11 @@ every process maps among them); meanwhile a subscriber here stamps each
 ``tip_pose`` on arrival against the server's send time (the mocap path's latency with
 the rest of the node set beside it). The hardware stand-ins are reported, not counted.
 
-The set runs twice in this process: first as before issue 16 (the baseline: every
-node under the single-threaded executor, the recorder taking each message as it
-arrives), then with each node's own defaults (its executor, the recorder's take
-timer). The goal for our processes together is <= 25 % of one core and <= 300 MB.
+The set runs twice in this process: first the baseline (every node under the
+single-threaded executor, the recorder taking each message as it arrives, as before
+executors were chosen and the take timer came), then with each node's own defaults
+(its executor, the recorder's take timer). The goal for our processes together is
+<= 25 % of one core and <= 300 MB.
 
 Usage: ``python bench/bench_node_set.py [seconds]`` (default 60).
 """
@@ -151,8 +152,8 @@ class Poses:
         self.server.stop()
 
 
-#: The baseline's parameters: the node set before issue 16.
-BEFORE = {
+#: The baseline's parameters: single-threaded executors, no take timer.
+BASELINE = {
     **{name: {"executor": "single"} for name in OURS},
     "recorder": {"executor": "single", "take_period_s": 0.0},
 }
@@ -273,9 +274,12 @@ def report(
 def main() -> None:
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 60.0
     model = train_model(Path(tempfile.mkdtemp(prefix="bench-node-set-model-")) / "model.npz")
-    base = report("before issue 16 (baseline)", *run_set(BEFORE, model, seconds))
+    base = report(
+        "single-threaded, recorder taking each message (baseline)",
+        *run_set(BASELINE, model, seconds),
+    )
     chosen = report("each node's own defaults", *run_set({}, model, seconds))
-    print(f"ratio own defaults / before CPU: {chosen / base:.2f}")
+    print(f"ratio own defaults / baseline CPU: {chosen / base:.2f}")
 
 
 if __name__ == "__main__":
