@@ -7,9 +7,11 @@ process (the XINGYING stand-in), the ``recorder`` recording the run's topics, an
 ``ik_controller`` tracking a circle in closed loop at the 3-s cadence with a small model
 trained here. After a warm-up, each process's CPU time and resident memory (RSS) are
 read over a window of ``seconds`` (RSS, and PSS, which splits the shared libraries
-every process maps among them); meanwhile a subscriber here stamps each
-``tip_pose`` on arrival against the server's send time (the mocap path's latency with
-the rest of the node set beside it). The hardware stand-ins are reported, not counted.
+every process maps among them); meanwhile a probe process stamps each ``tip_pose`` on
+arrival (raw, a single-threaded executor) against the server's send time: the mocap
+path's latency with the rest of the node set beside it. The probe has a process of its
+own so that neither its executor nor the VRPN server's thread here holds the other's
+interpreter. The hardware stand-ins and the probe are reported, not counted.
 
 The set runs twice in this process: first the baseline (every node under the
 single-threaded executor, the recorder taking each message as it arrives, as before
@@ -17,7 +19,8 @@ executors were chosen and the take timer came), then with each node's own defaul
 (its executor, the recorder's take timer). The goal for our processes together is
 <= 25 % of one core and <= 300 MB.
 
-Usage: ``python bench/bench_node_set.py [seconds]`` (default 60).
+Usage: ``python bench/bench_node_set.py [seconds]`` (default 60). (``--probe FILE`` runs
+the probe: it writes the arrivals to ``FILE`` when stopped.)
 """
 
 from __future__ import annotations
@@ -163,32 +166,17 @@ def run_set(
     overrides: Mapping[str, Mapping[str, Any]], model: Path, seconds: float
 ) -> tuple[dict[str, dict[str, float]], np.ndarray, int]:
     """Run the set once; per process CPU % of one core and RSS MB, and tip latencies (ms)."""
-    import rclpy
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.executors import SingleThreadedExecutor
-
-    from softarm_common.ros import POSE_QOS
-
     out = Path(tempfile.mkdtemp(prefix="bench-node-set-"))
     poses = Poses().start()
     board_port = free_port()
     params = node_params(model, board_port, poses.server.port, out)
     processes: dict[str, subprocess.Popen] = {}
-    latencies: list[int] = []
-    measuring = threading.Event()
-
-    def on_tip(msg: PoseStamped) -> None:
-        now = time.time_ns()
-        sent = poses.sent_ns.get(round((msg.pose.position.y - TIP[1]) * 1e7))
-        if measuring.is_set() and sent is not None:
-            latencies.append(now - sent)
-
-    rclpy.init()
-    node = rclpy.create_node("bench_node_set_probe")
-    node.create_subscription(PoseStamped, f"{NS}/tip_pose", on_tip, POSE_QOS)
-    spinner = SingleThreadedExecutor()
-    spinner.add_node(node)
-    threading.Thread(target=spinner.spin, daemon=True).start()
+    arrivals = out / "arrivals.npy"
+    probe = subprocess.Popen(
+        [sys.executable, __file__, "--probe", str(arrivals)],
+        stdout=(out / "probe.log").open("w"),
+        stderr=subprocess.STDOUT,
+    )
     try:
         for name in ("fake_valve_board", *OURS):
             values: dict[str, Any] = {**params[name], **overrides.get(name, {})}
@@ -209,11 +197,11 @@ def run_set(
                 sys.exit(f"{name} exited with {process.returncode}: see {out}/{name}.log")
         handles = {name: psutil.Process(p.pid) for name, p in processes.items()}
         before = {name: h.cpu_times() for name, h in handles.items()}
-        measuring.set()
+        window_ns = (time.time_ns(), 0)
         start = time.monotonic()
         time.sleep(seconds)
         elapsed = time.monotonic() - start
-        measuring.clear()
+        window_ns = (window_ns[0], time.time_ns())
         figures = {}
         for name, handle in handles.items():
             after = handle.cpu_times()
@@ -233,11 +221,46 @@ def run_set(
                 process.wait(30)
             except subprocess.TimeoutExpired:
                 process.kill()
+        probe.send_signal(signal.SIGINT)
+        probe.wait(30)
         poses.stop()
-        spinner.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    latencies = [
+        arrived - poses.sent_ns[index]
+        for index, arrived in np.load(arrivals).tolist()
+        if index in poses.sent_ns and window_ns[0] <= poses.sent_ns[index] < window_ns[1]
+    ]
     return figures, np.asarray(latencies) * 1e-6, sent
+
+
+def run_probe(path: Path) -> None:
+    """Stamp each ``tip_pose`` on arrival until SIGINT; write (index, arrival ns) to ``path``."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from softarm_common.cdr import header_and_doubles
+    from softarm_common.ros import POSE_QOS
+
+    got: list[tuple[int, int]] = []
+
+    def on_tip(data: bytes) -> None:
+        now = time.time_ns()
+        y = header_and_doubles(data, 2)[1][1]
+        got.append((round((y - TIP[1]) * 1e7), now))
+
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("bench_node_set_probe")
+    node.create_subscription(PoseStamped, f"{NS}/tip_pose", on_tip, POSE_QOS, raw=True)
+    spinner = SingleThreadedExecutor()
+    spinner.add_node(node)
+    while not stop.is_set():
+        spinner.spin_once(timeout_sec=0.05)
+    np.save(path, np.asarray(got, dtype=np.int64).reshape(-1, 2))
+    node.destroy_node()
+    rclpy.try_shutdown()
 
 
 def free_port() -> int:
@@ -272,6 +295,9 @@ def report(
 
 
 def main() -> None:
+    if sys.argv[1:2] == ["--probe"]:
+        run_probe(Path(sys.argv[2]))
+        return
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 60.0
     model = train_model(Path(tempfile.mkdtemp(prefix="bench-node-set-model-")) / "model.npz")
     base = report(
