@@ -187,6 +187,7 @@ class Recorder(Node):
         #: Under use_sim_time, /clock taken with the messages: their log times come from it.
         self._clock_subscription: Subscription | None = None
         self._sim_now_ns = 0
+        self._bad_clocks = 0
         if take_s and self.get_parameter("use_sim_time").value:
             self._clock_subscription = self.create_subscription(
                 ClockMsg,
@@ -316,7 +317,12 @@ class Recorder(Node):
                 try:
                     self._sim_now_ns = time_of(data)
                 except CdrError as error:
-                    self.get_logger().error(f"/clock ignored: {error}", throttle_duration_sec=10)
+                    self._bad_clocks += 1
+                    self.get_logger().error(
+                        f"/clock ignored ({self._bad_clocks} so far): {error}; the messages "
+                        "after it keep the last good time",
+                        throttle_duration_sec=10,
+                    )
 
     def _publish_diagnostics(self) -> None:
         recording = self.recording
@@ -329,6 +335,7 @@ class Recorder(Node):
             "files": len(recording.writer.files),
             "queued": recording.queued,
             "take period s": self.take_period_s,
+            "malformed /clock": self._bad_clocks,
             "written": recording.written,
         }
         for topic, stats in recording.stats.items():
@@ -340,6 +347,8 @@ class Recorder(Node):
             level, message = ERROR, f"recording stopped: {recording.error}"
         elif lost:
             level, message = WARN, f"recording; {lost} messages lost upstream"
+        elif self._bad_clocks:
+            level, message = WARN, f"recording; {self._bad_clocks} malformed /clock ignored"
         else:
             level, message = OK, "recording"
         self._diagnostics.publish(level, message, values)

@@ -18,37 +18,33 @@ class CdrError(SoftarmError):
     """Bytes too short for the message type they were read as."""
 
 
+def _unpack(fmt: str, data: bytes, offset: int) -> tuple:
+    """``fmt`` (no byte order) unpacked at ``offset``, in the message's byte order."""
+    try:
+        endian = "<" if data[1] == 1 else ">"
+        return struct.unpack_from(endian + fmt, data, offset)
+    except (struct.error, IndexError) as error:
+        raise CdrError(f"a message too short for its type: {error}") from error
+
+
 def header_end(data: bytes) -> tuple[str, int]:
     """The byte order (a ``struct`` prefix) and the offset of what follows the header.
 
     The offset counts, as CDR does, from after the 4-byte encapsulation.
     """
-    try:
-        endian = "<" if data[1] == 1 else ">"
-        (length,) = struct.unpack_from(endian + "I", data, 12)
-    except (struct.error, IndexError) as error:
-        raise CdrError(f"a message too short for its type: {error}") from error
-    return endian, 12 + length
+    (length,) = _unpack("I", data, 12)
+    return ("<" if data[1] == 1 else ">"), 12 + length
 
 
 def header_and_doubles(data: bytes, count: int) -> tuple[int, tuple[float, ...]]:
     """The header stamp (ns since the epoch) and the first ``count`` float64s after it."""
-    try:
-        endian = "<" if data[1] == 1 else ">"
-        sec, nanosec, length = struct.unpack_from(endian + "iII", data, 4)
-        body = 12 + length
-        body += -body % 8  # float64s align to 8
-        values = struct.unpack_from(f"{endian}{count}d", data, 4 + body)
-    except (struct.error, IndexError) as error:
-        raise CdrError(f"a message too short for its type: {error}") from error
-    return sec * 1_000_000_000 + nanosec, values
+    sec, nanosec, length = _unpack("iII", data, 4)
+    body = 12 + length
+    body += -body % 8  # float64s align to 8
+    return sec * 1_000_000_000 + nanosec, _unpack(f"{count}d", data, 4 + body)
 
 
 def time_of(data: bytes) -> int:
     """The time (ns) of a message that is one ``builtin_interfaces/Time`` (``/clock``)."""
-    try:
-        endian = "<" if data[1] == 1 else ">"
-        sec, nanosec = struct.unpack_from(endian + "iI", data, 4)
-    except (struct.error, IndexError) as error:
-        raise CdrError(f"a message too short for its type: {error}") from error
+    sec, nanosec = _unpack("iI", data, 4)
     return sec * 1_000_000_000 + nanosec
