@@ -14,14 +14,21 @@ from collections.abc import Sequence
 import numpy as np
 
 
-def _components(a: np.ndarray, b: np.ndarray) -> tuple[list, list, tuple[int, ...] | None]:
-    """The last-axis components of ``a`` and ``b``, and the result's leading shape.
+def _parts(a: np.ndarray) -> tuple[list, tuple[int, ...] | None]:
+    """The last-axis components of ``a``, and the result's leading shape.
 
     One vector or quaternion (the mocap's case, hundreds of times a second), or a batch
     of one (the simulated arm's), comes as Python floats: numpy's per-operation cost on
     0-d arrays would be most of the work. The leading shape is then the one the result
     takes (``()`` for one vector); None means a batch, whose components are arrays.
     """
+    if a.size == a.shape[-1]:
+        return a.reshape(-1).tolist(), a.shape[:-1]
+    return [a[..., i] for i in range(a.shape[-1])], None
+
+
+def _components(a: np.ndarray, b: np.ndarray) -> tuple[list, list, tuple[int, ...] | None]:
+    """The components of ``a`` and ``b`` (``_parts``), and the result's leading shape."""
     if a.size == a.shape[-1] and b.size == b.shape[-1]:
         lead = a.shape[:-1] if a.ndim >= b.ndim else b.shape[:-1]
         return a.reshape(-1).tolist(), b.reshape(-1).tolist(), lead
@@ -36,6 +43,35 @@ def _join(parts: tuple, lead: tuple[int, ...] | None) -> np.ndarray:
 
 # The algebra on components: each argument is a sequence of components, each one a
 # float or an array of them, so one formula serves a single pose and a batch alike.
+# The elementary functions below keep a float a float (``math``'s, which give the
+# same bits as numpy's here: tested) and take arrays to numpy.
+
+_EPS = float(np.finfo(float).eps)
+
+
+def sinc(x: float | np.ndarray) -> float | np.ndarray:
+    """``sin(pi x) / (pi x)``, 1 at 0: numpy's ``sinc``, with a float kept a float."""
+    if isinstance(x, float):
+        y = math.pi * x
+        if y == 0.0:
+            y = _EPS
+        return math.sin(y) / y
+    return np.sinc(x)
+
+
+def cos(x: float | np.ndarray) -> float | np.ndarray:
+    """Cosine of a float (a float) or of an array."""
+    return math.cos(x) if isinstance(x, float) else np.cos(x)
+
+
+def sqrt(x: float | np.ndarray) -> float | np.ndarray:
+    """Square root of a float (a float) or of an array."""
+    return math.sqrt(x) if isinstance(x, float) else np.sqrt(x)
+
+
+def dot(a: Sequence, b: Sequence) -> float | np.ndarray:
+    """Dot product of two vectors given as components."""
+    return sum(ai * bi for ai, bi in zip(a, b, strict=True))
 
 
 def hamilton(a: Sequence, b: Sequence) -> tuple:
@@ -63,6 +99,18 @@ def rotate(q: Sequence, v: Sequence) -> tuple:
     t = tuple(2.0 * c for c in cross(u, v))
     tu = cross(u, t)
     return tuple(vi + w * ti + ci for vi, ti, ci in zip(v, t, tu, strict=True))
+
+
+def from_rotation_vector(v: Sequence) -> tuple:
+    """Components of the unit quaternion of rotation vector ``v`` (axis times angle, rad)."""
+    angle = sqrt(dot(v, v))
+    scale = 0.5 * sinc(angle / (2 * math.pi))
+    return (*(scale * c for c in v), cos(angle / 2))
+
+
+def conjugate(q: Sequence) -> tuple:
+    """Components of the inverse of unit quaternion ``q`` (x, y, z, w)."""
+    return (-q[0], -q[1], -q[2], q[3])
 
 
 def unit(q: Sequence[float]) -> tuple[float, ...]:
@@ -100,10 +148,8 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 
 def quat_from_rotation_vector(rotvec: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4) of rotation vectors (..., 3) (axis times angle, rad)."""
-    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
-    return np.concatenate(
-        (rotvec * (0.5 * np.sinc(angle / (2 * np.pi))), np.cos(angle / 2)), axis=-1
-    )
+    parts, lead = _parts(np.asarray(rotvec, dtype=float))
+    return _join(from_rotation_vector(parts), lead)
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:

@@ -19,16 +19,44 @@ over the segment axis). A rigid tool of ``tool_length_m`` may follow segment 2 a
 its end's axis; the tip is then the tool's end.
 
 Quaternions are ``(x, y, z, w)`` (``softarm_common.geometry``). The formulas use
-``np.sinc`` so that a straight segment (``k = 0``) needs no special case.
+``sinc`` so that a straight segment (``k = 0``) needs no special case. ``arc`` and
+``chain`` are written on components (floats, or arrays of a batch), as the geometry's
+algebra is, so one formula serves the simulated arm's batch of one and a batch.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from softarm_common.geometry import compose
+from softarm_common.geometry import compose, cos, hamilton, rotate, sinc, sqrt
+
+#: One component of a vector or quaternion: a float, or an array over a batch.
+Component = float | np.ndarray
+
+
+def arc(kx: Component, ky: Component, length_m: Component) -> tuple[tuple, tuple]:
+    """Components of the tip position and orientation of an arc of curvature ``(kx, ky)``.
+
+    The pose is in the segment's base frame (see ``segment_transform``).
+    """
+    angle = sqrt(kx * kx + ky * ky) * length_m
+    # (1 - cos a) / a**2 and sin(a) / a, both smooth through a = 0.
+    half = sinc(angle / (2 * math.pi))
+    bend = 0.5 * half * half * length_m * length_m
+    scale = 0.5 * half * length_m
+    return (
+        (kx * bend, ky * bend, length_m * sinc(angle / math.pi)),
+        (-ky * scale, kx * scale, 0.0 * angle, cos(angle / 2)),
+    )
+
+
+def chain(first: tuple[tuple, tuple], second: tuple[tuple, tuple]) -> tuple[tuple, tuple]:
+    """Components of pose ``second`` (given in ``first``'s frame) in ``first``'s parent."""
+    (p, q), (p2, q2) = first, second
+    return tuple(a + b for a, b in zip(p, rotate(q, p2), strict=True)), hamilton(q, q2)
 
 
 def segment_transform(
@@ -40,18 +68,8 @@ def segment_transform(
     rotation is about the axis ``(-sin phi, cos phi, 0)`` by ``k L`` (no torsion).
     ``length_m`` is a number or an array that broadcasts against ``curvature[..., 0]``.
     """
-    kx = curvature[..., 0]
-    ky = curvature[..., 1]
-    angle = np.hypot(kx, ky) * length_m
-    # (1 - cos a) / a**2 and sin(a) / a, both smooth through a = 0.
-    half = np.sinc(angle / (2 * np.pi))
-    bend = 0.5 * half * half * length_m * length_m
-    position = np.stack((kx * bend, ky * bend, length_m * np.sinc(angle / np.pi)), axis=-1)
-    scale = 0.5 * half * length_m
-    orientation = np.stack(
-        (-ky * scale, kx * scale, np.zeros_like(kx), np.cos(angle / 2)), axis=-1
-    )
-    return position, orientation
+    position, orientation = arc(curvature[..., 0], curvature[..., 1], length_m)
+    return np.stack(position, axis=-1), np.stack(orientation, axis=-1)
 
 
 def ring_directions(angles_deg: Sequence[float], twist_deg: float = 0.0) -> np.ndarray:

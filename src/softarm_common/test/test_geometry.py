@@ -8,6 +8,7 @@ from rotations import quaternions, same_rotation, vectors
 
 from softarm_common.geometry import (
     compose,
+    cos,
     invert,
     matrix_to_quat,
     quat_conjugate,
@@ -16,6 +17,8 @@ from softarm_common.geometry import (
     quat_normalize,
     quat_rotate,
     quat_to_matrix,
+    sinc,
+    sqrt,
 )
 
 
@@ -79,3 +82,26 @@ def test_one_pose_and_a_batch_of_one_give_a_batch_row_bit_for_bit() -> None:
     # A batch of rotations of one vector broadcasts as before.
     assert quat_rotate(q, v[0]).shape == (3, 3)
     assert np.array_equal(quat_rotate(q, v[0])[1], quat_rotate(q[1], v[0]))
+
+
+def test_float_elementary_functions_give_numpys_bits() -> None:
+    # A float keeps to math's functions and an array to numpy's: the two paths of the
+    # component algebra agree to the bit only while these do (checked on this machine).
+    x = np.concatenate([[0.0, -0.0, 1e-300], np.random.default_rng(5).uniform(-4, 4, 5000)])
+    for ours, numpy_own in ((sinc, np.sinc), (cos, np.cos), (sqrt, np.sqrt)):
+        values = np.abs(x) if ours is sqrt else x
+        floats = np.array([ours(float(value)) for value in values])
+        assert all(isinstance(ours(float(value)), float) for value in values[:5])
+        assert np.array_equal(floats, numpy_own(values)), ours.__name__
+        assert np.array_equal(ours(values), numpy_own(values))
+
+
+def test_one_rotation_vector_and_a_batch_give_the_same_quaternion() -> None:
+    rotvec = np.vstack([np.zeros(3), np.random.default_rng(6).normal(size=(4, 3))])
+    batch = quat_from_rotation_vector(rotvec)
+    assert batch.shape == (5, 4)
+    np.testing.assert_array_equal(batch[0], [0, 0, 0, 1])
+    for i in range(5):
+        assert np.array_equal(quat_from_rotation_vector(rotvec[i]), batch[i])
+        assert quat_from_rotation_vector(rotvec[i : i + 1]).shape == (1, 4)
+    np.testing.assert_allclose(np.linalg.norm(batch, axis=-1), 1, atol=1e-15)

@@ -8,7 +8,9 @@ from hypothesis import strategies as st
 
 from softarm_common.geometry import quat_rotate
 from softarm_common.kinematics import (
+    arc,
     arm_curvatures,
+    chain,
     curvature_from_lengths,
     lengths_from_curvature,
     ring_directions,
@@ -109,3 +111,18 @@ def test_segments_of_different_lengths_and_a_tool() -> None:
     end = p1 + quat_rotate(q1, p2)
     axis = quat_rotate(tip_q, np.array([0.0, 0.0, 1.0]))
     np.testing.assert_allclose(tip, end + 0.03 * axis, atol=1e-12)
+
+
+def test_an_arc_on_floats_is_a_row_of_the_batch_bit_for_bit() -> None:
+    # The simulated arm's batch of one runs on floats, a batch on arrays.
+    curvature = np.vstack([np.zeros(2), np.random.default_rng(7).normal(0, 8, (50, 2))])
+    position, orientation = segment_transform(curvature, 0.14)
+    for i, (kx, ky) in enumerate(curvature.tolist()):
+        p, q = arc(kx, ky, 0.14)
+        assert all(isinstance(c, float) for c in (*p, *q))
+        assert np.array_equal(p, position[i]) and np.array_equal(q, orientation[i])
+    first, second = arc(*curvature[1].tolist(), 0.14), arc(*curvature[2].tolist(), 0.10)
+    p, q = chain(first, second)
+    tip = tip_from_curvatures(curvature[1:3], np.array([0.14, 0.10]))
+    np.testing.assert_allclose(p, tip[0], atol=1e-16)
+    np.testing.assert_allclose(q, tip[1], atol=1e-16)

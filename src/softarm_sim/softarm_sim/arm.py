@@ -26,18 +26,14 @@ from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import CommandRejectedError, SoftarmError
 from softarm_common.geometry import (
     compose,
-    quat_conjugate,
+    conjugate,
+    dot,
     quat_from_rotation_vector,
     quat_multiply,
-    quat_rotate,
+    rotate,
+    sqrt,
 )
-from softarm_common.kinematics import (
-    arm_rings,
-    curvature_from_lengths,
-    per_segment,
-    segment_transform,
-    tip_from_curvatures,
-)
+from softarm_common.kinematics import arc, arm_rings, chain, per_segment
 from softarm_sim.actuator import ActuatorBank
 from softarm_sim.config import SimulatorConfig
 
@@ -74,12 +70,14 @@ class SimulatedArm:
         self._gravity = gravity / np.linalg.norm(gravity)
         self._base_position = np.asarray(config.base_in_world_position_m, dtype=float)
         self._base_orientation = np.asarray(config.base_in_world_orientation_xyzw, dtype=float)
-        self._rings = arm_rings(arm.actuator_angles_deg)
-        # Per segment, shaped to broadcast over (batch, segment, 1, actuator).
-        self._lengths = per_segment(arm.segment_lengths_m)
-        self._fit_lengths = self._lengths[:, None, None]
-        self._fit_offsets = per_segment(arm.actuator_offsets_m)[:, None, None]
-        self._tool_m = arm.tool_length_m
+        self._gravity_parts = tuple(self._gravity.tolist())
+        # Per segment: its length, and the least-squares fit of its curvature to its
+        # actuators' lengths (kinematics.curvature_from_lengths) as gain and directions.
+        lengths = per_segment(arm.segment_lengths_m)
+        self._segment_m = lengths.tolist()
+        self._fit_gain = (-2.0 / (3.0 * lengths * per_segment(arm.actuator_offsets_m))).tolist()
+        self._fit_directions = [ring.T.tolist() for ring in arm_rings(arm.actuator_angles_deg)]
+        self._tool_m = float(arm.tool_length_m)
         self.reset()
 
     def record(self) -> dict:
@@ -144,30 +142,61 @@ class SimulatedArm:
         return self._shape()[0]
 
     def _shape(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """Both segments' curvatures (batch, 2, 2) and the tip pose, sag included.
+
+        Written on components (``kinematics.arc``): a batch of one, the lock-step
+        simulation's case at every sample, runs on Python floats.
+        """
         config = self.config
-        length = self._lengths
+        elongation, pressure = self._actuators.elongation_m, self._actuators.pressure_kpa
+        if self.batch == 1:
+            lengths, kpa = elongation[0].tolist(), pressure[0].tolist()
+        else:
+            lengths, kpa = list(elongation.T), list(pressure.T)
         # The fit ignores common-mode length, so elongations serve as well as lengths.
-        elongation = self._actuators.elongation_m.reshape(self.batch, 2, 1, 3)
-        actuated = curvature_from_lengths(
-            elongation, self._fit_lengths, self._fit_offsets, self._rings
-        )[:, :, 0]
-        if config.sag_compliance_per_m2 == 0:
-            return actuated, tip_from_curvatures(actuated, length, self._tool_m)
-        position, orientation = segment_transform(actuated, length)
-        mid_orientation = orientation[:, 0]
-        reach = quat_rotate(mid_orientation, position[:, 1])  # segment 2, in softarm_base
-        gravity = self._gravity
-        levers = np.stack((position[:, 0] + reach, reach), axis=1)
-        levers = np.linalg.norm(levers - (levers @ gravity)[..., None] * gravity, axis=-1)
-        pressure = self._actuators.pressure_kpa.reshape(self.batch, 2, 3).mean(axis=-1)
-        magnitude = (
-            config.sag_compliance_per_m2 * levers / (1.0 + pressure / config.sag_stiffening_kpa)
+        curvatures = [
+            self._fit(segment, lengths[3 * segment : 3 * segment + 3]) for segment in (0, 1)
+        ]
+        if config.sag_compliance_per_m2 != 0:
+            first = arc(*curvatures[0], self._segment_m[0])
+            mid_orientation = first[1]
+            reach = rotate(mid_orientation, arc(*curvatures[1], self._segment_m[1])[0])
+            gravity = self._gravity_parts
+            levers = (tuple(a + b for a, b in zip(first[0], reach, strict=True)), reach)
+            local = rotate(conjugate(mid_orientation), gravity)  # in segment 2's base
+            for segment, (lever, down) in enumerate(zip(levers, (gravity, local), strict=True)):
+                along = dot(lever, gravity)
+                across = [c - along * g for c, g in zip(lever, gravity, strict=True)]
+                horizontal = sqrt(dot(across, across))
+                mean_kpa = sum(kpa[3 * segment : 3 * segment + 3]) / 3
+                magnitude = (
+                    config.sag_compliance_per_m2
+                    * horizontal
+                    / (1.0 + mean_kpa / config.sag_stiffening_kpa)
+                )
+                kx, ky = curvatures[segment]
+                curvatures[segment] = (kx + magnitude * down[0], ky + magnitude * down[1])
+        tip = chain(
+            arc(*curvatures[0], self._segment_m[0]), arc(*curvatures[1], self._segment_m[1])
         )
-        curvatures = actuated.copy()
-        curvatures[:, 0] += magnitude[:, :1] * gravity[:2]
-        local = quat_rotate(quat_conjugate(mid_orientation), gravity)  # in segment 2's base
-        curvatures[:, 1] += magnitude[:, 1:] * local[:, :2]
-        return curvatures, tip_from_curvatures(curvatures, length, self._tool_m)
+        if self._tool_m:
+            tip = chain(tip, ((0.0, 0.0, self._tool_m), (0.0, 0.0, 0.0, 1.0)))
+        position, orientation = (self._join(parts) for parts in tip)
+        return self._join([c for k in curvatures for c in k]).reshape(-1, 2, 2), (
+            position,
+            orientation,
+        )
+
+    def _fit(self, segment: int, lengths: list) -> tuple:
+        """Segment ``segment``'s curvature components from its three actuator lengths."""
+        gain = self._fit_gain[segment]
+        return tuple(gain * dot(lengths, axis) for axis in self._fit_directions[segment])
+
+    def _join(self, parts: list | tuple) -> np.ndarray:
+        """Components back into an array (batch, n)."""
+        if self.batch == 1:
+            return np.array([parts])
+        return np.stack(np.broadcast_arrays(*parts), axis=-1)
 
     def _tip(self) -> tuple[np.ndarray, np.ndarray]:
         if self._pose is None:
