@@ -54,3 +54,27 @@ def test_bad_parameters_stop_the_collector_with_a_clear_error(launch) -> None:
     collector = launch.node("softarm_ik", "collector", params={"mode": "spiral"})
     assert collector.wait(20) == 2
     assert "spiral" in collector.log()
+
+
+def test_a_malformed_valve_state_is_dropped_with_an_error(launch, probe) -> None:
+    # valve_state is read from its bytes: bytes too short for the type are no evidence
+    # of the valves' state, said at ERROR; the collector keeps running.
+    from softarm_common.cdr import ValveStateWriter
+    from softarm_common.ros import STATE_QOS
+    from softarm_msgs.msg import ValveState
+
+    collector = launch.node(
+        "softarm_ik",
+        "collector",
+        namespace="/softarm",
+        remap={"pressure_command": "cmd_c", "valve_state": "state_c"},
+        params={"period_s": 0.5, "n_frames": 1000, "recorder": "", "watch_pose": False},
+    )
+    states = probe.publisher(ValveState, "/softarm/state_c", STATE_QOS)
+    probe.wait_for_subscribers(states)
+    whole = ValveStateWriter("softarm_base").of(
+        0, [0.0] * 6, [0.0] * 6, enabled=True, status=0, detail="ok"
+    )
+    states.publish(whole[:-6])  # the detail cut
+    assert "valve_state dropped: a valve_state too short" in collector.wait_for_log("dropped")
+    assert collector.alive()

@@ -1,18 +1,33 @@
-"""Numbers read from CDR bytes agree with rclpy's own serialization, and short bytes fail."""
+"""CDR bytes read and written agree with rclpy's own serialization, and short bytes fail."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from geometry_msgs.msg import PoseStamped
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
 
-from softarm_common.cdr import CdrError, header_and_doubles, header_end
+from softarm_common.cdr import (
+    CdrError,
+    PoseWriter,
+    ValveStateWriter,
+    clock_bytes,
+    header_and_doubles,
+    header_end,
+    valve_state,
+)
+from softarm_msgs.msg import ValveState
+
+FRAMES = ["", "a", "ab", "abc", "base", "world", "x" * 7, "x" * 12, "softarm_base"]
+STAMP_NS = 1_797_000_000_123_456_789
 
 
 def pose_bytes(frame_id: str) -> bytes:
     msg = PoseStamped()
     msg.header.frame_id = frame_id
-    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_797_000_000, 123_456_789
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(STAMP_NS, 1_000_000_000)
     p, q = msg.pose.position, msg.pose.orientation
     p.x, p.y, p.z = 0.1, -0.25, 0.3125
     q.x, q.y, q.z, q.w = 0.5, -0.5, 0.5, -0.5
@@ -20,11 +35,11 @@ def pose_bytes(frame_id: str) -> bytes:
 
 
 # Every frame_id length modulo 8: the pose's alignment after the string moves with it.
-@pytest.mark.parametrize("frame_id", ["", "a", "ab", "abc", "base", "world", "x" * 7, "x" * 12])
+@pytest.mark.parametrize("frame_id", FRAMES)
 def test_stamp_and_pose_of_a_pose_stamped(frame_id: str) -> None:
     data = pose_bytes(frame_id)
     stamp_ns, values = header_and_doubles(data, 7)
-    assert stamp_ns == 1_797_000_000_123_456_789
+    assert stamp_ns == STAMP_NS
     assert values == (0.1, -0.25, 0.3125, 0.5, -0.5, 0.5, -0.5)
     endian, end = header_end(data)
     assert endian == "<" and end == 12 + len(frame_id) + 1  # the string's length counts its NUL
@@ -38,3 +53,63 @@ def test_bytes_too_short_are_a_cdr_error() -> None:
         header_end(data[:10])
     with pytest.raises(CdrError):
         header_and_doubles(b"", 3)
+
+
+@pytest.mark.parametrize("frame_id", FRAMES)
+def test_written_poses_are_rclpys_bytes(frame_id: str) -> None:
+    writer = PoseWriter(frame_id)
+    written = writer.of((0.1, -0.25, 0.3125), (0.5, -0.5, 0.5, -0.5), STAMP_NS)
+    # rmw leaves alignment padding unset, so the bytes are compared as messages.
+    reference = pose_bytes(frame_id)
+    assert len(written) == len(reference)
+    assert deserialize_message(written, PoseStamped) == deserialize_message(reference, PoseStamped)
+    # The writer keeps no state between messages: a second pose is its own.
+    again = deserialize_message(writer.of((1.0, 2.0, 3.0), (0, 0, 0, 1.0), 5), PoseStamped)
+    assert (again.header.stamp.sec, again.header.stamp.nanosec) == (0, 5)
+    assert again.pose.position.z == 3.0 and again.header.frame_id == frame_id
+
+
+@pytest.mark.parametrize("frame_id", FRAMES)
+@pytest.mark.parametrize("detail", ["", "ok", "vented: watchdog (no command for 7.0 s)", "ü°"])
+def test_written_valve_states_are_rclpys_bytes(frame_id: str, detail: str) -> None:
+    commanded = [0.0, 12.5, 250.0, 3.0, 0.25, 100.0]
+    measured = [math.nan, 1.0, -0.5, 249.75, 0.0, 7.0]
+    msg = ValveState()
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(STAMP_NS, 1_000_000_000)
+    msg.commanded_kpa, msg.measured_kpa = commanded, measured
+    msg.enabled, msg.status, msg.detail = True, ValveState.DEVICE_ERROR, detail
+    written = ValveStateWriter(frame_id).of(
+        STAMP_NS, commanded, measured, enabled=True, status=3, detail=detail
+    )
+    assert len(written) == len(serialize_message(msg))
+    back = deserialize_message(written, ValveState)
+    assert back.header == msg.header and back.detail == detail
+    assert back.status == 3 and back.enabled
+    assert list(back.commanded_kpa) == commanded
+    assert math.isnan(back.measured_kpa[0]) and list(back.measured_kpa[1:]) == measured[1:]
+    assert repr(header_and_doubles(written, 12)) == repr((STAMP_NS, (*commanded, *measured)))
+
+
+def test_written_clock_is_rclpys_bytes() -> None:
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(STAMP_NS, 1_000_000_000)
+    assert clock_bytes(STAMP_NS) == serialize_message(msg)
+
+
+@pytest.mark.parametrize("frame_id", ["", "abc", "softarm_base"])
+def test_valve_states_read_from_rclpys_bytes(frame_id: str) -> None:
+    msg = ValveState()
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 34
+    msg.commanded_kpa = [float(i) for i in range(6)]
+    msg.measured_kpa = [math.nan] * 6
+    msg.enabled, msg.status, msg.detail = False, ValveState.VENTED_WATCHDOG, "vented: wätchdog"
+    data = serialize_message(msg)
+    state = valve_state(data)
+    assert state.stamp_ns == 12_000_000_034 and state.commanded_kpa == (0, 1, 2, 3, 4, 5)
+    assert all(math.isnan(v) for v in state.measured_kpa)
+    assert (state.enabled, state.status, state.detail) == (False, 1, "vented: wätchdog")
+    for cut in (len(data) - 3, len(data) - 30, 20):
+        with pytest.raises(CdrError, match="too short"):
+            valve_state(data[:cut])

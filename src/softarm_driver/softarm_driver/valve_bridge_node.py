@@ -25,6 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
+from softarm_common.cdr import ValveStateWriter
 from softarm_common.channels import N_CHANNELS
 from softarm_common.ros import (
     COMMAND_QOS,
@@ -33,6 +34,7 @@ from softarm_common.ros import (
     declare,
     node_log,
     run_node,
+    to_stamp,
 )
 from softarm_driver.valve_params import (
     declare_bridge_config,
@@ -48,6 +50,8 @@ from softarm_msgs.msg import EffectorState, PressureCommand, ValveState
 
 _DIAGNOSTICS_PERIOD_S = 1.0
 _FINAL_STATE_WAIT_S = 1.0
+#: ``measured_kpa`` before the board has been read: no reading, NaN.
+_NO_READING = [float("nan")] * N_CHANNELS
 #: Diagnostic level per status, as the integers ``Diagnostics.publish`` takes
 #: (the message's constants are bytes).
 _LEVELS = {
@@ -135,6 +139,7 @@ class ValveBridge(Node):
             effector=effector,
         )
         self._state_pub = self.create_publisher(ValveState, "valve_state", STATE_QOS)
+        self._state_msg = ValveStateWriter("softarm_base")
         self._effector_pub = self.create_publisher(EffectorState, "effector_state", STATE_QOS)
         self._diagnostics = Diagnostics(self, hardware_id=self._where)
         self.create_subscription(
@@ -234,18 +239,18 @@ class ValveBridge(Node):
     def _publish_state(self) -> None:
         output = self._core.output
         readback = self._core.fresh_readback()
-        msg = ValveState()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = "softarm_base"
-        msg.commanded_kpa = output.setpoint_kpa.tolist()
-        msg.measured_kpa = (
-            readback.measured_kpa.tolist() if readback else [float("nan")] * N_CHANNELS
+        stamp_ns = self.get_clock().now().nanoseconds
+        self._state_pub.publish(
+            self._state_msg.of(
+                stamp_ns,
+                output.setpoint_kpa.tolist(),
+                readback.measured_kpa.tolist() if readback else _NO_READING,
+                enabled=output.enabled,
+                status=int(output.status),
+                detail=self._core.detail(),
+            )
         )
-        msg.enabled = output.enabled
-        msg.status = int(output.status)
-        msg.detail = self._core.detail()
-        self._state_pub.publish(msg)
-        self._effector_pub.publish(effector_msg(self._core.effector_status(), msg.header.stamp))
+        self._effector_pub.publish(effector_msg(self._core.effector_status(), to_stamp(stamp_ns)))
 
     def close(self) -> None:
         """Vent (coil off, setpoints zero, read back) and say so, while ROS still works."""

@@ -40,13 +40,12 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from softarm_common.arm import arm_label, description_of, load_arm
-from softarm_common.cdr import CdrError, header_and_doubles
+from softarm_common.cdr import CdrError, header_and_doubles, valve_state
 from softarm_common.cli import EXIT_ERROR, EXIT_INTERRUPTED
 from softarm_common.periodic import PeriodicSchedule
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
 from softarm_common.ros.diagnostics import ERROR, OK, WARN
 from softarm_common.ros.gate import SETTLE_S
-from softarm_common.ros.time import from_stamp
 from softarm_ik.data.campaign import MODES, CollectionConfig, Schedule
 from softarm_ik.data.progress import (
     Campaign,
@@ -272,7 +271,9 @@ class Collector(Node):
         self.report_pub = self.create_publisher(String, "campaign_report", _REPORT_QOS)
         self.diagnostics = Diagnostics(self)
         if self.watch_valves:
-            self.create_subscription(ValveState, "valve_state", self._on_state, STATE_QOS)
+            self.create_subscription(
+                ValveState, "valve_state", self._on_state, STATE_QOS, raw=True
+            )
         if self.watch_pose:
             # Reliable or best effort, whatever the mocap offers (a sensor-data reader
             # matches both); raw, its stamp and pose read from the bytes.
@@ -306,15 +307,21 @@ class Collector(Node):
         )
 
     # ----- inputs
-    def _on_state(self, msg: ValveState) -> None:
+    def _on_state(self, data: bytes) -> None:
+        try:
+            state = valve_state(data)
+        except CdrError as error:
+            # Not evidence of the valves' state: the frame is judged without it.
+            self.get_logger().error(f"valve_state dropped: {error}", throttle_duration_sec=10.0)
+            return
         self.evidence.add_state(
             StateSample(
-                from_stamp(msg.header.stamp),
-                bool(msg.enabled),
-                int(msg.status),
-                msg.detail,
-                tuple(msg.commanded_kpa),
-                tuple(msg.measured_kpa),
+                state.stamp_ns,
+                state.enabled,
+                state.status,
+                state.detail,
+                state.commanded_kpa,
+                state.measured_kpa,
             )
         )
 

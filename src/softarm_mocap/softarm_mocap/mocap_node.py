@@ -19,11 +19,11 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
+from softarm_common.cdr import PoseWriter
 from softarm_common.ros import (
     POSE_QOS,
     STATE_QOS,
     Diagnostics,
-    PoseMessage,
     declare,
     run_node,
 )
@@ -129,8 +129,8 @@ class MocapNode(Node):
         self._server_stamps = ServerClockOffset() if stamp_source == "server" else None
         self._qos = STATE_QOS if reliable else POSE_QOS
         self._tip_pub = self.create_publisher(PoseStamped, "tip_pose", self._qos)
-        self._tip_msg = PoseMessage(BASE_FRAME)
-        self._world_msg = PoseMessage(WORLD_FRAME)
+        self._tip_msg = PoseWriter(BASE_FRAME)
+        self._world_msg = PoseWriter(WORLD_FRAME)
         self._body_pubs: dict[str, object] = {}
         self._lock = threading.Lock()
         self._published = 0

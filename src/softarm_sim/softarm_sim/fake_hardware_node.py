@@ -52,6 +52,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 
 from softarm_common.arm import arm_label
+from softarm_common.cdr import PoseWriter, ValveStateWriter, clock_bytes
 from softarm_common.errors import ConfigError
 from softarm_common.geometry import quat_from_rotation_vector, quat_multiply
 from softarm_common.ros import (
@@ -59,7 +60,6 @@ from softarm_common.ros import (
     POSE_QOS,
     STATE_QOS,
     Diagnostics,
-    PoseMessage,
     declare,
     node_log,
     run_node,
@@ -441,7 +441,7 @@ class FakeHardware(Node):
                 self._publish_clock(event.stamp_ns)
 
     def _publish_clock(self, stamp_ns: int) -> None:
-        self._clock_pub.publish(ClockMsg(clock=to_stamp(stamp_ns)))
+        self._clock_pub.publish(clock_bytes(stamp_ns))
         self._last_clock_wall = time.monotonic()
 
     def close(self) -> None:
@@ -485,9 +485,11 @@ class TopicsInterface:
         self.base_tilt_deg = 0.0
         # The object's true pose: reliable, so every subscriber (either QoS) gets it.
         self._object_pub = node.create_publisher(PoseStamped, "object_pose", STATE_QOS)
-        self._tip_msg = PoseMessage(_FRAME)
-        self._base_msg = PoseMessage("world")
-        self._object_msg = PoseMessage(_FRAME)
+        self._tip_msg = PoseWriter(_FRAME)
+        self._base_msg = PoseWriter("world")
+        self._object_msg = PoseWriter(_FRAME)
+        self._state_msg = ValveStateWriter(_FRAME)
+        self._base_pose: tuple[float, tuple] | None = None  # (tilt, pose) last published
         node.create_subscription(
             PressureCommand, "pressure_command", self._on_command, COMMAND_QOS
         )
@@ -548,19 +550,20 @@ class TopicsInterface:
 
     def publish_valve(self, event: ValveSample) -> None:
         """Publish ``valve_state``."""
-        msg = ValveState()
-        msg.header.stamp = to_stamp(event.stamp_ns)
-        msg.header.frame_id = _FRAME
-        msg.commanded_kpa = event.commanded_kpa.tolist()
-        msg.measured_kpa = event.measured_kpa.tolist()
-        msg.enabled = event.enabled
-        msg.status = event.status
-        msg.detail = event.detail
-        self._state_pub.publish(msg)
+        self._state_pub.publish(
+            self._state_msg.of(
+                event.stamp_ns,
+                event.commanded_kpa.tolist(),
+                event.measured_kpa.tolist(),
+                enabled=event.enabled,
+                status=event.status,
+                detail=event.detail,
+            )
+        )
         # Without an effector (kind none) no stream: a campaign's bag would hold as many
         # effector_state messages as valve_state ones, all saying "none".
         if event.effector is not None and event.effector.kind != "none":
-            self._effector_pub.publish(effector_msg(event.effector, msg.header.stamp))
+            self._effector_pub.publish(effector_msg(event.effector, to_stamp(event.stamp_ns)))
 
     def publish_pose(self, event: PoseSample) -> None:
         """Publish ``tip_pose``, the base in ``world`` (a dropout: neither), ``object_pose``."""
@@ -570,16 +573,21 @@ class TopicsInterface:
         if not sample.valid[0]:
             return
         self._pose_pub.publish(
-            self._tip_msg.of(sample.position_m[0], sample.orientation_xyzw[0], event.stamp_ns)
+            self._tip_msg.of(
+                sample.position_m[0].tolist(), sample.orientation_xyzw[0].tolist(), event.stamp_ns
+            )
         )
         self.publish_base(event.stamp_ns)
 
     def publish_base(self, stamp_ns: int) -> None:
         """Publish the base body's world pose, tilted by ``base_tilt_deg`` about its x axis."""
-        position, orientation = self._sim.arm.base_pose_world()
-        tilt = quat_from_rotation_vector(np.array([math.radians(self.base_tilt_deg), 0.0, 0.0]))
-        base = quat_multiply(orientation[0], tilt)
-        self._base_pub.publish(self._base_msg.of(position[0], base, stamp_ns))
+        tilt_deg = self.base_tilt_deg
+        if self._base_pose is None or self._base_pose[0] != tilt_deg:
+            position, orientation = self._sim.arm.base_pose_world()
+            tilt = quat_from_rotation_vector(np.array([math.radians(tilt_deg), 0.0, 0.0]))
+            base = quat_multiply(orientation[0], tilt)
+            self._base_pose = (tilt_deg, (position[0].tolist(), base.tolist()))
+        self._base_pub.publish(self._base_msg.of(*self._base_pose[1], stamp_ns))
 
     def _publish_object(self, stamp_ns: int, payload: ObjectPose) -> None:
         self._object_pub.publish(

@@ -3,7 +3,6 @@
 from softarm_common.ros.diagnostics import Diagnostics
 from softarm_common.ros.logs import log_severity, node_log
 from softarm_common.ros.params import declare
-from softarm_common.ros.poses import PoseMessage
 from softarm_common.ros.qos import COMMAND_QOS, POSE_QOS, STATE_QOS
 from softarm_common.ros.run import run_node
 from softarm_common.ros.time import from_stamp, to_stamp
@@ -13,7 +12,6 @@ __all__ = [
     "POSE_QOS",
     "STATE_QOS",
     "Diagnostics",
-    "PoseMessage",
     "declare",
     "from_stamp",
     "log_severity",

@@ -49,7 +49,7 @@ from softarm_common.arm import (
     load_arm,
     upgrade_record,
 )
-from softarm_common.cdr import CdrError, header_and_doubles, header_end
+from softarm_common.cdr import CdrError, header_and_doubles, valve_state
 from softarm_common.channels import N_CHANNELS
 from softarm_common.cli import command_main
 from softarm_common.errors import ConfigError
@@ -582,15 +582,12 @@ def _by_reason(reason: np.ndarray, command_ns: np.ndarray) -> dict[str, dict[str
 
 
 def _valve_flags(data: bytes, bag: Path) -> tuple[bool, int]:
-    """``enabled`` and ``status`` of a ``ValveState``: the two bytes after its 12 float64s."""
+    """``enabled`` and ``status`` of a ``ValveState``."""
     try:
-        _, body = header_end(data)
+        state = valve_state(data)
     except CdrError as error:
         raise DatasetError(f"{bag}: {error}") from error
-    offset = 4 + body + (-body % 8) + 12 * 8
-    if len(data) < offset + 2:
-        raise DatasetError(f"{bag}: a valve_state too short for its type")
-    return bool(data[offset]), int(data[offset + 1])
+    return state.enabled, state.status
 
 
 def _campaign_report(data: bytes, bag: Path) -> dict[str, Any]:
