@@ -217,7 +217,7 @@ def test_y_up_server_fixed_base_and_server_stamps(launch, probe: Probe) -> None:
         assert node.stop(signal.SIGINT) == 0
 
 
-def test_simulated_time_stamps_and_connected_but_silent(launch, probe: Probe) -> None:
+def test_simulated_time_stamps_no_clock_yet_and_connected_but_silent(launch, probe: Probe) -> None:
     clock_pub = probe.publisher(Clock, "/clock")
     with VrpnServer(port=0) as server:
         node = launch.node(
@@ -229,6 +229,12 @@ def test_simulated_time_stamps_and_connected_but_silent(launch, probe: Probe) ->
         tips = probe.subscribe(PoseStamped, "/softarm/tip_pose", POSE_QOS)
         assert server.wait_for_clients(1, timeout=20), node.log()
         node.wait_for_log("but no tracker reports", timeout=10)
+        # Before any /clock a pose has no stamp: dropped, and said at WARN.
+        for _ in range(5):
+            server.publish("arm_tip", (0.0, 0.0, 0.25), (0.0, 0.0, 0.0, 1.0))
+        log = node.wait_for_log("no /clock has arrived yet", timeout=10)
+        line = next(line for line in log.splitlines() if "no /clock has arrived yet" in line)
+        assert "[WARN]" in line and "poses dropped" in line
         probe.wait_for_subscribers(clock_pub, timeout=20)
         sim_ns = 1_000_000_000 * 4321
         deadline = time.monotonic() + 20

@@ -70,8 +70,8 @@ def sqrt(x: float | np.ndarray) -> float | np.ndarray:
 
 
 def dot(a: Sequence, b: Sequence) -> float | np.ndarray:
-    """Dot product of two vectors given as components."""
-    return sum(ai * bi for ai, bi in zip(a, b, strict=True))
+    """Dot product of two 3-vectors given as components."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def hamilton(a: Sequence, b: Sequence) -> tuple:

@@ -190,14 +190,24 @@ class MocapNode(Node):
             )
             if update is None or update.world is None:
                 return
+            no_clock = 0
             if arrival_ns == 0:
                 self._no_clock += 1  # simulated time before the first /clock
-                return
-            stamp_ns = arrival_ns
-            if self._server_stamps is not None:
-                stamp_ns = self._server_stamps.stamp(round(report.server_time_s * 1e9), arrival_ns)
-            if update.tip is not None:
-                self._published += 1
+                no_clock = self._no_clock
+            else:
+                stamp_ns = arrival_ns
+                if self._server_stamps is not None:
+                    server_ns = round(report.server_time_s * 1e9)
+                    stamp_ns = self._server_stamps.stamp(server_ns, arrival_ns)
+                if update.tip is not None:
+                    self._published += 1
+        if no_clock:
+            self.get_logger().warning(
+                f"poses dropped: use_sim_time is set and no /clock has arrived yet "
+                f"({no_clock} so far); is the simulation's clock running?",
+                throttle_duration_sec=2.0,
+            )
+            return
         if update.recovered:
             self.get_logger().info(f"body {update.body!r} tracked again")
         if update.tip is not None:

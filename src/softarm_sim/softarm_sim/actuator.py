@@ -85,9 +85,8 @@ class ActuatorBank:
         pressure = command_kpa + (self.pressure_kpa - command_kpa) * factor
         play = np.clip(self._play, pressure[..., None] - self._widths, pressure[..., None])
         target = self._scale * np.tanh((play @ self._weights) * (1.0 / self.config.saturation_kpa))
-        self._creep_m = decay * self._creep_m + self._creep * np.tensordot(
-            weights, target, axes=(0, 0)
-        )
+        settled = (weights @ target.reshape(len(weights), -1)).reshape(target.shape[1:])
+        self._creep_m = decay * self._creep_m + self._creep * settled
         self.pressure_kpa = pressure[-1]
         self._play = play[-1]
         self.elongation_m = (1.0 - self._creep) * target[-1] + self._creep_m
