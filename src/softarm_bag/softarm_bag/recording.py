@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 
 from softarm_bag import LOST_MESSAGES_KEY, BagError, BagMetadata, BagWriter, TopicInfo
 
-#: How long the writer thread sleeps when the queue is empty.
-_IDLE_S = 0.005
+#: How long the writer thread sleeps when the queue is empty: the recorder's take timer
+#: fills it once every ``take_period_s`` (20 ms), so a shorter sleep mostly wakes to nothing.
+_IDLE_S = 0.02
 
 #: A message taken off a subscription: its receive time (ns), topic, bytes and info.
 Taken = tuple[int, str, bytes, dict[str, int]]
