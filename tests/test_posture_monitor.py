@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -176,3 +177,44 @@ def test_beyond_the_limit_hold_stops_commands_until_back_below_the_warning(
     states.wait_for(count=stopped + 3)
     assert controller.alive()
     controller.wait_for_log("forearm posture back")
+
+
+def test_malformed_poses_are_dropped_said_and_counted(
+    launch, probe: Probe, model_file: Path
+) -> None:
+    # Both pose topics are read from their bytes: bytes too short for a pose are dropped
+    # with an ERROR naming the topic, counted on /diagnostics, and the run goes on.
+    from geometry_msgs.msg import PoseStamped
+
+    from softarm_common.ros import POSE_QOS
+
+    states = probe.subscribe(ControllerState, f"{NS}/controller_state", STATE_QOS)
+    controller, diagnostics = start(launch, probe, model_file, "hold")
+    posture(diagnostics, DiagnosticStatus.OK)
+    short = b"\x00\x01\x00\x00" + bytes(20)  # a header, then no pose
+    for topic, said in (
+        ("tip_pose", "tip_pose dropped ("),
+        ("bodies/arm_base", "base pose dropped ("),
+    ):
+        publisher = probe.publisher(PoseStamped, f"{NS}/{topic}", POSE_QOS)
+        probe.wait_for_subscribers(publisher)  # the controller
+        deadline = time.monotonic() + 20
+        # Best effort: the first message after matching may not arrive; send until said.
+        while said not in controller.log() and time.monotonic() < deadline:
+            publisher.publish(short)
+            time.sleep(0.1)
+        assert said in controller.log(), controller.log()
+        line = next(line for line in controller.log().splitlines() if said in line)
+        assert "[ERROR]" in line and "malformed so far" in line and "too short" in line
+
+    def counted(array: DiagnosticArray) -> bool:
+        return any(
+            kv.key == "malformed poses" and int(kv.value) >= 2
+            for status in array.status
+            for kv in status.values
+        )
+
+    diagnostics.wait(counted, 20.0)
+    going = len(states.messages)
+    states.wait_for(count=going + 2)
+    assert controller.alive()

@@ -247,7 +247,7 @@ class IkController(Node):
         self.malformed_poses = 0
         if self.posture is not None:
             self.create_subscription(
-                PoseStamped, "bodies/" + topic_token(base_body), self.on_base, POSE_QOS
+                PoseStamped, "bodies/" + topic_token(base_body), self.on_base, POSE_QOS, raw=True
             )
             self.create_timer(
                 _POSTURE_PERIOD_S,
@@ -295,11 +295,13 @@ class IkController(Node):
                 f"beyond {warn_deg} deg, {self.posture_action} beyond {limit_deg} deg"
             )
 
-    def on_base(self, msg: PoseStamped) -> None:
+    def on_base(self, data: bytes) -> None:
         """Judge the forearm's posture on each base pose (acting at once beyond the limit)."""
-        q = msg.pose.orientation
+        pose = self.read_pose(data, "base pose")
+        if pose is None:
+            return
         held = self.posture.blocked
-        self.posture.on_base(np.array([q.x, q.y, q.z, q.w]), self.get_clock().now().nanoseconds)
+        self.posture.on_base(pose[1][3:], self.get_clock().now().nanoseconds)
         self.judge_posture()
         if held and not self.posture.blocked:
             self.tick()  # the held step goes out now
@@ -363,17 +365,21 @@ class IkController(Node):
     def on_pose(self, data: bytes) -> None:
         """Keep the latest measured tip position (a command may be waiting for it)."""
         received_ns = self.get_clock().now().nanoseconds
+        pose = self.read_pose(data, "tip_pose")
+        if pose is not None and self.loop.on_pose(np.array(pose[1][:3]), received_ns, pose[0]):
+            self.tick()
+
+    def read_pose(self, data: bytes, topic: str) -> tuple[int, tuple[float, ...]] | None:
+        """Stamp (ns) and the 7 numbers of a raw ``PoseStamped``; None, said, if malformed."""
         try:
-            stamp_ns, position = header_and_doubles(data, 3)
+            return header_and_doubles(data, 7)
         except CdrError as error:
             self.malformed_poses += 1
             self.get_logger().error(
-                f"tip_pose dropped ({self.malformed_poses} so far): {error}",
+                f"{topic} dropped ({self.malformed_poses} malformed so far): {error}",
                 throttle_duration_sec=10.0,
             )
-            return
-        if self.loop.on_pose(np.array(position), received_ns, stamp_ns):
-            self.tick()
+            return None
 
     def on_target(self, msg: PointStamped) -> None:
         """Follow a target from the topic (ignored while a trajectory runs)."""
@@ -453,7 +459,7 @@ class IkController(Node):
             health = _with_posture(health, self.posture.reading)
         values = health.values
         if self.malformed_poses:
-            values = {**values, "tip_pose malformed": self.malformed_poses}
+            values = {**values, "malformed poses": self.malformed_poses}
         self.diagnostics.publish(health.level, health.message, values)
 
     def publish_path(self, targets: list[np.ndarray]) -> None:

@@ -21,29 +21,31 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from softarm_common.errors import ConfigError
-from softarm_common.geometry import quat_normalize, quat_rotate
+from softarm_common.geometry import quat_normalize, unit
 from softarm_common.health import Health, Level
 
-#: The world's up axis (the mocap ``world`` frame is Z up).
-WORLD_UP = np.array([0.0, 0.0, 1.0])
+# The judge runs on each base pose (hundreds a second), so it works on Python floats.
 
 
-def tilt_deg(orientation_xyzw: np.ndarray) -> float:
+def tilt_deg(orientation_xyzw: Sequence[float]) -> float:
     """The angle between the base body's z axis and the world's up axis, degrees."""
-    z_axis = quat_rotate(quat_normalize(orientation_xyzw), WORLD_UP)
-    return math.degrees(math.acos(float(np.clip(z_axis @ WORLD_UP, -1.0, 1.0))))
+    x, y, _, _ = unit([float(c) for c in orientation_xyzw])
+    up = 1.0 - 2.0 * (x * x + y * y)  # the world-z component of the body's rotated z axis
+    return math.degrees(math.acos(min(max(up, -1.0), 1.0)))
 
 
-def angle_between_deg(a_xyzw: np.ndarray, b_xyzw: np.ndarray) -> float:
+def angle_between_deg(a_xyzw: Sequence[float], b_xyzw: Sequence[float]) -> float:
     """The angle of the rotation taking orientation ``a`` to ``b``, degrees (0 to 180)."""
-    dot = abs(float(quat_normalize(a_xyzw) @ quat_normalize(b_xyzw)))
+    a = unit([float(c) for c in a_xyzw])
+    b = unit([float(c) for c in b_xyzw])
+    dot = abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
     return math.degrees(2.0 * math.acos(min(dot, 1.0)))
 
 
@@ -74,7 +76,7 @@ class BaseReference:
     @property
     def tilt_deg(self) -> float:
         """The reference's tilt from the world's up axis, degrees."""
-        return tilt_deg(np.array(self.quaternion_xyzw))
+        return tilt_deg(self.quaternion_xyzw)
 
     @classmethod
     def from_samples(cls, quaternions_xyzw: np.ndarray) -> BaseReference:
@@ -188,21 +190,21 @@ class PostureMonitor:
         self.reference_from_start = False
         #: Beyond the limit, and not yet back below the warning.
         self.blocked = False
-        self._orientation: np.ndarray | None = None
+        self._orientation: tuple[float, ...] | None = None
         self._received_ns = 0
         #: The latest judgement.
         self.reading = PostureReading(PostureState.NONE)
         self.events: list[str] = []
 
-    def on_base(self, orientation_xyzw: np.ndarray, received_ns: int) -> None:
+    def on_base(self, orientation_xyzw: Sequence[float], received_ns: int) -> None:
         """Keep the latest base orientation (the first is the reference when there is none)."""
-        q = np.asarray(orientation_xyzw, dtype=float)
-        if q.shape != (4,) or not np.isfinite(q).all() or np.linalg.norm(q) < 1e-6:
+        q = [float(c) for c in orientation_xyzw]
+        if len(q) != 4 or not all(math.isfinite(c) for c in q) or sum(c * c for c in q) < 1e-12:
             return  # an occluded or invalid sample says nothing of the posture
-        self._orientation = quat_normalize(q)
+        self._orientation = unit(q)
         self._received_ns = received_ns
         if self.reference is None:
-            self.reference = BaseReference(tuple(self._orientation.tolist()), 1)
+            self.reference = BaseReference(self._orientation, 1)
             self.reference_from_start = True
 
     def judge(self, now_ns: int) -> PostureReading:
@@ -212,7 +214,7 @@ class PostureMonitor:
             reading = PostureReading(PostureState.NONE)
         else:
             tilt = tilt_deg(self._orientation)
-            angle = angle_between_deg(self._orientation, np.array(self.reference.quaternion_xyzw))
+            angle = angle_between_deg(self._orientation, self.reference.quaternion_xyzw)
             if now_ns - self._received_ns > self.stale_s * 1e9:
                 reading = PostureReading(PostureState.STALE, tilt, angle)
             elif angle > self.limit_deg:
