@@ -8,10 +8,11 @@ process (the XINGYING stand-in), the ``recorder`` recording the run's topics, an
 trained here. After a warm-up, each process's CPU time and resident memory (RSS) are
 read over a window of ``seconds`` (RSS, and PSS, which splits the shared libraries
 every process maps among them); meanwhile a probe process stamps each ``tip_pose`` on
-arrival (raw, a single-threaded executor) against the server's send time: the mocap
-path's latency with the rest of the node set beside it. The probe has a process of its
-own so that neither its executor nor the VRPN server's thread here holds the other's
-interpreter. The hardware stand-ins and the probe are reported, not counted.
+arrival (raw, under the events executor, as ik_controller takes it) against the
+server's send time: the mocap path's latency with the rest of the node set beside it.
+The probe has a process of its own so that neither its executor nor the VRPN server's
+thread here holds the other's interpreter. The hardware stand-ins and the probe are
+reported, not counted.
 
 The set runs twice in this process: first the baseline (every node under the
 single-threaded executor, the recorder taking each message as it arrives, as before
@@ -236,7 +237,7 @@ def run_probe(path: Path) -> None:
     """Stamp each ``tip_pose`` on arrival until SIGINT; write (index, arrival ns) to ``path``."""
     import rclpy
     from geometry_msgs.msg import PoseStamped
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
     from softarm_common.cdr import header_and_doubles
@@ -254,7 +255,10 @@ def run_probe(path: Path) -> None:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("bench_node_set_probe")
     node.create_subscription(PoseStamped, f"{NS}/tip_pose", on_tip, POSE_QOS, raw=True)
-    spinner = SingleThreadedExecutor()
+    # The events executor, as ik_controller (the set's own consumer of tip_pose) runs:
+    # the single-threaded one spends 0.1 to 0.2 ms of Python on each wake before the
+    # callback, which is the probe's latency, not the mocap path's.
+    spinner = EventsExecutor()
     spinner.add_node(node)
     while not stop.is_set():
         spinner.spin_once(timeout_sec=0.05)
