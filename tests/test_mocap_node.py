@@ -170,6 +170,33 @@ def test_tip_in_base_dropout_stale_and_server_restart(launch, probe: Probe) -> N
     assert node.stop(signal.SIGINT) == 0
 
 
+def test_a_body_below_its_expected_rate_is_said_at_warn_and_when_back(launch) -> None:
+    with VrpnServer(port=0) as server:
+        node = launch.node(
+            "softarm_mocap",
+            "mocap_node",
+            params={"port": server.port, "base_body": "", "expected_rate_hz": 100.0},
+            namespace="/softarm",
+        )
+        assert server.wait_for_clients(1, timeout=20), node.log()
+        slow = Feeder(server, rate_hz=30)
+        slow.poses["arm_tip"] = ((0.0, 0.0, 0.25), (0.0, 0.0, 0.0, 1.0))
+        try:
+            log = node.wait_for_log("of expected_rate_hz", timeout=10)
+        finally:
+            slow.stop()
+        line = next(line for line in log.splitlines() if "of expected_rate_hz" in line)
+        assert "[WARN]" in line and "tracking below 80 %" in line and "arm_tip at" in line
+        assert "Hz of 100" in line
+        fast = Feeder(server, rate_hz=100)
+        fast.poses["arm_tip"] = ((0.0, 0.0, 0.25), (0.0, 0.0, 0.0, 1.0))
+        try:
+            node.wait_for_log("every body back at its expected rate", timeout=10)
+        finally:
+            fast.stop()
+        assert node.stop(signal.SIGINT) == 0
+
+
 def test_y_up_server_fixed_base_and_server_stamps(launch, probe: Probe) -> None:
     with VrpnServer(port=0) as server:
         # The base hangs 1 m above the world origin, its z pointing down (180 about x).

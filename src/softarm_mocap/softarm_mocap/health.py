@@ -69,6 +69,7 @@ def mocap_health(
         "decoder_unknown": stats.unknown,
     }
     problems = []
+    slow = []
     names = list(dict.fromkeys([*tracker.required, *tracker.bodies]))
     dropped = stale_events = 0
     for name in names:
@@ -92,7 +93,9 @@ def mocap_health(
             and expected_hz > 0
             and rate < RATE_WARN_FRACTION * expected_hz
         ):
-            problems.append(f"{name} at {rate:.0f} Hz of {expected_hz:.0f}")
+            slow.append(f"{name} at {rate:.0f} Hz of {expected_hz:.0f}")
+    problems += slow
+    values["slow"] = "; ".join(slow)
     values["dropped"] = dropped
     values["stale_events"] = stale_events
     values["tip_without_base"] = tracker.tip_without_base

@@ -37,7 +37,7 @@ from softarm_mocap.bodies import (
     topic_token,
 )
 from softarm_mocap.frames import WorldFrame
-from softarm_mocap.health import ClientStatus, mocap_health
+from softarm_mocap.health import RATE_WARN_FRACTION, ClientStatus, mocap_health
 from softarm_mocap.stamping import ServerClockOffset
 from softarm_mocap.vrpn import DEFAULT_PORT, ConnectionState, TrackerReport, VrpnClient
 
@@ -138,6 +138,7 @@ class MocapNode(Node):
         self._last_report_s = 0.0
         self._silence_warned = False
         self._scale_warned = False
+        self._slow = ""  # the bodies below their expected rate, as last said
         self._reach_warned = 0
         self._started_s = time.monotonic()
         self._diagnostics = Diagnostics(self, hardware_id=f"vrpn://{host}:{port}")
@@ -288,6 +289,15 @@ class MocapNode(Node):
                 no_clock=self._no_clock,
             )
         self._diagnostics.publish(health.level, health.message, health.values)
+        slow = str(health.values["slow"])
+        if slow != self._slow:
+            if slow:
+                self.get_logger().warning(
+                    f"tracking below {RATE_WARN_FRACTION * 100:.0f} % of expected_rate_hz: {slow}"
+                )
+            else:
+                self.get_logger().info("every body back at its expected rate")
+            self._slow = slow
 
 
 def main(args: list[str] | None = None) -> int:

@@ -90,9 +90,11 @@ def test_a_required_body_below_the_rate_warns_unless_no_rate_is_expected() -> No
     stream(bodies, ("Tip",), 50.0, 1.0, 2.0)
     result = health(bodies, 2.0)
     assert result.level == Level.WARN and result.message == "Tip at 50 Hz of 100"
+    assert result.values["slow"] == "Tip at 50 Hz of 100"  # what the node logs
     # 80 % of the expected rate is still fine; 0 expected checks nothing.
     stream(bodies, ("Tip", "Base"), 80.0, 2.0, 3.0)
-    assert health(bodies, 3.0).level == Level.OK
+    fine = health(bodies, 3.0)
+    assert fine.level == Level.OK and fine.values["slow"] == ""
     stream(bodies, ("Tip", "Base"), 10.0, 3.0, 4.0)
     assert health(bodies, 4.0, hz=0.0).level == Level.OK
 
