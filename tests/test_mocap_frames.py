@@ -138,10 +138,12 @@ def test_server_clock_offset_is_the_least_delay_and_follows_steps() -> None:
     assert np.diff(stamps[1:]).tolist() == [10_000_000] * 4
     assert offset.offset_ns == base + 3_000_000
     # The server clock steps back by 5 s: the estimate starts over.
+    assert offset.restarts == 0
     server = 1_000_000_000 - 5_000_000_000
     assert offset.stamp(server, base + 2_000_000_000) == base + 2_000_000_000
-    offset.reset()
-    assert offset.offset_ns is None
+    assert offset.restarts == 1 and "went back 5.050 s" in offset.last_restart
+    offset.reset()  # a new connection: not a restart of its own
+    assert offset.offset_ns is None and offset.restarts == 1
 
 
 def test_server_stamps_keep_their_spacing_through_a_stall() -> None:
@@ -160,10 +162,12 @@ def test_server_stamps_keep_their_spacing_through_a_stall() -> None:
     # Every report keeps its server spacing, the backlog included: no burst of one time.
     assert np.diff(stamps).tolist() == [10 * ms] * 2999
     assert offset.offset_ns == base + 2 * ms
+    assert offset.restarts == 0  # a drained backlog moves nothing
     # Our clock steps forward by 5 s for good: after persist_s the estimate follows.
     for i in range(3000, 3400):
         last = offset.stamp(i * 10 * ms, base + 5_000 * ms + i * 10 * ms + 2 * ms)
     assert last == base + 5_000 * ms + 3399 * 10 * ms + 2 * ms
+    assert offset.restarts == 1 and "stayed 5.000 s later" in offset.last_restart
 
 
 def test_body_tracker_drops_counts_and_goes_stale() -> None:

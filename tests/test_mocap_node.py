@@ -197,6 +197,31 @@ def test_a_body_below_its_expected_rate_is_said_at_warn_and_when_back(launch) ->
         assert node.stop(signal.SIGINT) == 0
 
 
+def test_a_server_clock_that_steps_back_is_said(launch) -> None:
+    # Server stamps jump where the offset estimate starts over: said at WARN, counted.
+    shift = [0.0]
+    with VrpnServer(port=0) as server:
+        node = launch.node(
+            "softarm_mocap",
+            "mocap_node",
+            params={"port": server.port, "base_body": ""},
+            namespace="/softarm",
+        )
+        assert server.wait_for_clients(1, timeout=20), node.log()
+        feeder = Feeder(server, rate_hz=100, server_clock=lambda: time.time() + shift[0])
+        feeder.poses["arm_tip"] = ((0.0, 0.0, 0.25), (0.0, 0.0, 0.0, 1.0))
+        try:
+            node.wait_for_log("connected to VRPN", timeout=10)
+            time.sleep(0.5)  # a few reports on the first clock
+            shift[0] = -5.0
+            log = node.wait_for_log("pose stamps jump", timeout=10)
+        finally:
+            feeder.stop()
+        line = next(line for line in log.splitlines() if "pose stamps jump" in line)
+        assert "[WARN]" in line and "(1 so far)" in line and "clock went back" in line
+        assert node.stop(signal.SIGINT) == 0
+
+
 def test_y_up_server_fixed_base_and_server_stamps(launch, probe: Probe) -> None:
     with VrpnServer(port=0) as server:
         # The base hangs 1 m above the world origin, its z pointing down (180 about x).

@@ -51,12 +51,14 @@ def mocap_health(
     expected_hz: float,
     published: int,
     no_clock: int,
+    stamp_restarts: int = 0,
 ) -> Health:
     """Judge the stream at ``now_s`` (monotonic s); ``expected_hz`` 0 checks no rate.
 
     Each body's rate is measured since the previous call (``BodyState.rate_hz``), so
     call this once per reporting period. ``published`` counts tip poses published,
-    ``no_clock`` poses dropped before the node's clock had a time.
+    ``no_clock`` poses dropped before the node's clock had a time, ``stamp_restarts``
+    the server-clock offset's restarts (where server stamps jump).
     """
     stats = client.stats
     values: dict[str, object] = {
@@ -104,6 +106,7 @@ def mocap_health(
     values["other_sensors"] = tracker.other_sensors
     values["tip_published"] = published
     values["no_clock"] = no_clock
+    values["stamp_restarts"] = stamp_restarts
     if client.state is not ConnectionState.CONNECTED:
         return Health(Level.ERROR, f"{client.state.value}: {client.last_error}", values)
     if problems:

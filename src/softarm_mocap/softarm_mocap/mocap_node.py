@@ -139,6 +139,7 @@ class MocapNode(Node):
         self._silence_warned = False
         self._scale_warned = False
         self._slow = ""  # the bodies below their expected rate, as last said
+        self._restarts_said = 0
         self._reach_warned = 0
         self._started_s = time.monotonic()
         self._diagnostics = Diagnostics(self, hardware_id=f"vrpn://{host}:{port}")
@@ -192,16 +193,27 @@ class MocapNode(Node):
             if update is None or update.world is None:
                 return
             no_clock = 0
+            restarted = ""
             if arrival_ns == 0:
                 self._no_clock += 1  # simulated time before the first /clock
                 no_clock = self._no_clock
             else:
                 stamp_ns = arrival_ns
-                if self._server_stamps is not None:
+                stamps = self._server_stamps
+                if stamps is not None:
                     server_ns = round(report.server_time_s * 1e9)
-                    stamp_ns = self._server_stamps.stamp(server_ns, arrival_ns)
+                    stamp_ns = stamps.stamp(server_ns, arrival_ns)
+                    if stamps.restarts != self._restarts_said:
+                        self._restarts_said = stamps.restarts
+                        restarted = stamps.last_restart
                 if update.tip is not None:
                     self._published += 1
+        if restarted:
+            self.get_logger().warning(
+                f"pose stamps jump: the server clock's offset started over "
+                f"({self._restarts_said} so far): {restarted}",
+                throttle_duration_sec=5.0,
+            )
         if no_clock:
             self.get_logger().warning(
                 f"poses dropped: use_sim_time is set and no /clock has arrived yet "
@@ -287,6 +299,7 @@ class MocapNode(Node):
                 expected_hz=self._expected_hz,
                 published=self._published,
                 no_clock=self._no_clock,
+                stamp_restarts=self._restarts_said,
             )
         self._diagnostics.publish(health.level, health.message, health.values)
         slow = str(health.values["slow"])

@@ -50,6 +50,10 @@ class ServerClockOffset:
         self._samples: deque[tuple[int, int]] = deque()
         # Arrival time since when every report has been late (None: not late).
         self._late_since_ns: int | None = None
+        #: Times the estimate started over on its own (not ``reset``), and the last reason:
+        #: the stamps jump there, so the node says so.
+        self.restarts = 0
+        self.last_restart = ""
 
     @property
     def offset_ns(self) -> int | None:
@@ -66,14 +70,19 @@ class ServerClockOffset:
         offset = arrival_ns - server_ns
         samples = self._samples
         if samples and server_ns < samples[-1][0]:
-            self.reset()  # the server's clock went back
+            back_s = (samples[-1][0] - server_ns) / 1e9
+            self._restart(f"the server's clock went back {back_s:.3f} s")
         late = bool(samples) and offset - samples[0][1] > self._jump_ns
         if not late:
             self._late_since_ns = None
         elif self._late_since_ns is None:
             self._late_since_ns = arrival_ns
         elif arrival_ns - self._late_since_ns > self._persist_ns:
-            self.reset()  # late for good: our clock stepped forward
+            late_s = (offset - samples[0][1]) / 1e9
+            self._restart(
+                f"reports stayed {late_s:.3f} s later than the least delay for "
+                f"{self._persist_ns / 1e9:g} s (a clock step, or a backlog that does not drain)"
+            )
             late = False
         while samples and samples[-1][1] >= offset:
             samples.pop()
@@ -81,6 +90,11 @@ class ServerClockOffset:
         while len(samples) > 1 and self._expired(server_ns, late):
             samples.popleft()
         return server_ns + samples[0][1]
+
+    def _restart(self, reason: str) -> None:
+        self.reset()
+        self.restarts += 1
+        self.last_restart = reason
 
     def _expired(self, server_ns: int, late: bool) -> bool:
         """Whether the minimum at the front has aged out of the window.
