@@ -153,6 +153,21 @@ class Launcher:
         )
 
 
+def mocap_node_on(launch: Launcher, server: Any, **params: Any) -> NodeProcess:
+    """``mocap_node`` in ``/softarm`` on ``server`` (a ``VrpnServer``), once it connected.
+
+    Tip alone with a fixed base unless ``params`` name a base body.
+    """
+    node = launch.node(
+        "softarm_mocap",
+        "mocap_node",
+        params={"port": server.port, "base_body": "", **params},
+        namespace="/softarm",
+    )
+    assert server.wait_for_clients(1, timeout=20), node.log()
+    return node
+
+
 class MessageQueue:
     """Messages received on one subscription, in order, with waiting."""
 

@@ -26,7 +26,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 
 from campaignbag import campaign_bag
-from harness import Probe, executable
+from harness import Probe, executable, mocap_node_on
 from softarm_bag import BagMetadata, BagWriter, McapScan, TopicInfo, read_messages
 from softarm_common.qos import qos_profile
 from softarm_common.ros import POSE_QOS
@@ -600,13 +600,7 @@ def test_a_far_pose_is_dropped_and_counted_never_published(launch, probe: Probe)
 
 def test_thousands_of_sender_names_write_short_log_lines(launch) -> None:
     with VrpnServer(port=0) as server:
-        node = launch.node(
-            "softarm_mocap",
-            "mocap_node",
-            params={"port": server.port, "base_body": "", "stale_timeout_s": 0.2},
-            namespace="/softarm",
-        )
-        assert server.wait_for_clients(1, timeout=20), node.log()
+        node = mocap_node_on(launch, server, stale_timeout_s=0.2)
         for i in range(3000):
             server.publish(f"body_{i:04d}", (0.0, 0.0, 0.3), (0.0, 0.0, 0.0, 1.0))
         node.wait_for_log("more bodies stale", timeout=20)

@@ -15,7 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 
-from harness import Probe
+from harness import Probe, mocap_node_on
 from softarm_common.ros import POSE_QOS, STATE_QOS, from_stamp, to_stamp
 from softarm_mocap.frames import Y_UP_TO_Z_UP, Pose
 from softarm_mocap.vrpn import VrpnServer
@@ -172,13 +172,7 @@ def test_tip_in_base_dropout_stale_and_server_restart(launch, probe: Probe) -> N
 
 def test_a_body_below_its_expected_rate_is_said_at_warn_and_when_back(launch) -> None:
     with VrpnServer(port=0) as server:
-        node = launch.node(
-            "softarm_mocap",
-            "mocap_node",
-            params={"port": server.port, "base_body": "", "expected_rate_hz": 100.0},
-            namespace="/softarm",
-        )
-        assert server.wait_for_clients(1, timeout=20), node.log()
+        node = mocap_node_on(launch, server, expected_rate_hz=100.0)
         slow = Feeder(server, rate_hz=30)
         slow.poses["arm_tip"] = ((0.0, 0.0, 0.25), (0.0, 0.0, 0.0, 1.0))
         try:
@@ -201,13 +195,7 @@ def test_a_server_clock_that_steps_back_is_said(launch) -> None:
     # Server stamps jump where the offset estimate starts over: said at WARN, counted.
     shift = [0.0]
     with VrpnServer(port=0) as server:
-        node = launch.node(
-            "softarm_mocap",
-            "mocap_node",
-            params={"port": server.port, "base_body": ""},
-            namespace="/softarm",
-        )
-        assert server.wait_for_clients(1, timeout=20), node.log()
+        node = mocap_node_on(launch, server)
         feeder = Feeder(server, rate_hz=100, server_clock=lambda: time.time() + shift[0])
         feeder.poses["arm_tip"] = ((0.0, 0.0, 0.25), (0.0, 0.0, 0.0, 1.0))
         try:
