@@ -111,6 +111,10 @@ def diagnostics_value(io, key: str, predicate, timeout: float = 10.0) -> str:
 def test_commands_reach_the_registers_scaled_and_limited_and_feedback_returns(
     launch, probe: Probe, io, board: ValveBoard, executor: str
 ) -> None:
+    from softarm_msgs.msg import EffectorState
+
+    # No end effector (the default): valve states, and no effector_state stream.
+    effector_states = probe.subscribe(EffectorState, f"{NS}/effector_state", STATE_QOS)
     bridge = start_bridge(
         launch, board.port, io, start_enabled=True, max_pressure_kpa=200.0, executor=executor
     )
@@ -165,6 +169,7 @@ def test_commands_reach_the_registers_scaled_and_limited_and_feedback_returns(
     wait_until(lambda: board.setpoint_counts() == [800] * 6 and board.enabled(), 10)
     assert bridge.stop(signal.SIGINT) == 0
     assert board.setpoint_counts() == [0] * 6 and not board.enabled()
+    assert len(io["state"].messages) > 20 and effector_states.messages == []
 
 
 def stamp_ns(message) -> int:

@@ -9,7 +9,7 @@ second, both on the steady clock, so health shows even while simulated time
 is held. Services: ``enable`` (std_srvs/SetBool), ``vent`` (std_srvs/Trigger,
 latched until ``enable``) and ``effector`` (std_srvs/SetBool: grip or release the
 end effector on the board's digital output; its state on ``effector_state`` at
-``rate_hz``). ``use_sim_time`` cannot change while the bridge
+``rate_hz`` when there is one). ``use_sim_time`` cannot change while the bridge
 runs. On shutdown the valves are vented (coil off, setpoints zero, read back)
 before the process exits. The rules, faults and what the operator sees are in
 docs/valves-safety.md.
@@ -250,7 +250,11 @@ class ValveBridge(Node):
                 detail=self._core.detail(),
             )
         )
-        self._effector_pub.publish(effector_msg(self._core.effector_status(), to_stamp(stamp_ns)))
+        effector = self._core.effector_status()
+        # Without an effector (kind none) no stream, as the fake hardware: a bag would
+        # hold one "none" state per valve state.
+        if effector.kind != "none":
+            self._effector_pub.publish(effector_msg(effector, to_stamp(stamp_ns)))
 
     def close(self) -> None:
         """Vent (coil off, setpoints zero, read back) and say so, while ROS still works."""
