@@ -132,8 +132,10 @@ def test_tip_in_base_dropout_stale_and_server_restart(launch, probe: Probe) -> N
         # Lost tracking of the tip: sentinels are dropped, never published, and the
         # tip goes stale (log and diagnostics).
         feeder.poses["Tip"] = SENTINEL
-        node.wait_for_log("body 'Tip' stale", timeout=10)
-        assert "last report dropped: sentinel" in node.log()
+        # (A loaded machine may have logged the bodies stale once before the first
+        # reports; this stale line is the one that names the sentinel.)
+        node.wait_for_log("last report dropped: sentinel", timeout=10)
+        assert "body 'Tip' stale" in node.log()
         published = len(tips.messages)
         stale = diagnostics.wait(
             lambda a: (

@@ -335,6 +335,9 @@ class TaskNode(Node):
     def close(self) -> None:
         """Stop safely if the task did not end: effector rule, controller stop, vent."""
         if self.run.phase != "done":
+            # Decided now: the calls below spin the executor, and a callback they let run
+            # (a step that ends, seeing the stop) must not turn a signal into a fault.
+            interrupted = self.exit_code == 0
             stop = self.run.stop("stopped on request (SIGINT or SIGTERM)")
             if stop.release_effector:
                 self._call(self.effector, SetBool.Request(data=False), "effector release")
@@ -342,7 +345,7 @@ class TaskNode(Node):
             self._call(self.vent, Trigger.Request(), "vent")
             self.get_logger().error(f"task {self.task.name} stopped: {stop.reason}")
             self.finish()
-            if self.exit_code == 0:  # a signal, not a fault, ended the task
+            if interrupted:  # a signal, not a fault, ended the task
                 self.exit_code = EXIT_INTERRUPTED
 
     def _call(self, client: Client, request: object, what: str) -> None:
