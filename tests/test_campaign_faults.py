@@ -229,7 +229,9 @@ def test_frame_zero_waits_until_the_recorder_records_tip_pose(launch, probe, tmp
         "softarm_ik",
         "collector",
         namespace=NS,
-        params={"use_sim_time": True, "n_frames": 5, "min_subscribers": 2, "wait_for_data": False},
+        # Three: the fake hardware, the recorder and this test's probe, which counts the
+        # commands (with two, frame 0 could go out before the probe was matched).
+        params={"use_sim_time": True, "n_frames": 5, "min_subscribers": 3, "wait_for_data": False},
     )
     collector.wait_for_log("recording tip_pose", timeout=30)
     time.sleep(2.0)
