@@ -52,13 +52,13 @@ def header_and_doubles(data: bytes, count: int) -> tuple[int, tuple[float, ...]]
     sec, nanosec, length = _unpack("iII", data, 4)
     body = 12 + length
     body += -body % 8  # float64s align to 8
-    return sec * 1_000_000_000 + nanosec, _unpack(f"{count}d", data, 4 + body)
+    return sec * NS_PER_S + nanosec, _unpack(f"{count}d", data, 4 + body)
 
 
 def time_of(data: bytes) -> int:
     """The time (ns) of a message that is one ``builtin_interfaces/Time`` (``/clock``)."""
     sec, nanosec = _unpack("iI", data, 4)
-    return sec * 1_000_000_000 + nanosec
+    return sec * NS_PER_S + nanosec
 
 
 class ValveStateFields(NamedTuple):

@@ -28,10 +28,13 @@ def _parts(a: np.ndarray) -> tuple[list, tuple[int, ...] | None]:
 
 
 def _components(a: np.ndarray, b: np.ndarray) -> tuple[list, list, tuple[int, ...] | None]:
-    """The components of ``a`` and ``b`` (``_parts``), and the result's leading shape."""
+    """The components of ``a`` and ``b`` (``_parts``), and the result's leading shape.
+
+    Floats only when both are single: one vector against a batch broadcasts as arrays.
+    """
     if a.size == a.shape[-1] and b.size == b.shape[-1]:
-        lead = a.shape[:-1] if a.ndim >= b.ndim else b.shape[:-1]
-        return a.reshape(-1).tolist(), b.reshape(-1).tolist(), lead
+        (a_parts, a_lead), (b_parts, b_lead) = _parts(a), _parts(b)
+        return a_parts, b_parts, a_lead if a.ndim >= b.ndim else b_lead
     return [a[..., i] for i in range(a.shape[-1])], [b[..., i] for i in range(b.shape[-1])], None
 
 
