@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 
 from harness import Probe
 from softarm_common.ros import COMMAND_QOS, from_stamp
@@ -76,5 +77,15 @@ def test_a_malformed_valve_state_is_dropped_with_an_error(launch, probe) -> None
         0, [0.0] * 6, [0.0] * 6, enabled=True, status=0, detail="ok"
     )
     states.publish(whole[:-6])  # the detail cut
-    assert "valve_state dropped: a valve_state too short" in collector.wait_for_log("dropped")
+    log = collector.wait_for_log("valve_state dropped")
+    assert "valve_state dropped (1 malformed so far): a valve_state too short" in log
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
+    diagnostics.wait(
+        lambda a: any(
+            kv.key == "valve_state malformed" and kv.value == "1"
+            for status in a.status
+            for kv in status.values
+        ),
+        20.0,
+    )
     assert collector.alive()

@@ -270,6 +270,8 @@ class Collector(Node):
         self.publisher = self.create_publisher(PressureCommand, "pressure_command", COMMAND_QOS)
         self.report_pub = self.create_publisher(String, "campaign_report", _REPORT_QOS)
         self.diagnostics = Diagnostics(self)
+        #: Messages dropped as too short for their type, by topic.
+        self.malformed: dict[str, int] = {}
         if self.watch_valves:
             self.create_subscription(
                 ValveState, "valve_state", self._on_state, STATE_QOS, raw=True
@@ -311,8 +313,7 @@ class Collector(Node):
         try:
             state = valve_state(data)
         except CdrError as error:
-            # Not evidence of the valves' state: the frame is judged without it.
-            self.get_logger().error(f"valve_state dropped: {error}", throttle_duration_sec=10.0)
+            self._malformed("valve_state", error)
             return
         self.evidence.add_state(
             StateSample(
@@ -329,11 +330,18 @@ class Collector(Node):
         try:
             stamp_ns, values = header_and_doubles(data, 7)
         except CdrError as error:
-            # Not evidence of a pose: the frame it belongs to is judged without it.
-            self.get_logger().error(f"tip_pose dropped: {error}", throttle_duration_sec=10.0)
+            self._malformed("tip_pose", error)
             return
         if all(math.isfinite(v) for v in values) and any(abs(v) > 1e-6 for v in values[3:]):
             self.evidence.add_pose(stamp_ns)
+
+    def _malformed(self, topic: str, error: CdrError) -> None:
+        """A message too short for its type: no evidence, so its frame is judged without it."""
+        self.malformed[topic] = self.malformed.get(topic, 0) + 1
+        self.get_logger().error(
+            f"{topic} dropped ({self.malformed[topic]} malformed so far): {error}",
+            throttle_duration_sec=10.0,
+        )
 
     # ----- the loop
     def _tick(self) -> None:
@@ -617,6 +625,7 @@ class Collector(Node):
             "redo": campaign.redo,
             "paused": ", ".join(campaign.paused) or "no",
         }
+        values.update({f"{topic} malformed": n for topic, n in self.malformed.items()})
         if campaign.stopped is not None:
             level, message = ERROR, f"stopped: {campaign.stopped}"
         elif campaign.is_paused:
