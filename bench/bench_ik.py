@@ -70,17 +70,34 @@ class TorchModel:
     """
 
     def __init__(
-        self, forward: ForwardModel, inverse: InverseModel, norm: Normalization, ceiling: float
+        self,
+        forward: ForwardModel,
+        inverse: InverseModel,
+        norm: Normalization,
+        ceiling: float,
+        radii_kpa: np.ndarray,
     ) -> None:
         self.window = forward.window
+        self.play_radii_kpa = radii_kpa
         self._forward, self._inverse, self._norm, self._ceiling = forward, inverse, norm, ceiling
 
-    def forward(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
+    def forward(
+        self, pressure_window_kpa: np.ndarray, play_kpa: np.ndarray | None = None
+    ) -> np.ndarray:
         """Tip positions (m) of pressure windows (kPa), batched or single."""
         u = np.asarray(pressure_window_kpa, dtype=float)
         batch = u.reshape(-1, self.window + 1, 6)
+        play = None
+        if play_kpa is not None:
+            mean = np.asarray(self._norm.u_mean_kpa)[:, None]
+            std = np.asarray(self._norm.u_std_kpa)[:, None]
+            play_z = (np.asarray(play_kpa, dtype=float) - mean) / std
+            play_z = np.broadcast_to(play_z, (len(batch), *play_z.shape[-2:]))
+            play = torch.as_tensor(np.array(play_z), dtype=torch.float32)
         with torch.no_grad():
-            p_z = self._forward(torch.as_tensor(self._norm.u_to_z(batch), dtype=torch.float32))
+            p_z = self._forward(
+                torch.as_tensor(self._norm.u_to_z(batch), dtype=torch.float32), play
+            )
         p = self._norm.p_from_z(p_z.numpy().astype(float))
         return p[0] if u.ndim == 2 else p
 
@@ -95,9 +112,13 @@ class TorchModel:
             )
         return np.clip(norm.u_from_z(u_z.numpy()[0].astype(float)), 0.0, self._ceiling)
 
-    def jacobian(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
+    def jacobian(
+        self, pressure_window_kpa: np.ndarray, play_kpa: np.ndarray | None = None
+    ) -> np.ndarray:
         """F's Jacobian by the runtime's central differences (12 probes, one batch)."""
-        return runtime.numeric_jacobian(self.forward, pressure_window_kpa)
+        return runtime.numeric_jacobian(
+            lambda probes: self.forward(probes, play_kpa), pressure_window_kpa
+        )
 
 
 def timed(function: Callable[[], object], repeats: int) -> list[float]:
@@ -174,7 +195,9 @@ def main() -> None:
                 torch_s += timed(lambda: norm.u_from_z(inverse(t_in, p_in, u_in).numpy()), BLOCK)
         report("inverse step (G alone)", numpy_s, torch_s)
 
-        torch_model = TorchModel(forward, inverse, norm, model.max_pressure_kpa)
+        torch_model = TorchModel(
+            forward, inverse, norm, model.max_pressure_kpa, model.play_radii_kpa
+        )
         torch_session = runtime.ControllerSession(torch_model)
         torch_session.prime(np.full(6, 80.0))
         command = session.command(target)

@@ -127,7 +127,7 @@ class IkController(Node):
         null_space_gain = declare(
             self,
             "null_space_gain",
-            0.1,
+            0.5,
             "closed loop: pull toward G's answer in pressures that do not move the tip",
             lo=0.0,
             hi=1.0,

@@ -35,16 +35,34 @@ def _inputs(model: runtime.DualModel, n: int = 16):
     u = rng.uniform(0.0, model.max_pressure_kpa, (n, model.window + 1, 6))
     p_hist = center + rng.normal(0.0, 0.03, (n, model.window, 3))
     target = center + rng.normal(0.0, 0.03, (n, 3))
-    return u, p_hist, target
+    # The play operators anywhere in their band around the first row's pressures.
+    radii = model.play_radii_kpa
+    play = u[:, 0, :, None] + radii * rng.uniform(-1.0, 1.0, (n, 6, len(radii)))
+    return u, p_hist, target, play
 
 
-def _torch_outputs(model_path: Path, dtype: torch.dtype, u, p_hist, target):
+def _lags(u: np.ndarray, play: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """The play lags of each step after the first row, written out independently."""
+    lags = np.empty((len(u), u.shape[1] - 1, 6, radii.shape[-1]))
+    state = play.copy()
+    for k in range(1, u.shape[1]):
+        low, high = u[:, k, :, None] - radii, u[:, k, :, None] + radii
+        state = np.minimum(np.maximum(state, low), high)
+        lags[:, k - 1] = (state - u[:, k, :, None]) / radii
+    return lags
+
+
+def _torch_outputs(model_path: Path, dtype: torch.dtype, u, p_hist, target, *, play):
     forward, inverse, meta = load_networks(model_path)
     forward.to(dtype)
     inverse.to(dtype)
     norm = meta["normalization_object"]
+    play_z = (play - np.asarray(norm.u_mean_kpa)[:, None]) / np.asarray(norm.u_std_kpa)[:, None]
     with torch.no_grad():
-        p_z = forward(torch.as_tensor(norm.u_to_z(u), dtype=dtype)).double().numpy()
+        p_z = forward(
+            torch.as_tensor(norm.u_to_z(u), dtype=dtype), torch.as_tensor(play_z, dtype=dtype)
+        )
+        p_z = p_z.double().numpy()
         u_z = inverse(
             torch.as_tensor(norm.p_to_z(target), dtype=dtype),
             torch.as_tensor(norm.p_to_z(p_hist), dtype=dtype),
@@ -56,20 +74,29 @@ def _torch_outputs(model_path: Path, dtype: torch.dtype, u, p_hist, target):
 @pytest.mark.parametrize(("dtype", "tolerance_z"), [(torch.float64, 1e-12), (torch.float32, 1e-6)])
 def test_runtime_matches_torch(model_path: Path, dtype: torch.dtype, tolerance_z: float) -> None:
     model = runtime.load(model_path)
-    u, p_hist, target = _inputs(model)
-    p_torch, u_torch, p_z, u_z = _torch_outputs(model_path, dtype, u, p_hist, target)
+    assert len(model.play_radii_kpa) == 4  # the default: F sees four play operators
+    u, p_hist, target, play = _inputs(model)
+    p_torch, u_torch, p_z, u_z = _torch_outputs(model_path, dtype, u, p_hist, target, play=play)
     norm = model.normalization
-    # In z-space (where the networks live) to the tolerance of torch's precision ...
-    assert np.abs(model.forward_z(norm.u_to_z(u)) - p_z).max() < tolerance_z
+    # In z-space (where the networks live) to the tolerance of torch's precision, the
+    # lags from the radii in z units that F was trained with ...
+    radii_z = load_networks(model_path)[0].play_radii_z.double().numpy()
+    u_std = np.asarray(norm.u_std_kpa)[:, None]
+    assert np.abs(radii_z * u_std - model.play_radii_kpa).max() < 1e-4  # float32 of r / std
+    play_z = (play - np.asarray(norm.u_mean_kpa)[:, None]) / u_std
+    lags = _lags(norm.u_to_z(u), play_z, radii_z)
+    assert np.abs(model.forward_z(norm.u_to_z(u), lags) - p_z).max() < tolerance_z
     u_z_np = model.inverse_z(norm.p_to_z(target), norm.p_to_z(p_hist), norm.u_to_z(u[:, :-1]))
     assert np.abs(u_z_np - u_z).max() < tolerance_z
     # ... and in physical units through the public API (metres and kPa).
     if dtype == torch.float64:
-        assert np.abs(model.forward(u) - p_torch).max() < 1e-9
+        assert np.abs(model.forward(u, play) - p_torch).max() < 1e-9
         assert np.abs(model.inverse(target, u[:, :-1], p_hist) - u_torch).max() < 1e-9
         single = model.inverse(target[0], u[0, :-1], p_hist[0])
         assert single.shape == (6,) and np.allclose(single, u_torch[0], atol=1e-9)
-        assert model.forward(u[0]).shape == (3,)
+        assert model.forward(u[0], play[0]).shape == (3,)
+        with pytest.raises(ConfigError, match="play_kpa"):
+            model.forward(u[0])
 
 
 @pytest.mark.parametrize(
@@ -163,12 +190,19 @@ def test_model_file_records_arm_and_training(model_path: Path) -> None:
         model.check_arm(longer)
 
 
-def _torch_f_m(model_path: Path, window_kpa: np.ndarray) -> np.ndarray:
-    """F in torch float64, physical units: (window + 1, 6) kPa -> (3,) m."""
+def _play_z(norm, play_kpa: np.ndarray) -> torch.Tensor:
+    """A play state (6, R) kPa in z-space, batch of one, as torch's F takes it."""
+    u_mean, u_std = np.asarray(norm.u_mean_kpa)[:, None], np.asarray(norm.u_std_kpa)[:, None]
+    return torch.as_tensor(((play_kpa - u_mean) / u_std)[None])
+
+
+def _torch_f_m(model_path: Path, window_kpa: np.ndarray, play_kpa: np.ndarray) -> np.ndarray:
+    """F in torch float64, physical units: (window + 1, 6) kPa and play state -> (3,) m."""
     forward, _, meta = load_networks(model_path)
     norm = meta["normalization_object"]
     with torch.no_grad():
-        p_z = forward.double()(torch.as_tensor(norm.u_to_z(window_kpa)[None]))
+        window_z = torch.as_tensor(norm.u_to_z(window_kpa)[None])
+        p_z = forward.double()(window_z, _play_z(norm, play_kpa))
     return norm.p_from_z(p_z.numpy()[0])
 
 
@@ -188,8 +222,9 @@ def _torch_g_kpa(model_path: Path, target_m, u_hist_kpa, p_hist_m) -> np.ndarray
 
 def test_session_history_and_predicted_fallback(model_path: Path) -> None:
     # Every command and recorded position is checked against torch's networks fed the
-    # history this test builds itself (not the session's own history or the runtime).
+    # history and play state this test builds itself (not the session's or the runtime's).
     model = runtime.load(model_path)
+    radii = model.play_radii_kpa
     session = runtime.ControllerSession(model)
     with pytest.raises(ConfigError, match="not primed"):
         session.command(np.zeros(3))
@@ -200,6 +235,8 @@ def test_session_history_and_predicted_fallback(model_path: Path) -> None:
     measured = np.array([0.01, 0.02, 0.28])
     readings = [None, measured, np.array([0.01, np.nan, 0.28]), None]  # a NaN: predicted
     u_hist, p_hist = [rest] * 3, [start] * 3
+    play = rest[:, None] + radii  # primed: as if the pressures had come down to rest
+    assert np.array_equal(session.play_state_kpa, play)
     for step, (target, given) in enumerate(zip([*targets, targets[0]], readings, strict=True)):
         command = session.command(target)
         expected = _torch_g_kpa(model_path, target, u_hist, p_hist)
@@ -210,14 +247,17 @@ def test_session_history_and_predicted_fallback(model_path: Path) -> None:
         position = session.push(command, given)
         reading = given
         if given is None or not np.isfinite(given).all():
-            reading = _torch_f_m(model_path, np.vstack([*u_hist, command]))
+            reading = _torch_f_m(model_path, np.vstack([*u_hist, command]), play)
         assert np.abs(position - reading).max() < 1e-9, step
+        # The oldest row drops out: the operators move on past the next one.
+        play = np.clip(play, u_hist[1][:, None] - radii, u_hist[1][:, None] + radii)
         u_hist, p_hist = [*u_hist[1:], command], [*p_hist[1:], reading]
+        assert np.abs(session.play_state_kpa - play).max() < 1e-12, step
     assert np.abs(session.pressure_history_kpa - np.array(u_hist)).max() < 1e-9
     assert np.abs(session.position_history_m - np.array(p_hist)).max() < 1e-9
     # Primed without a position: F's prediction of holding the rest pressures.
     session.prime(rest)
-    held = _torch_f_m(model_path, np.tile(rest, (model.window + 1, 1)))
+    held = _torch_f_m(model_path, np.tile(rest, (model.window + 1, 1)), rest[:, None] + radii)
     assert np.abs(session.position_history_m - held).max() < 1e-9
     with pytest.raises(ConfigError, match="shape"):
         model.inverse(center, np.zeros((2, 6)), np.zeros((3, 3)))
@@ -322,15 +362,19 @@ def test_jacobian_of_a_trained_model_matches_torch_autograd(model_path: Path) ->
     u_std = torch.tensor(norm.u_std_kpa, dtype=torch.float64)
     p_std = torch.tensor(norm.p_std_m, dtype=torch.float64)
     rng = np.random.default_rng(5)
+    radii = model.play_radii_kpa
     for _ in range(3):
         window = rng.uniform(20.0, 200.0, (model.window + 1, 6))
+        play = window[0, :, None] + radii * rng.uniform(-1.0, 1.0, (6, len(radii)))
+        play_z = _play_z(norm, play)
 
-        def tip(last: torch.Tensor, window: np.ndarray = window) -> torch.Tensor:
+        def tip(last: torch.Tensor, window: np.ndarray = window, play_z=play_z) -> torch.Tensor:
             rows = torch.cat([torch.as_tensor(window[:-1]), last[None]])
-            return forward(((rows - u_mean) / u_std)[None])[0] * p_std
+            return forward(((rows - u_mean) / u_std)[None], play_z)[0] * p_std
 
+        # Through the target step's play lags too (autograd follows the clip).
         expected = torch.autograd.functional.jacobian(tip, torch.as_tensor(window[-1])).numpy()
-        jac = model.jacobian(window)
+        jac = model.jacobian(window, play)
         assert np.abs(expected).max() > 1e-6  # m/kPa: F does respond
         assert np.abs(jac - expected).max() < 1e-3 * np.abs(expected).max()
 

@@ -61,7 +61,7 @@ class InverseController:
         bias_gain: float = 1.0,
         refine_damping: float = 0.03,
         refine_iterations: int = 5,
-        null_space_gain: float = 0.1,
+        null_space_gain: float = 0.5,
     ) -> None:
         if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
             raise ConfigError(

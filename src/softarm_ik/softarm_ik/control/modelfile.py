@@ -126,10 +126,12 @@ _NORMALIZATION = {"u_mean_kpa": 6, "u_std_kpa": 6, "p_mean_m": 3, "p_std_m": 3}
 def expected_shapes(networks: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
     """The shape of every array a model with these ``networks`` shapes holds."""
     hidden, layers, fc = (int(networks[k]) for k in ("hidden", "layers", "fc"))
+    operators = len(networks.get("play_radii_kpa", ()))
     shapes: dict[str, tuple[int, ...]] = {}
     for net, (features, outputs) in _NETWORKS.items():
+        inputs = features + 6 * operators if net == "forward" else features
         for k in range(layers):
-            shapes[f"{net}/lstm.weight_ih_l{k}"] = (4 * hidden, features if k == 0 else hidden)
+            shapes[f"{net}/lstm.weight_ih_l{k}"] = (4 * hidden, inputs if k == 0 else hidden)
             shapes[f"{net}/lstm.weight_hh_l{k}"] = (4 * hidden, hidden)
             shapes[f"{net}/lstm.bias_ih_l{k}"] = (4 * hidden,)
             shapes[f"{net}/lstm.bias_hh_l{k}"] = (4 * hidden,)
@@ -150,6 +152,8 @@ def expected_shapes(networks: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
             "inverse/u_high": (6,),
         }
     )
+    if operators:
+        shapes["forward/play_radii_z"] = (6, operators)
     return shapes
 
 
@@ -169,6 +173,13 @@ def check_model(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], path:
             )
     if networks["window"] < 2:
         raise ConfigError(f"{path}: networks.window is {networks['window']}, it must be >= 2")
+    radii = networks.get("play_radii_kpa", [])
+    if not isinstance(radii, list) or not all(
+        isinstance(r, int | float) and math.isfinite(r) and r > 0 for r in radii
+    ):
+        raise ConfigError(
+            f"{path}: networks.play_radii_kpa is {radii!r}, not a list of radii > 0 kPa"
+        )
     if networks.get("forward_output") not in ("sigmoid", "linear"):
         raise ConfigError(
             f"{path}: networks.forward_output is {networks.get('forward_output')!r}, "

@@ -26,6 +26,7 @@ import numpy as np
 
 from softarm_common.arm import arm_label, check_same_arm, description_of, upgrade_record
 from softarm_common.errors import ConfigError
+from softarm_ik.control import hysteresis
 from softarm_ik.control.modelfile import Normalization, normalization_from_meta, read_model_file
 from softarm_ik.control.posture import BaseReference
 
@@ -313,7 +314,9 @@ class DualModel:
 
     Attributes: ``meta`` (the whole meta document), ``arm_config`` and ``fingerprint``
     (the arm it was trained on), ``window`` (steps F sees: ``window - 1`` past steps
-    and the target step; histories hold ``window`` past steps), ``normalization``,
+    and the target step; histories hold ``window`` past steps), ``play_radii_kpa``
+    (F's play operators, ``softarm_ik.control.hysteresis``; empty: the paper's F,
+    which needs no play state), ``normalization``,
     ``workspace`` (``softarm_ik.control.trajectories.Workspace.to_dict()`` of the training tip
     positions), ``max_pressure_kpa`` and ``metrics``.
     """
@@ -332,16 +335,29 @@ class DualModel:
         self.max_pressure_kpa = description_of(self.arm_config, "model").max_pressure_kpa
         self.metrics: dict[str, Any] = dict(meta.get("metrics", {}))
         layers, window = int(shape["layers"]), self.window
+        self.play_radii_kpa = np.asarray(
+            hysteresis.check_radii(shape.get("play_radii_kpa", ())), dtype=float
+        )
+        pressures, lags = (window + 1) * 6, window * 6 * len(self.play_radii_kpa)
+        self._f_pressures = pressures
+        self._f_play_radii_z = arrays.get("forward/play_radii_z", np.zeros((6, 0)))
         f = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("forward/")}
         g = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("inverse/")}
-        # F's flat input: the window + 1 pressure rows; G's: the pressure history, the
-        # position history and the target (z-space).
+        # F's flat input: the window + 1 pressure rows (z-space), then the play lags of
+        # each step after the first row; G's: the pressure history, the position history
+        # and the target (z-space).
         self._f = _Network(
             f,
             layers=layers,
-            input_size=(window + 1) * 6,
-            features=lambda v: _forward_features(
-                v.reshape(len(v), window + 1, 6), f["du_mean"], f["du_std"]
+            input_size=pressures + lags,
+            features=lambda v: np.concatenate(
+                [
+                    _forward_features(
+                        v[:, :pressures].reshape(len(v), window + 1, 6), f["du_mean"], f["du_std"]
+                    ),
+                    v[:, pressures:].reshape(len(v), window, -1),
+                ],
+                axis=-1,
             ),
             prior=None,
             bounds=(f["p_low"], f["p_high"]) if shape["forward_output"] == "sigmoid" else None,
@@ -394,9 +410,12 @@ class DualModel:
         )
 
     # -- the networks in z-space (batched), mirroring softarm_ik.learn.models ------------------
-    def forward_z(self, u_window: np.ndarray) -> np.ndarray:
-        """F in z-space: (B, window + 1, 6) -> (B, 3)."""
-        return self._f(np.ascontiguousarray(u_window, dtype=float).reshape(len(u_window), -1))
+    def forward_z(self, u_window: np.ndarray, lags: np.ndarray | None = None) -> np.ndarray:
+        """F in z-space: (B, window + 1, 6) and the play lags (B, window, 6, R) -> (B, 3)."""
+        flat = np.ascontiguousarray(u_window, dtype=float).reshape(len(u_window), -1)
+        if len(self.play_radii_kpa):
+            flat = np.concatenate([flat, np.asarray(lags, dtype=float).reshape(len(flat), -1)], 1)
+        return self._f(flat)
 
     def inverse_z(self, target: np.ndarray, p_hist: np.ndarray, u_hist: np.ndarray) -> np.ndarray:
         """G in z-space: target (B, 3), histories (B, window, 3|6) -> (B, 6)."""
@@ -405,34 +424,67 @@ class DualModel:
         return self._g(scratch.inputs, scratch)
 
     # -- physical units --------------------------------------------------------------------
-    def forward(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
+    def forward(
+        self, pressure_window_kpa: np.ndarray, play_kpa: np.ndarray | None = None
+    ) -> np.ndarray:
         """Tip position (m) at the target step from ``window + 1`` pressure rows (kPa).
 
         Rows are oldest first: the step before the window (for the first difference),
         the ``window - 1`` past steps, then the target step's pressures. A leading
-        batch axis is allowed: (B, window + 1, 6) -> (B, 3).
+        batch axis is allowed: (B, window + 1, 6) -> (B, 3). ``play_kpa`` (6, R) or
+        (B, 6, R): the play operators' state after the first row (models with play
+        radii only).
         """
-        return self._forward(pressure_window_kpa, 0)
+        return self._forward(pressure_window_kpa, 0, play_kpa)
 
-    def _forward(self, pressure_window_kpa: np.ndarray, shared_waves: int) -> np.ndarray:
+    def _forward(
+        self, pressure_window_kpa: np.ndarray, shared_waves: int, play_kpa: np.ndarray | None
+    ) -> np.ndarray:
         """``forward``, with F's first ``shared_waves`` waves the same for every row."""
         u = self._rows(pressure_window_kpa, self.window + 1, 6, "pressure_window_kpa")
         scratch = self._f.scratch(len(u))
-        z = scratch.inputs
-        np.subtract(u.reshape(len(u), -1), self._f_mean, z)
-        np.divide(z, self._f_std, z)
+        z, n = scratch.inputs, self._f_pressures
+        pressures = z[:, :n]
+        np.subtract(u.reshape(len(u), -1), self._f_mean, pressures)
+        np.divide(pressures, self._f_std, pressures)
+        if len(self.play_radii_kpa):
+            u_z = pressures.reshape(len(u), self.window + 1, 6)
+            z[:, n:] = self._play_lags(u_z, play_kpa).reshape(len(u), -1)
         p = self._f(z, scratch, shared_waves)
         np.multiply(p, self._p_std, p)
         np.add(p, self._p_mean, p)
         return self._unbatch(p, pressure_window_kpa, 2)
 
-    def _forward_probes(self, probes_kpa: np.ndarray) -> np.ndarray:
+    def _play_lags(self, u_z: np.ndarray, play_kpa: np.ndarray | None) -> np.ndarray:
+        """The play lags (B, window, 6, R) of each step after the first row of ``u_z``.
+
+        In z-space with the radii F was trained with (``play_radii_z``), as torch runs it.
+        """
+        radii = self._f_play_radii_z
+        if play_kpa is None:
+            raise ConfigError(
+                "this model's F sees play operators: pass play_kpa, their state after the "
+                "window's first row (a ControllerSession keeps it)"
+            )
+        state = np.asarray(play_kpa, dtype=float)
+        if state.shape[-2:] != radii.shape or not np.isfinite(state).all():
+            raise ConfigError(
+                f"play_kpa must be finite with shape {radii.shape}, got {state.shape}"
+            )
+        state = (state - self._u_mean[:, None]) / self._u_std[:, None]
+        out = np.empty((len(u_z), self.window, *radii.shape))
+        for k in range(1, self.window + 1):
+            state = hysteresis.update(state, u_z[:, k], radii)
+            out[:, k - 1] = hysteresis.lags(state, u_z[:, k], radii)
+        return out
+
+    def _forward_probes(self, probes_kpa: np.ndarray, play_kpa: np.ndarray | None) -> np.ndarray:
         """F of ``numeric_jacobian``'s probes, which differ only in the target step.
 
         So the waves before the target step's (``window - 1`` of them) are the same
         for all and run once.
         """
-        return self._forward(probes_kpa, self.window - 1)
+        return self._forward(probes_kpa, self.window - 1, play_kpa)
 
     def inverse(
         self,
@@ -471,9 +523,16 @@ class DualModel:
         flat[:, 6 * window : 9 * window] = p_hist.reshape(len(p_hist), -1)
         flat[:, 9 * window :] = target
 
-    def jacobian(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
-        """Jacobian of F: d tip position (m) / d target-step pressure (kPa), (3, 6), numeric."""
-        return numeric_jacobian(self._forward_probes, pressure_window_kpa)
+    def jacobian(
+        self, pressure_window_kpa: np.ndarray, play_kpa: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Jacobian of F: d tip position (m) / d target-step pressure (kPa), (3, 6), numeric.
+
+        The target step's play lags move with its pressure, as they do on the arm.
+        """
+        return numeric_jacobian(
+            lambda probes: self._forward_probes(probes, play_kpa), pressure_window_kpa
+        )
 
     def _rows(self, values: np.ndarray, rows: int, columns: int, name: str) -> np.ndarray:
         array = np.asarray(values, dtype=float)
@@ -501,13 +560,18 @@ class ControllerSession:
     ``prime`` fills the window with one state (e.g. the rest pressures and position);
     after each step ``push`` the pressures applied and the tip position reached.
     Without a measurement (no mocap, or a dropout) pass ``None``: F's prediction of that
-    step stands in for it, so the controller can run open loop.
+    step stands in for it, so the controller can run open loop. For an F with play
+    operators the session also keeps their state after the window's first row, from
+    every command pushed since ``prime`` (which takes the pressure to have come down
+    to the rest pressures, ``softarm_ik.control.hysteresis.start``).
     """
 
     def __init__(self, model: DualModel) -> None:
         self.model = model
         self._u = np.zeros((model.window, 6))
         self._p = np.zeros((model.window, 3))
+        self._radii = np.asarray(getattr(model, "play_radii_kpa", ()), dtype=float)
+        self._play: np.ndarray | None = None
         self._primed = False
 
     @property
@@ -520,23 +584,37 @@ class ControllerSession:
         """The last ``window`` tip positions (measured or predicted), oldest first."""
         return self._p.copy()
 
+    @property
+    def play_state_kpa(self) -> np.ndarray | None:
+        """F's play operators after the oldest pressure of the history (6, R), or None."""
+        return None if self._play is None else self._play.copy()
+
     def prime(self, pressure_kpa: np.ndarray, position_m: np.ndarray | None = None) -> None:
         """Fill the whole window with one state; ``None``: F's prediction for it."""
         self._u[:] = np.asarray(pressure_kpa, dtype=float).reshape(6)
+        if len(self._radii):
+            self._play = hysteresis.start(self._u[0], self._radii)
         if position_m is None:
-            position_m = self.model.forward(np.vstack([self._u[:1], self._u]))
+            position_m = self._model_call("forward", self._u[:1])
         self._p[:] = np.asarray(position_m, dtype=float).reshape(3)
         self._primed = True
 
     def predict(self, pressure_kpa: np.ndarray) -> np.ndarray:
         """F's tip position (m) if ``pressure_kpa`` is applied next."""
         self._require_primed()
-        return self.model.forward(np.vstack([self._u, np.asarray(pressure_kpa, float)[None]]))
+        return self._model_call("forward", np.asarray(pressure_kpa, float)[None])
 
     def jacobian(self, pressure_kpa: np.ndarray) -> np.ndarray:
         """F's d position / d pressure (3, 6) at ``pressure_kpa`` applied next."""
         self._require_primed()
-        return self.model.jacobian(np.vstack([self._u, np.asarray(pressure_kpa, float)[None]]))
+        return self._model_call("jacobian", np.asarray(pressure_kpa, float)[None])
+
+    def _model_call(self, method: str, step: np.ndarray) -> np.ndarray:
+        """F's ``forward`` or ``jacobian`` on the history followed by ``step``."""
+        window = np.vstack([self._u, step])
+        if self._play is None:
+            return getattr(self.model, method)(window)
+        return getattr(self.model, method)(window, self._play)
 
     def command(self, target_xyz: np.ndarray) -> np.ndarray:
         """G's pressures (kPa) for the next step towards ``target_xyz`` (m)."""
@@ -552,6 +630,9 @@ class ControllerSession:
         position = None if position_m is None else np.asarray(position_m, float).reshape(3)
         if position is None or not np.isfinite(position).all():
             position = self.predict(pressure)
+        if self._play is not None:
+            # The history's oldest row drops out: the state moves on past the next one.
+            self._play = hysteresis.update(self._play, self._u[1], self._radii)
         self._u = np.vstack([self._u[1:], pressure])
         self._p = np.vstack([self._p[1:], position])
         return position

@@ -30,6 +30,8 @@ class Frames:
     usable: np.ndarray  #: (N,) bool: valid and finite
     block: np.ndarray  #: (N,) int: contiguous block id (dataset, episode, split side)
     train: np.ndarray  #: (N,) bool: in the training part (else validation)
+    #: (N,) bool: the first frame of an episode (what the arm went through before is unknown)
+    episode_start: np.ndarray
     split: str  #: how the split was made, for the record
 
 
@@ -100,6 +102,7 @@ def frames_from_datasets(
         raise DatasetError("no dataset given")
     parts = []
     descriptions = []
+    starts = []
     for index, (dataset, name) in enumerate(zip(datasets, names, strict=True)):
         check_dataset(dataset, name, arm)
         episode = np.asarray(dataset.episode)
@@ -108,6 +111,7 @@ def frames_from_datasets(
         # A new block wherever the episode or the split side changes.
         change = np.r_[True, (episode[1:] != episode[:-1]) | (train[1:] != train[:-1])]
         parts.append((dataset, train, np.cumsum(change) + 1_000_000 * index))
+        starts.append(np.r_[True, episode[1:] != episode[:-1]])
     u = np.concatenate([np.asarray(d.commanded_kpa, float) for d, _, _ in parts])
     p = np.concatenate([np.asarray(d.tip_position_m, float) for d, _, _ in parts])
     usable = np.concatenate([np.asarray(d.valid, bool) for d, _, _ in parts])
@@ -118,6 +122,7 @@ def frames_from_datasets(
         usable=usable,
         block=np.concatenate([b for _, _, b in parts]),
         train=np.concatenate([t for _, t, _ in parts]),
+        episode_start=np.concatenate(starts),
         split="; ".join(descriptions),
     )
 
@@ -153,13 +158,15 @@ def z_statistics(
     max_pressure_kpa: float,
     norm: Any,
     margin: float = 0.1,
+    play_radii_kpa: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """The z-space statistics the networks hold as buffers, from the training windows.
 
     ``du_mean``/``du_std``: one-step pressure differences; ``increment_std``: one-step
     position increments; ``p_low``/``p_high``: the box of training tip positions widened
     by ``margin`` of its size per side (F's Sigmoid range); ``u_low``/``u_high``: 0 and
-    ``max_pressure_kpa`` in z-space (G's Sigmoid range).
+    ``max_pressure_kpa`` in z-space (G's Sigmoid range); ``play_radii_z`` (with play
+    radii): each radius in each channel's z units.
     """
     u_win = gather(u_z, targets, history, 1)
     p_win = gather(p_z, targets, history, 1)
@@ -168,7 +175,12 @@ def z_statistics(
     p_all = p_win.reshape(-1, 3)
     low, high = p_all.min(0), p_all.max(0)
     size = np.maximum(high - low, 1e-6)
+    play = {}
+    if play_radii_kpa is not None and len(play_radii_kpa):
+        radii = np.asarray(play_radii_kpa, dtype=float)
+        play["play_radii_z"] = radii[None, :] / np.asarray(norm.u_std_kpa)[:, None]
     return {
+        **play,
         "du_mean": du.mean(0),
         "du_std": np.maximum(du.std(0), 1e-6),
         "p_low": low - margin * size,

@@ -9,7 +9,10 @@ the target step, the window holds the two past steps and the target step.
   the target step. Two-layer LSTM (hidden 32), FC-ReLU (16), FC-Sigmoid. The Sigmoid
   is scaled to the box of tip positions seen in training (plus a margin), which is how
   a Sigmoid can sit beside z-scored targets: predictions stay inside the physically
-  reachable region (``output="linear"`` drops it).
+  reachable region (``output="linear"`` drops it). Beyond the paper, each step can also
+  carry the lags of play operators on its pressures (``play_radii_kpa``;
+  ``softarm_ik.control.hysteresis``): where each actuator sits in its hysteresis
+  loop, which three steps of pressures cannot show.
 - ``InverseModel`` G: target position and the history of pressures and positions ->
   the six pressures of the target step. Two-layer LSTM (hidden 32) whose initial state
   is the task prior ``(h0, c0) = tanh(W target + b)``, FC-ReLU (16), then an FC output
@@ -46,6 +49,30 @@ def pressure_window_features(
     return torch.cat([u_window[:, 1:], du], dim=-1)
 
 
+def play_update(state: torch.Tensor, u: torch.Tensor, radii: torch.Tensor) -> torch.Tensor:
+    """Play operators (B, 6, R) after pressures ``u`` (B, 6), all in z-space.
+
+    ``softarm_ik.control.hysteresis.update`` in torch: where the operator is dragged
+    along, its output follows ``u`` (and so does the gradient).
+    """
+    u = u.unsqueeze(-1)
+    return torch.maximum(torch.minimum(state, u + radii), u - radii)
+
+
+def play_lag_features(
+    u_window: torch.Tensor, state: torch.Tensor, radii: torch.Tensor
+) -> torch.Tensor:
+    """The lags ``(y - u) / r`` at each step of the window: (B, W, 6 R).
+
+    ``state`` (B, 6, R) is the operators' state after row 0 of ``u_window`` (B, W+1, 6).
+    """
+    lags = []
+    for k in range(1, u_window.shape[1]):
+        state = play_update(state, u_window[:, k], radii)
+        lags.append(((state - u_window[:, k].unsqueeze(-1)) / radii).flatten(1))
+    return torch.stack(lags, dim=1)
+
+
 def increment_features(
     target: torch.Tensor, p_history: torch.Tensor, increment_std: torch.Tensor
 ) -> torch.Tensor:
@@ -75,7 +102,11 @@ def bounded(raw: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.T
 
 
 class ForwardModel(nn.Module):
-    """F: ``p_hat[t] = F(u[t-3..t])``, tip position from a window of pressures."""
+    """F: ``p_hat[t] = F(u[t-3..t])``, tip position from a window of pressures.
+
+    With ``play_radii_kpa``, F also takes the state of the play operators after the
+    window's first row (z-space, see ``play_update``) and sees their lags at each step.
+    """
 
     def __init__(
         self,
@@ -85,13 +116,16 @@ class ForwardModel(nn.Module):
         layers: int = 2,
         fc: int = 16,
         output: str = "sigmoid",
+        play_radii_kpa: tuple[float, ...] = (),
     ) -> None:
         super().__init__()
         if output not in ("sigmoid", "linear"):
             raise ValueError(f"forward output must be 'sigmoid' or 'linear', not {output!r}")
         self.window = window
         self.output = output
-        self.lstm = nn.LSTM(FORWARD_FEATURES, hidden, num_layers=layers, batch_first=True)
+        self.play_operators = len(play_radii_kpa)
+        features = FORWARD_FEATURES + 6 * self.play_operators
+        self.lstm = nn.LSTM(features, hidden, num_layers=layers, batch_first=True)
         self.fc = nn.Linear(hidden, fc)
         self.out = nn.Linear(fc, 3)
         # Statistics set from the training data (see set_statistics), saved with the model.
@@ -99,10 +133,28 @@ class ForwardModel(nn.Module):
         self.register_buffer("du_std", torch.ones(6))
         self.register_buffer("p_low", torch.full((3,), -3.0))
         self.register_buffer("p_high", torch.full((3,), 3.0))
+        if self.play_operators:
+            # Each radius in each channel's z units: r / u_std.
+            self.register_buffer("play_radii_z", torch.ones(6, self.play_operators))
 
-    def forward(self, u_window: torch.Tensor) -> torch.Tensor:
-        """Normalized tip position (B, 3) from normalized pressures (B, window + 1, 6)."""
+    def play_after(self, state: torch.Tensor | None, rows: torch.Tensor) -> torch.Tensor | None:
+        """The play state after the pressures ``rows`` (B, k, 6), one after the other."""
+        if not self.play_operators:
+            return None
+        for k in range(rows.shape[1]):
+            state = play_update(state, rows[:, k], self.play_radii_z)
+        return state
+
+    def forward(self, u_window: torch.Tensor, play: torch.Tensor | None = None) -> torch.Tensor:
+        """Normalized tip position (B, 3) from normalized pressures (B, window + 1, 6).
+
+        ``play``: the play operators' state after row 0 (B, 6, R), with play radii only.
+        """
         x = pressure_window_features(u_window, self.du_mean, self.du_std)
+        if self.play_operators:
+            if play is None:
+                raise ValueError("this F sees play operators: pass their state")
+            x = torch.cat([x, play_lag_features(u_window, play, self.play_radii_z)], dim=-1)
         sequence, _ = self.lstm(x)
         raw = self.out(torch.relu(self.fc(sequence[:, -1])))
         if self.output == "sigmoid":

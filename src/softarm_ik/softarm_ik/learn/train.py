@@ -27,6 +27,8 @@ import torch
 import softarm_ik.data.dataset as dataset_io
 from softarm_common.arm import check_same_arm, description_of, load_arm
 from softarm_common.cli import command_main
+from softarm_common.errors import ConfigError
+from softarm_ik.control import hysteresis
 from softarm_ik.control.modelfile import (
     Normalization,
     normalization_from_meta,
@@ -49,6 +51,10 @@ from softarm_ik.learn.models import (
     state_arrays,
 )
 
+#: F's play operators by default (kPa): a geometric spread over the valves' range,
+#: chosen before any arm was looked at and not fitted to one.
+PLAY_RADII_KPA = (10.0, 25.0, 50.0, 100.0)
+
 
 @dataclass
 class TrainConfig:
@@ -66,6 +72,7 @@ class TrainConfig:
     layers: int = 2
     fc: int = 16
     forward_output: str = "sigmoid"
+    play_radii_kpa: tuple[float, ...] = PLAY_RADII_KPA
     batch_size: int = 32
     learning_rate: float = 2e-3
     epochs: int = 30
@@ -87,6 +94,10 @@ class TrainConfig:
             raise DatasetError("rollout must be >= 1 and window >= 2")
         if not 0.0 < self.val_fraction < 0.5:
             raise DatasetError(f"val_fraction {self.val_fraction} must be in (0, 0.5)")
+        try:
+            self.play_radii_kpa = hysteresis.check_radii(self.play_radii_kpa)
+        except ConfigError as error:
+            raise DatasetError(str(error)) from error
 
 
 @dataclass
@@ -109,14 +120,30 @@ class Trained:
 def build_networks(config: TrainConfig) -> tuple[ForwardModel, InverseModel]:
     """F and G with the configured shapes (fresh weights from torch's current seed)."""
     shape = {"window": config.window, "hidden": config.hidden, "layers": config.layers}
-    forward = ForwardModel(**shape, fc=config.fc, output=config.forward_output)
+    forward = ForwardModel(
+        **shape,
+        fc=config.fc,
+        output=config.forward_output,
+        play_radii_kpa=config.play_radii_kpa,
+    )
     inverse = InverseModel(**shape, fc=config.fc)
     return forward, inverse
 
 
-def _to_batch(u_z: torch.Tensor, p_z: torch.Tensor, targets: np.ndarray, config: TrainConfig):
+def _to_batch(data: _Tensors, targets: np.ndarray, config: TrainConfig):
+    """The windows of ``targets``: pressures, positions, play state after the first row."""
     index = torch.as_tensor(targets[:, None] + np.arange(-config.window, config.rollout))
-    return u_z[index], p_z[index]
+    play = None if data.play is None else data.play[index[:, 0]]
+    return data.u[index], data.p[index], play
+
+
+@dataclass(frozen=True)
+class _Tensors:
+    """Every frame in z-space: pressures, positions and (with play radii) the play state."""
+
+    u: torch.Tensor
+    p: torch.Tensor
+    play: torch.Tensor | None
 
 
 @torch.no_grad()
@@ -124,8 +151,7 @@ def validate(
     forward: ForwardModel,
     inverse: InverseModel,
     *,
-    u_z: torch.Tensor,
-    p_z: torch.Tensor,
+    data: _Tensors,
     targets: np.ndarray,
     config: TrainConfig,
     norm: Normalization,
@@ -133,13 +159,13 @@ def validate(
     """Validation losses (z-space) and errors in physical units over ``targets``."""
     forward.eval()
     inverse.eval()
-    u, p = _to_batch(u_z, p_z, targets, config)
-    terms = loss_terms(config.losses, forward, inverse, u, p, history=config.window)
+    u, p, play = _to_batch(data, targets, config)
+    terms = loss_terms(config.losses, forward, inverse, u, p, history=config.window, play=play)
     h = config.window
     p_scale = torch.as_tensor(norm.p_std_m, dtype=p.dtype) * 1000.0
     u_scale = torch.as_tensor(norm.u_std_kpa, dtype=u.dtype)
-    forward_mm = torch.linalg.norm((forward(u[:, : h + 1]) - p[:, h]) * p_scale, dim=-1)
-    pressures, positions = rollout(forward, inverse, u, p, h)
+    forward_mm = torch.linalg.norm((forward(u[:, : h + 1], play) - p[:, h]) * p_scale, dim=-1)
+    pressures, positions = rollout(forward, inverse, u, p, h, play=play)
     consistency_mm = torch.linalg.norm((positions[:, 0] - p[:, h]) * p_scale, dim=-1)
     inverse_kpa = torch.sqrt(torch.mean(((pressures[:, 0] - u[:, h]) * u_scale) ** 2))
     return {
@@ -214,8 +240,19 @@ def train(
     fit_rows = frames.usable & frames.train
     norm = Normalization.fit(frames.u_kpa[fit_rows], frames.p_m[fit_rows])
     u_np, p_np = norm.u_to_z(frames.u_kpa), norm.p_to_z(frames.p_m)
-    u_z = torch.as_tensor(u_np, dtype=torch.float32)
-    p_z = torch.as_tensor(p_np, dtype=torch.float32)
+    radii = np.asarray(config.play_radii_kpa, dtype=float)
+    play = None
+    if len(radii):
+        # The operators run on the commands as the arm got them, episode by episode.
+        states = hysteresis.states(frames.u_kpa, frames.episode_start, radii)
+        u_mean, u_std = np.asarray(norm.u_mean_kpa), np.asarray(norm.u_std_kpa)
+        play_z = (states - u_mean[:, None]) / u_std[:, None]
+        play = torch.as_tensor(play_z, dtype=torch.float32)
+    data = _Tensors(
+        torch.as_tensor(u_np, dtype=torch.float32),
+        torch.as_tensor(p_np, dtype=torch.float32),
+        play,
+    )
     log(
         f"{len(frames.usable)} frames, {len(train_t)} training / {len(val_t)} validation "
         f"windows ({frames.split}); losses {config.losses}"
@@ -230,12 +267,13 @@ def train(
         history=config.window,
         max_pressure_kpa=description_of(arm_config).max_pressure_kpa,
         norm=norm,
+        play_radii_kpa=radii,
     )
     set_statistics(forward, inverse, stats)
     parameters = [*forward.parameters(), *inverse.parameters()]
     optimizer = torch.optim.Adam(parameters, lr=config.learning_rate)
 
-    initial = validate(forward, inverse, u_z=u_z, p_z=p_z, targets=val_t, config=config, norm=norm)
+    initial = validate(forward, inverse, data=data, targets=val_t, config=config, norm=norm)
     history: list[dict[str, float]] = []
     best_epoch, best_state = 0, None
     for epoch in range(1, config.epochs + 1):
@@ -244,7 +282,7 @@ def train(
         order = rng.permutation(train_t)
         running = 0.0
         for start in range(0, len(order), config.batch_size):
-            u, p = _to_batch(u_z, p_z, order[start : start + config.batch_size], config)
+            u, p, play = _to_batch(data, order[start : start + config.batch_size], config)
             terms = loss_terms(
                 config.losses,
                 forward,
@@ -252,6 +290,7 @@ def train(
                 u,
                 p,
                 history=config.window,
+                play=play,
                 consistency_updates_forward=config.consistency_updates_forward,
             )
             loss = terms.total(config.consistency_weight)
@@ -260,7 +299,7 @@ def train(
             torch.nn.utils.clip_grad_norm_(parameters, config.grad_clip)
             optimizer.step()
             running += float(loss.detach()) * len(u)
-        val = validate(forward, inverse, u_z=u_z, p_z=p_z, targets=val_t, config=config, norm=norm)
+        val = validate(forward, inverse, data=data, targets=val_t, config=config, norm=norm)
         history.append({"epoch": epoch, "train_loss": running / len(order), **val})
         improved = select_epoch(history, config.stopping, config.min_delta) == epoch
         if improved:
@@ -342,6 +381,7 @@ def to_arrays_meta(trained: Trained) -> tuple[dict[str, np.ndarray], dict[str, A
             "layers": trained.config.layers,
             "fc": trained.config.fc,
             "forward_output": trained.config.forward_output,
+            "play_radii_kpa": list(trained.config.play_radii_kpa),
         },
         "normalization": normalization_to_meta(trained.norm),
         "training": asdict(trained.config),
@@ -373,6 +413,7 @@ def load_networks(path: str | Path) -> tuple[ForwardModel, InverseModel, dict[st
         layers=shape["layers"],
         fc=shape["fc"],
         forward_output=shape["forward_output"],
+        play_radii_kpa=tuple(shape.get("play_radii_kpa", ())),
     )
     forward, inverse = build_networks(config)
     load_state_arrays(forward, arrays, "forward")
@@ -452,6 +493,8 @@ FIELD_HELP: dict[str, str] = {
     "fc": "width of the fully connected layer after the LSTM",
     "forward_output": "F's output layer: sigmoid (bounded to the training tips' box, "
     "widened) or linear",
+    "play_radii_kpa": "radii of the play operators whose lags F sees at each step, kPa "
+    "(none: the paper's F; a deviation from the paper)",
     "batch_size": "training windows per batch",
     "learning_rate": "Adam's learning rate",
     "epochs": "upper bound on epochs; early stopping usually ends sooner",
@@ -483,6 +526,10 @@ def add_config_arguments(parser: argparse.ArgumentParser, exclude: Iterable[str]
         if isinstance(value, bool):
             parser.add_argument(
                 flag, action=argparse.BooleanOptionalAction, default=value, help=text
+            )
+        elif isinstance(value, tuple):
+            parser.add_argument(
+                flag, type=float, nargs="*", default=value, metavar="KPA", help=text
             )
         else:
             parser.add_argument(
