@@ -111,7 +111,18 @@ def test_ctrl_c_of_the_bringup_vents_the_valves_and_completes_the_bag(
             start_new_session=True,
         )
         try:
-            wait_until(lambda: any(board.setpoint_counts()), 60, "a command at the board")
+            # Five different setpoints: the bridge has run cycles since the first command
+            # (each publishes a valve_state the recorder keeps), so the bag shows one
+            # before the vent; stopping at the very first write raced that publish.
+            seen: set[tuple[int, ...]] = set()
+
+            def commands_applied() -> bool:
+                counts = tuple(board.setpoint_counts())
+                if any(counts):
+                    seen.add(counts)
+                return len(seen) >= 5
+
+            wait_until(commands_applied, 60, "five setpoints at the board")
             assert board.enabled()
             bringup.send_signal(signal.SIGINT)  # what Ctrl-C in its terminal sends
             output = bringup.communicate(timeout=60)[0].decode()
