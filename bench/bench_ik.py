@@ -89,9 +89,7 @@ class TorchModel:
         batch = u.reshape(-1, self.window + 1, 6)
         play = None
         if play_kpa is not None:
-            mean = np.asarray(self._norm.u_mean_kpa)[:, None]
-            std = np.asarray(self._norm.u_std_kpa)[:, None]
-            play_z = (np.asarray(play_kpa, dtype=float) - mean) / std
+            play_z = self._norm.play_to_z(play_kpa)
             play_z = np.broadcast_to(play_z, (len(batch), *play_z.shape[-2:]))
             play = torch.as_tensor(np.array(play_z), dtype=torch.float32)
         with torch.no_grad():

@@ -64,6 +64,11 @@ class Normalization:
         """z-space -> pressures kPa."""
         return np.asarray(u_z, float) * self.u_std_kpa + self.u_mean_kpa
 
+    def play_to_z(self, state_kpa: np.ndarray) -> np.ndarray:
+        """Play-operator states (..., 6, R) kPa -> z-space, per channel like pressures."""
+        mean, std = np.asarray(self.u_mean_kpa)[:, None], np.asarray(self.u_std_kpa)[:, None]
+        return (np.asarray(state_kpa, float) - mean) / std
+
     def p_to_z(self, p_m: np.ndarray) -> np.ndarray:
         """Positions m -> z-space."""
         return (np.asarray(p_m, float) - self.p_mean_m) / self.p_std_m

@@ -471,7 +471,7 @@ class DualModel:
             raise ConfigError(
                 f"play_kpa must be finite with shape {radii.shape}, got {state.shape}"
             )
-        state = (state - self._u_mean[:, None]) / self._u_std[:, None]
+        state = self.normalization.play_to_z(state)
         out = np.empty((len(u_z), self.window, *radii.shape))
         for k in range(1, self.window + 1):
             state = hysteresis.update(state, u_z[:, k], radii)

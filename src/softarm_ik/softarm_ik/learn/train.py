@@ -245,9 +245,7 @@ def train(
     if len(radii):
         # The operators run on the commands as the arm got them, episode by episode.
         states = hysteresis.states(frames.u_kpa, frames.episode_start, radii)
-        u_mean, u_std = np.asarray(norm.u_mean_kpa), np.asarray(norm.u_std_kpa)
-        play_z = (states - u_mean[:, None]) / u_std[:, None]
-        play = torch.as_tensor(play_z, dtype=torch.float32)
+        play = torch.as_tensor(norm.play_to_z(states), dtype=torch.float32)
     data = _Tensors(
         torch.as_tensor(u_np, dtype=torch.float32),
         torch.as_tensor(p_np, dtype=torch.float32),
