@@ -154,6 +154,32 @@ def test_the_common_stopping_rule_selects_on_f_and_f_of_g_millimetres() -> None:
         TrainConfig(stopping="val")
 
 
+def test_the_rate_decays_after_epochs_without_a_better_figure(campaign, arm) -> None:
+    # At a rate of 1e-12 no epoch after the first improves the figure by min_delta: with
+    # lr_patience 1 the rate halves after every second epoch without a better figure,
+    # and patience 6 stops training six epochs after the best one.
+    config = TrainConfig(
+        epochs=10,
+        patience=6,
+        learning_rate=1e-12,
+        lr_decay=0.5,
+        lr_patience=1,
+        min_train_windows=32,
+    )
+    trained = train([campaign], ["sim"], config, arm, **QUIET)
+    rates = [row["learning_rate"] / 1e-12 for row in trained.history]
+    assert rates == pytest.approx([1, 1, 1, 0.5, 0.5, 0.25, 0.25])
+    assert trained.metrics["best_epoch"] == 1
+    constant = TrainConfig(epochs=3, learning_rate=1e-12, lr_decay=1.0, min_train_windows=32)
+    trained = train([campaign], ["sim"], constant, arm, **QUIET)
+    assert [row["learning_rate"] for row in trained.history] == [1e-12] * 3
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(DatasetError, match="--lr-decay"):
+            TrainConfig(lr_decay=bad)
+    with pytest.raises(DatasetError, match="--lr-patience"):
+        TrainConfig(lr_patience=0)
+
+
 def _write_bag(path: Path, data: Dataset, arm_config: dict) -> None:
     """A recorder-like bag of a campaign: command at t, valve state and tip pose at t + 3 s."""
     from softarm_bag import BagWriter, TopicInfo, typestore

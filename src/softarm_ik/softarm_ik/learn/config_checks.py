@@ -22,6 +22,7 @@ _COUNTS = (
     "batch_size",
     "epochs",
     "patience",
+    "lr_patience",
     "min_train_windows",
     "min_val_windows",
 )
@@ -62,6 +63,9 @@ def check_config(config: Any) -> None:
         raise DatasetError(
             f"--stopping {values['stopping']!r}: must be one of {', '.join(STOPPING_RULES)}"
         )
+    decay = values["lr_decay"]
+    if not (isinstance(decay, int | float) and math.isfinite(decay) and 0.0 < decay <= 1.0):
+        raise DatasetError(f"--lr-decay {decay!r}: must lie in (0, 1] (1: a constant rate)")
     val = values["val_fraction"]
     if not (isinstance(val, int | float) and math.isfinite(val) and 0.0 < val < 0.5):
         raise DatasetError(f"--val-fraction {val!r}: must lie in (0, 0.5)")

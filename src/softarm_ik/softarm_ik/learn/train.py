@@ -75,8 +75,10 @@ class TrainConfig:
     play_radii_kpa: tuple[float, ...] = PLAY_RADII_KPA
     batch_size: int = 32
     learning_rate: float = 2e-3
+    lr_decay: float = 0.5
+    lr_patience: int = 2
     epochs: int = 30
-    patience: int = 5
+    patience: int = 6
     min_delta: float = 1e-4
     stopping: str = "loss"
     grad_clip: float = 1.0
@@ -270,6 +272,16 @@ def train(
     set_statistics(forward, inverse, stats)
     parameters = [*forward.parameters(), *inverse.parameters()]
     optimizer = torch.optim.Adam(parameters, lr=config.learning_rate)
+    plateau = None
+    if config.lr_decay < 1.0:
+        # "Better" as in select_epoch: below the best figure by min_delta, relative.
+        plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer,
+            factor=config.lr_decay,
+            patience=config.lr_patience,
+            threshold=config.min_delta,
+            eps=0.0,
+        )
 
     initial = validate(forward, inverse, data=data, targets=val_t, config=config, norm=norm)
     history: list[dict[str, float]] = []
@@ -279,6 +291,7 @@ def train(
         inverse.train()
         order = rng.permutation(train_t)
         running = 0.0
+        rate = optimizer.param_groups[0]["lr"]
         for start in range(0, len(order), config.batch_size):
             u, p, play = _to_batch(data, order[start : start + config.batch_size], config)
             terms = loss_terms(
@@ -298,15 +311,19 @@ def train(
             optimizer.step()
             running += float(loss.detach()) * len(u)
         val = validate(forward, inverse, data=data, targets=val_t, config=config, norm=norm)
-        history.append({"epoch": epoch, "train_loss": running / len(order), **val})
+        history.append(
+            {"epoch": epoch, "learning_rate": rate, "train_loss": running / len(order), **val}
+        )
         improved = select_epoch(history, config.stopping, config.min_delta) == epoch
+        if plateau is not None:
+            plateau.step(stopping_value(history[-1], config.stopping))
         if improved:
             best_epoch = epoch
             best_state = (copy.deepcopy(forward.state_dict()), copy.deepcopy(inverse.state_dict()))
         log(
             f"epoch {epoch:3d}  train {running / len(order):.4f}  val {val['loss']:.4f}  "
             f"F {val['forward_mean_mm']:.1f} mm  F(G) {val['consistency_mean_mm']:.1f} mm  "
-            f"G {val['inverse_rmse_kpa']:.1f} kPa{'  *' if improved else ''}"
+            f"G {val['inverse_rmse_kpa']:.1f} kPa  lr {rate:.1e}{'  *' if improved else ''}"
         )
         if epoch - best_epoch >= config.patience:
             log(
@@ -495,6 +512,9 @@ FIELD_HELP: dict[str, str] = {
     "(none: the paper's F; a deviation from the paper)",
     "batch_size": "training windows per batch",
     "learning_rate": "Adam's learning rate",
+    "lr_decay": "factor on the learning rate once more than lr_patience epochs in a row "
+    "brought no better stopping figure (1: a constant rate; a deviation from the paper)",
+    "lr_patience": "epochs in a row without a better stopping figure that the rate keeps",
     "epochs": "upper bound on epochs; early stopping usually ends sooner",
     "patience": "epochs without a better stopping figure before stopping",
     "min_delta": "improvement that counts, relative to the best stopping figure",
