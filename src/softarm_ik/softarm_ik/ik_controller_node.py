@@ -132,6 +132,14 @@ class IkController(Node):
             lo=0.0,
             hi=1.0,
         )
+        polish_iterations = declare(
+            self,
+            "polish_iterations",
+            5,
+            "closed loop: iterations without that pull while F's tip is over 1 mm from the aim",
+            lo=0,
+            hi=50,
+        )
         stale_s = declare(
             self,
             "mocap_stale_s",
@@ -208,6 +216,7 @@ class IkController(Node):
             refine_damping=refine_damping,
             refine_iterations=refine_iterations,
             null_space_gain=null_space_gain,
+            polish_iterations=polish_iterations,
         )
         plan = Plan.build(
             trajectory,

@@ -147,3 +147,28 @@ def test_closed_loop_solves_from_the_last_command_not_from_g() -> None:
     second = controller.step(targets[1], plant(first.pressure_kpa))
     assert np.linalg.norm(plant(second.pressure_kpa) - targets[1]) < 1e-4
     assert np.allclose(controller.bias_m, -offset, atol=1e-6)
+
+
+class WrongInverse(LinearModel):
+    """G off by 40 kPa on alternate channels: a pull toward it moves the tip."""
+
+    def inverse(self, target_m, pressure_history_kpa, position_history_m) -> np.ndarray:
+        exact = super().inverse(target_m, pressure_history_kpa, position_history_m)
+        return exact + 40.0 * np.array([1, -1, 1, -1, 1, -1])
+
+
+def test_polish_closes_the_gap_a_pull_toward_a_wrong_inverse_leaves() -> None:
+    """Under damping, the pull toward G leaks into the tip; the polish takes it back out."""
+    space = workspace()
+    targets = space.map_path(np.array([[0.0, 0.0], [0.3, -0.2]]), fill=0.4)
+    gaps = {}
+    for polish in (0, 5):
+        model = WrongInverse(np.array([0.006, 0.0, -0.004]))
+        controller = InverseController(model, space, closed_loop=True, polish_iterations=polish)
+        first = controller.step(targets[0])
+        second = controller.step(targets[1], plant(first.pressure_kpa))
+        gaps[polish] = np.linalg.norm(plant(second.pressure_kpa) - targets[1])
+    assert gaps[0] > 3e-3  # the shipped damping and pull alone stop millimetres short
+    assert gaps[5] < 1e-3  # POLISH_TOLERANCE_M
+    with pytest.raises(ConfigError, match="polish_iterations"):
+        InverseController(LinearModel(), space, polish_iterations=-1)

@@ -13,8 +13,9 @@ by a few damped Gauss-Newton iterations through F's sensitivity of position to
 pressure, starting from the last command: there, and only there, the bias was
 measured, so the solution moves away from it only as far as the target moved. G's
 answer for ``target - bias`` is the reference the iterations are drawn to in the
-pressures that do not move the tip (six channels, three coordinates). Without a fresh
-measurement the step falls back to open loop.
+pressures that do not move the tip (six channels, three coordinates); a few more
+iterations without that pull then close what it left of the gap to the aim. Without a
+fresh measurement the step falls back to open loop.
 
 Safety: every command is clipped to ``[0, max_pressure_kpa]``; a non-finite output of
 either model holds the last safe command and says so.
@@ -30,6 +31,10 @@ from softarm_common.channels import N_CHANNELS, PRESSURE_CEILING_KPA
 from softarm_common.errors import ConfigError
 from softarm_ik.control.runtime import ControllerSession, DualModel
 from softarm_ik.control.trajectories import Workspace
+
+#: The polish iterations stop once F puts the tip this close to the aim (m): the
+#: mocap's noise is a fifth of it.
+POLISH_TOLERANCE_M = 1e-3
 
 
 @dataclass(frozen=True)
@@ -62,6 +67,7 @@ class InverseController:
         refine_damping: float = 0.03,
         refine_iterations: int = 5,
         null_space_gain: float = 0.5,
+        polish_iterations: int = 5,
     ) -> None:
         if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
             raise ConfigError(
@@ -71,6 +77,8 @@ class InverseController:
             raise ConfigError(f"bias_gain must be in (0, 1], got {bias_gain}")
         if not 1 <= refine_iterations <= 50:
             raise ConfigError(f"refine_iterations must be in 1..50, got {refine_iterations}")
+        if not 0 <= polish_iterations <= 50:
+            raise ConfigError(f"polish_iterations must be in 0..50, got {polish_iterations}")
         if not 0.0 <= null_space_gain <= 1.0:
             raise ConfigError(f"null_space_gain must be in [0, 1], got {null_space_gain}")
         self.model = model
@@ -81,6 +89,7 @@ class InverseController:
         self.refine_damping = refine_damping
         self.refine_iterations = refine_iterations
         self.null_space_gain = null_space_gain
+        self.polish_iterations = polish_iterations
         self.reset()
 
     def reset(self, pressure_kpa: np.ndarray | None = None) -> None:
@@ -143,21 +152,33 @@ class InverseController:
 
         The damping matters: F is learned, and where it is flat an undamped step asks
         for large pressure jumps that throw the actuators onto another hysteresis
-        branch. Each iteration also pulls ``u`` toward G's ``reference`` within the
-        pressures F says do not move the tip, so that the redundant channels follow
-        the inverse model rather than drift.
+        branch. Each of the ``refine_iterations`` also pulls ``u`` toward G's
+        ``reference`` within the pressures F says do not move the tip, so that the
+        redundant channels follow the inverse model rather than drift. Under damping
+        that pull leaks into the directions in which F moves the tip weakly and can
+        hold the answer millimetres from the aim, so up to ``polish_iterations`` more,
+        without the pull, follow while F's residual exceeds ``POLISH_TOLERANCE_M``.
         """
         command = self.last_command_kpa.copy()
         for _ in range(self.refine_iterations):
-            jacobian = self.session.jacobian(command)
-            scale = max(float(np.abs(jacobian).max()), 1e-12)
-            damping = self.refine_damping * scale**2 * N_CHANNELS
-            gram = jacobian @ jacobian.T + damping * np.eye(3)
-            pseudo_inverse = jacobian.T @ np.linalg.inv(gram)
-            residual = aim - self.session.predict(command)
-            null_space = np.eye(N_CHANNELS) - pseudo_inverse @ jacobian
-            delta = pseudo_inverse @ residual + self.null_space_gain * null_space @ (
-                reference - command
-            )
-            command = np.clip(command + delta, 0.0, self.max_pressure_kpa)
+            command = self._gauss_newton(command, aim, reference)
+        for _ in range(self.polish_iterations):
+            if np.linalg.norm(aim - self.session.predict(command)) < POLISH_TOLERANCE_M:
+                break
+            command = self._gauss_newton(command, aim, None)
         return command
+
+    def _gauss_newton(
+        self, command: np.ndarray, aim: np.ndarray, reference: np.ndarray | None
+    ) -> np.ndarray:
+        """One damped step toward ``aim``, pulled toward ``reference`` if one is given."""
+        jacobian = self.session.jacobian(command)
+        scale = max(float(np.abs(jacobian).max()), 1e-12)
+        damping = self.refine_damping * scale**2 * N_CHANNELS
+        gram = jacobian @ jacobian.T + damping * np.eye(3)
+        pseudo_inverse = jacobian.T @ np.linalg.inv(gram)
+        delta = pseudo_inverse @ (aim - self.session.predict(command))
+        if reference is not None:
+            null_space = np.eye(N_CHANNELS) - pseudo_inverse @ jacobian
+            delta += self.null_space_gain * null_space @ (reference - command)
+        return np.clip(command + delta, 0.0, self.max_pressure_kpa)
