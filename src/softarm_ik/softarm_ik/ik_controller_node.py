@@ -136,7 +136,7 @@ class IkController(Node):
             self,
             "polish_iterations",
             5,
-            "closed loop: iterations without that pull while F's tip is over 1 mm from the aim",
+            "closed loop: iterations without the pull toward G while F puts the tip over 1 mm off",
             lo=0,
             hi=50,
         )
