@@ -32,6 +32,7 @@ import torch
 from softarm_ik.control import runtime
 from softarm_ik.control.controller import InverseController
 from softarm_ik.control.modelfile import Normalization
+from softarm_ik.control.span import PressureSpan
 from softarm_ik.control.trajectories import Workspace
 from softarm_ik.data.dataset import from_simulation
 from softarm_ik.learn.models import ForwardModel, InverseModel
@@ -65,8 +66,9 @@ print(psutil.Process().memory_info().rss)
 class TorchModel:
     """The torch networks (float32, eager, ``no_grad``) behind ``DualModel``'s interface.
 
-    What ``InverseController`` needs (``window``, ``forward``, ``inverse``, ``jacobian``),
-    so the closed-loop step can be timed on torch as the same-run baseline.
+    What ``InverseController`` needs (``window``, ``forward``, ``inverse``, ``jacobian``,
+    ``pressure_span``), so the closed-loop step can be timed on torch as the same-run
+    baseline.
     """
 
     def __init__(
@@ -76,9 +78,12 @@ class TorchModel:
         norm: Normalization,
         ceiling: float,
         radii_kpa: np.ndarray,
+        *,
+        pressure_span: PressureSpan | None,
     ) -> None:
         self.window = forward.window
         self.play_radii_kpa = radii_kpa
+        self.pressure_span = pressure_span
         self._forward, self._inverse, self._norm, self._ceiling = forward, inverse, norm, ceiling
 
     def forward(
@@ -194,7 +199,12 @@ def main() -> None:
         report("inverse step (G alone)", numpy_s, torch_s)
 
         torch_model = TorchModel(
-            forward, inverse, norm, model.max_pressure_kpa, model.play_radii_kpa
+            forward,
+            inverse,
+            norm,
+            model.max_pressure_kpa,
+            model.play_radii_kpa,
+            pressure_span=model.pressure_span,
         )
         torch_session = runtime.ControllerSession(torch_model)
         torch_session.prime(np.full(6, 80.0))

@@ -284,6 +284,12 @@ class IkController(Node):
             f"{plan.describe()}, one command every {period_s} s"
         )
         self.describe_posture(base_body, warn_deg, limit_deg)
+        if closed_loop and self.model.pressure_span is None:
+            self.get_logger().warning(
+                f"{model_path} records no span of its training commands (written before "
+                "it was kept): the closed loop pulls toward G's answer wherever it lies, "
+                "also where F was never fitted; retrain with softarm_train to keep it"
+            )
 
     def describe_posture(self, base_body: str, warn_deg: float, limit_deg: float) -> None:
         """Say at start what the posture is judged against (a missing reference at WARN)."""

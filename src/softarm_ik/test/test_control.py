@@ -7,6 +7,7 @@ import pytest
 
 from softarm_common.errors import ConfigError
 from softarm_ik.control.controller import InverseController
+from softarm_ik.control.span import PressureSpan
 from softarm_ik.control.trajectories import Workspace
 
 RNG = np.random.default_rng(4)
@@ -18,6 +19,7 @@ class LinearModel:
     """F(u) = A u + c, memoryless; G solves it by least squares. ``offset`` is its error."""
 
     window = 3
+    pressure_span = None
 
     def __init__(self, offset: np.ndarray | None = None, fail: bool = False) -> None:
         self.c = C_TRUE + (np.zeros(3) if offset is None else offset)
@@ -172,3 +174,49 @@ def test_polish_closes_the_gap_a_pull_toward_a_wrong_inverse_leaves() -> None:
     assert gaps[5] < 1e-3  # POLISH_TOLERANCE_M
     with pytest.raises(ConfigError, match="polish_iterations"):
         InverseController(LinearModel(), space, polish_iterations=-1)
+
+
+#: The span a campaign covered: the three directions of the six that move F's tip.
+SPAN = PressureSpan(np.full(6, 125.0), np.linalg.qr(A.T)[0])
+#: What the arm does outside that span, which F never saw and so does not know.
+B_UNSEEN = RNG.normal(0, 4e-4, (3, 6))
+
+
+def unseen_plant(u: np.ndarray) -> np.ndarray:
+    """The arm F was fitted on inside ``SPAN``, moving otherwise outside it."""
+    return plant(u) + B_UNSEEN @ (u - SPAN.project(u))
+
+
+class OffSpanInverse(LinearModel):
+    """G answers up to 60 kPa outside the span (where F's tip does not move), along x."""
+
+    def __init__(self, span: PressureSpan | None) -> None:
+        super().__init__(np.array([0.004, -0.003, 0.002]))
+        self.pressure_span = span
+        outside = np.linalg.svd(SPAN.basis, full_matrices=True)[0][:, 3:]
+        self.away = outside @ np.array([1.0, -1.0, 0.5])
+
+    def inverse(self, target_m, pressure_history_kpa, position_history_m) -> np.ndarray:
+        exact = super().inverse(target_m, pressure_history_kpa, position_history_m)
+        return exact + 60.0 * np.tanh((target_m[0] - C_TRUE[0]) / 0.02) * self.away
+
+
+def test_the_pull_toward_g_stays_in_the_span_the_models_were_trained_on() -> None:
+    """Off the span F is blind; pulling toward G's answer there costs millimetres."""
+    space = workspace()
+    angles = np.linspace(0, 4 * np.pi, 60)
+    targets = space.map_path(np.column_stack([np.cos(angles), np.sin(angles)]), fill=0.5)
+    errors, outside = {}, {}
+    for span in (None, SPAN):
+        controller = InverseController(OffSpanInverse(span), space, closed_loop=True)
+        errors[span is None], measured, gaps = [], None, []
+        for target in targets:
+            step = controller.step(target, measured)
+            measured = unseen_plant(step.pressure_kpa)
+            errors[span is None].append(np.linalg.norm(measured - step.target_m))
+            gaps.append(np.linalg.norm(step.pressure_kpa - SPAN.project(step.pressure_kpa)))
+        outside[span is None] = np.mean(gaps[10:])
+    assert outside[True] > 20.0  # kPa: dragged out of the span by G
+    assert outside[False] < 1e-6  # the reference's projection keeps every command in it
+    assert np.mean(errors[True][10:]) > 10e-3  # where F is blind, the loop is too
+    assert np.mean(errors[False][10:]) < 1e-4

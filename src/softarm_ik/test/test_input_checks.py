@@ -129,6 +129,12 @@ def test_a_model_is_checked_whole(tmp_path: Path) -> None:
         (lambda a, m: m["normalization"].__setitem__("u_std_kpa", [0.0] * 6), "above 0"),
         (lambda a, m: m["normalization"].__setitem__("p_mean_m", [1.0]), "3 finite numbers"),
         (lambda a, m: m.pop("arm_config"), "arm_config"),
+        (
+            lambda a, m: m.__setitem__(
+                "pressure_span", {"mean_kpa": [0.0] * 6, "basis": [[2.0] * 6]}
+            ),
+            "m.npz: pressure_span.basis must be at most 6 orthonormal rows",
+        ),
     ]
     for change, phrase in cases:
         arrays, meta = _fake_model()

@@ -178,6 +178,8 @@ def test_model_file_records_arm_and_training(model_path: Path) -> None:
     assert model.meta["training"]["losses"] == "f+c"
     assert model.metrics["best_epoch"] >= 1
     assert model.meta["provenance"]["frames"] == 300
+    # The default campaign: each segment's fixed-sum draw, both segments alike.
+    assert model.pressure_span.dimensions == 2
     model.check_arm(SimulatorConfig.default().record(3))
     model.check_arm(SimulatorConfig.default().record(7))  # another instance of the arm
     model.check_arm(SimulatorConfig.default().arm.record())  # the real arm it simulates

@@ -12,10 +12,12 @@ variation, the hysteresis branch, sag). The step then solves ``F(u) + bias = tar
 by a few damped Gauss-Newton iterations through F's sensitivity of position to
 pressure, starting from the last command: there, and only there, the bias was
 measured, so the solution moves away from it only as far as the target moved. G's
-answer for ``target - bias`` is the reference the iterations are drawn to in the
-pressures that do not move the tip (six channels, three coordinates); a few more
-iterations without that pull then close what it left of the gap to the aim. Without a
-fresh measurement the step falls back to open loop.
+answer for ``target - bias``, projected onto the span of the pressures the models
+were trained on (``softarm_ik.control.span``), is the reference the iterations are
+drawn to in the pressures that do not move the tip (six channels, three coordinates):
+the redundant pressures stay where F was fitted. A few more iterations without that
+pull then close what it left of the gap to the aim. Without a fresh measurement the
+step falls back to open loop.
 
 Safety: every command is clipped to ``[0, max_pressure_kpa]``; a non-finite output of
 either model holds the last safe command and says so.
@@ -53,7 +55,7 @@ class InverseController:
     """Turns targets into safe pressure commands, one per period, keeping the history.
 
     ``model`` is a ``softarm_ik.control.runtime.DualModel`` (or anything with its ``window``,
-    ``forward``, ``inverse`` and ``jacobian``).
+    ``forward``, ``inverse``, ``jacobian`` and ``pressure_span``, which may be None).
     """
 
     def __init__(
@@ -126,7 +128,7 @@ class InverseController:
             aim = target - self._bias if use_measurement else target
             command = self.session.command(aim)
             if use_measurement:
-                command = self._solve(aim, reference=command)
+                command = self._solve(aim, reference=self._within_span(command))
             command = np.clip(command, 0.0, self.max_pressure_kpa)
             predicted = self.session.predict(command)
             failed = not (np.isfinite(command).all() and np.isfinite(predicted).all())
@@ -146,6 +148,13 @@ class InverseController:
         self.last_command_kpa = command
         shown = predicted + self._bias if use_measurement else predicted
         return ControlStep(command.copy(), target, shown, use_measurement, not inside)
+
+    def _within_span(self, pressure_kpa: np.ndarray) -> np.ndarray:
+        """``pressure_kpa`` moved onto the span of the training commands, within the limits."""
+        span = self.model.pressure_span
+        if span is None:
+            return pressure_kpa
+        return np.clip(span.project(pressure_kpa), 0.0, self.max_pressure_kpa)
 
     def _solve(self, aim: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Damped Gauss-Newton on ``F(history, u) = aim``, from the last command.

@@ -7,14 +7,16 @@ names them; the JSON document under the key ``meta`` holds the format version, t
 normalization statistics, the network shapes, the training configuration, the arm
 configuration with its fingerprint, metrics, the datasets it came from and the
 campaign's mean base orientation (``base_orientation``, ``softarm_ik.control.posture``;
-null when the bags held none). The file needs no pickle to load.
+null when the bags held none) and the span of the training commands (``pressure_span``,
+``softarm_ik.control.span``; absent from files written before it). The file needs no
+pickle to load.
 
 ``read_model_file`` checks a file whole before anything uses it (``check_model``): the
 meta document is a JSON object of this format with usable network shapes, a finite
-normalization with positive spreads and an arm record; every array the networks need is
-there, of the shape those networks have, and finite. A truncated, empty or foreign file,
-or one of the wrong shape, is a ``ConfigError`` naming the file and what is wrong, so a
-bad model never reaches a command.
+normalization with positive spreads, an arm record and, if it has one, a usable span;
+every array the networks need is there, of the shape those networks have, and finite.
+A truncated, empty or foreign file, or one of the wrong shape, is a ``ConfigError``
+naming the file and what is wrong, so a bad model never reaches a command.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from softarm_common.errors import ConfigError
+from softarm_ik.control.span import PressureSpan
 
 #: Bumped whenever the arrays or the meta document change meaning.
 MODEL_FORMAT = "softarm-dual-lstm/1"
@@ -210,6 +213,11 @@ def check_model(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], path:
     ceiling = description.get("max_pressure_kpa") if isinstance(description, dict) else None
     if not isinstance(ceiling, int | float) or not 0 < ceiling <= 250.0:
         raise ConfigError(f"{path}: the arm's max_pressure_kpa is {ceiling!r}, not in (0, 250]")
+    if meta.get("pressure_span") is not None:
+        try:
+            PressureSpan.from_dict(meta["pressure_span"])
+        except ConfigError as error:
+            raise ConfigError(f"{path}: {error}") from None
     for key, shape in expected_shapes(networks).items():
         if key not in arrays:
             raise ConfigError(f"{path}: model file lacks the array {key}")

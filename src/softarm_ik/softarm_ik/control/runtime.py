@@ -29,6 +29,7 @@ from softarm_common.errors import ConfigError
 from softarm_ik.control import hysteresis
 from softarm_ik.control.modelfile import Normalization, normalization_from_meta, read_model_file
 from softarm_ik.control.posture import BaseReference
+from softarm_ik.control.span import PressureSpan
 
 #: Pressure step of the numeric Jacobian (kPa), small beside the hysteresis dead bands.
 JACOBIAN_STEP_KPA = 0.5
@@ -318,7 +319,9 @@ class DualModel:
     (F's play operators, ``softarm_ik.control.hysteresis``; empty: the paper's F,
     which needs no play state), ``normalization``,
     ``workspace`` (``softarm_ik.control.trajectories.Workspace.to_dict()`` of the training tip
-    positions), ``max_pressure_kpa`` and ``metrics``.
+    positions), ``pressure_span`` (``softarm_ik.control.span.PressureSpan`` of the
+    training commands; None for a file written before it), ``max_pressure_kpa`` and
+    ``metrics``.
     """
 
     def __init__(self, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> None:
@@ -330,6 +333,8 @@ class DualModel:
         self.window: int = int(shape["window"])
         self.normalization: Normalization = normalization_from_meta(meta)
         self.workspace: dict[str, Any] = dict(meta.get("workspace", {}))
+        span = meta.get("pressure_span")
+        self.pressure_span = None if span is None else PressureSpan.from_dict(span)
         #: The campaign's mean base orientation (posture reference), None if not recorded.
         self.base_reference = BaseReference.from_meta(meta.get("base_orientation"))
         self.max_pressure_kpa = description_of(self.arm_config, "model").max_pressure_kpa

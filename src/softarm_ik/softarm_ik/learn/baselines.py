@@ -41,6 +41,9 @@ class MemorylessModel(ABC):
     """Shared shape of the baselines: the histories are accepted and ignored."""
 
     window = 3
+    #: The baselines are the paper's comparison points: their closed loop pulls toward
+    #: their own answer, wherever it lies.
+    pressure_span = None
 
     def __init__(self, max_pressure_kpa: float) -> None:
         self.max_pressure_kpa = float(max_pressure_kpa)

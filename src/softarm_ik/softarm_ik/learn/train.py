@@ -37,6 +37,7 @@ from softarm_ik.control.modelfile import (
     write_model_file,
 )
 from softarm_ik.control.posture import BaseReference
+from softarm_ik.control.span import PressureSpan
 from softarm_ik.control.trajectories import Workspace
 from softarm_ik.data.checks import check_output
 from softarm_ik.data.dataset import Dataset, DatasetError
@@ -117,6 +118,8 @@ class Trained:
     workspace: dict[str, Any] = field(default_factory=dict)
     #: The campaigns' mean base orientation (``BaseReference.to_meta``), None if not recorded.
     base_orientation: dict[str, Any] | None = None
+    #: The span of the training commands (``PressureSpan.to_dict``), where F is known.
+    pressure_span: dict[str, Any] | None = None
 
 
 def build_networks(config: TrainConfig) -> tuple[ForwardModel, InverseModel]:
@@ -356,6 +359,10 @@ def train(
         "split": frames.split,
     }
     workspace = Workspace.from_positions(frames.p_m[fit_rows]).to_dict()
+    span = PressureSpan.fit(frames.u_kpa[fit_rows])
+    log(
+        f"the training commands span {span.dimensions} of {span.mean_kpa.size} pressure directions"
+    )
     references = [d.base_reference for d in datasets if d.base_reference is not None]
     base_orientation = None
     if references:
@@ -380,6 +387,7 @@ def train(
         provenance,
         workspace,
         base_orientation,
+        span.to_dict(),
     )
 
 
@@ -407,6 +415,7 @@ def to_arrays_meta(trained: Trained) -> tuple[dict[str, np.ndarray], dict[str, A
         "provenance": trained.provenance,
         "workspace": trained.workspace,
         "base_orientation": trained.base_orientation,
+        "pressure_span": trained.pressure_span,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "torch_version": torch.__version__,
     }
