@@ -220,8 +220,8 @@ def write_report(
         f"The paper, open loop over the same four trajectories: mean {mean} mm, std {std} mm,"
         f" max {peak} mm (Table I, f+c: {' / '.join(map(str, PAPER['table_f+c']))}).",
         "",
-        "Where each run's worst step is (steps counted from the first after the lead-in; "
-        "every step's target, tip and error: steps.csv):",
+        "Where each run's worst step is (step 1 is the first after the lead-in; every "
+        "step's target, tip and error: steps.csv):",
         "",
         worst_steps_table(summaries),
         "",

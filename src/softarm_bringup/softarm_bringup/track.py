@@ -99,7 +99,7 @@ _RESULTS: tuple[Column, ...] = (
 )
 _WORST: tuple[Column, ...] = (
     *_RUN,
-    ("worst step", "---:", lambda s: f"{s['worst_step']} of {s['steps']}"),
+    ("worst step", "---:", lambda s: f"{s['worst_step'] + 1} of {s['steps']}"),
     ("its error (mm)", "---:", _mm("max_mm")),
     ("first step's error (mm)", "---:", _mm("first_mm")),
 )

@@ -27,4 +27,4 @@ def test_a_closed_run_that_fell_back_says_so_in_its_row() -> None:
 
 def test_the_worst_step_table_names_the_step_and_the_first() -> None:
     row = worst_steps_table([RUN]).splitlines()[2]
-    assert row == "| star | closed | 18 of 40 | 18.7 | 1.3 |"
+    assert row == "| star | closed | 19 of 40 | 18.7 | 1.3 |"  # counted from 1
