@@ -128,7 +128,8 @@ class IkController(Node):
             self,
             "null_space_gain",
             0.5,
-            "closed loop: pull toward G's answer in pressures that do not move the tip",
+            "closed loop: pull toward G's answer, within the training commands' span, in "
+            "pressures that do not move the tip",
             lo=0.0,
             hi=1.0,
         )
