@@ -236,3 +236,21 @@ def test_the_claimed_orderings_hold_on_a_held_out_arm() -> None:
         if not closed <= opened:
             broken.append(f"f+c ({stopping}) max: closed {closed:.2f} mm > open {opened:.2f}")
     assert not broken, "; ".join(broken)
+
+
+def test_worst_steps_count_first_steps_and_closed_loop_runs_above_open() -> None:
+    def run(loop: str, seed: int, circle: list[float], star: list[float]) -> dict:
+        errors = {"circle": circle, "star": star}
+        return {"method": "f+c", "stopping": "loss", "campaign_seed": 0, "seed": seed,
+                "loop": loop, "errors_mm": errors}  # fmt: skip
+
+    runs = [
+        run("open", 0, [5.0, 9.0], [4.0, 6.0]),
+        run("closed", 0, [1.0, 10.0], [5.0, 2.0]),  # circle above open's 9; star's first worst
+        run("closed", 1, [1.0, 2.0], [1.0, 2.0]),  # no open run of this model: not paired
+    ]
+    closed = [r for r in runs if r["loop"] == "closed"]
+    counts = ablation.worst_steps(closed, runs, ["circle", "star"])
+    assert counts == {"trajectory_runs": 4, "first_worst": 1, "paired": 2, "worse_than_open": 1}
+    opened = ablation.worst_steps(runs[:1], runs, ["circle", "star"])
+    assert opened["paired"] == 0 and opened["first_worst"] == 0

@@ -280,6 +280,37 @@ def aggregate(runs: Sequence[dict[str, Any]], trajectories: Sequence[str]) -> di
     }
 
 
+def _model(run: dict[str, Any]) -> tuple[Any, ...]:
+    """What identifies the model a run tracked with (its loop aside)."""
+    return run["method"], run["stopping"], run["campaign_seed"], run["seed"]
+
+
+def worst_steps(
+    members: Sequence[dict[str, Any]],
+    runs: Sequence[dict[str, Any]],
+    trajectories: Sequence[str],
+) -> dict[str, int]:
+    """Where a row's worst steps are, counted over its trajectory runs.
+
+    ``first_worst``: runs whose first scored step is their worst (the lead-in did not
+    bring the arm onto the path). For closed-loop members, ``worse_than_open``: runs whose
+    worst step is above the worst step of the same model's open-loop run of the same
+    trajectory, out of ``paired`` runs that have one.
+    """
+    opened = {_model(r): r for r in runs if r["loop"] == "open"}
+    counts = {"trajectory_runs": 0, "first_worst": 0, "paired": 0, "worse_than_open": 0}
+    for run in members:
+        twin = opened.get(_model(run)) if run["loop"] == "closed" else None
+        for name in trajectories:
+            errors = run["errors_mm"][name]
+            counts["trajectory_runs"] += 1
+            counts["first_worst"] += bool(errors) and int(np.argmax(errors)) == 0
+            if twin is not None and errors and twin["errors_mm"][name]:
+                counts["paired"] += 1
+                counts["worse_than_open"] += max(errors) > max(twin["errors_mm"][name])
+    return counts
+
+
 def rows(report: dict[str, Any]) -> list[dict[str, Any]]:
     """The table's rows in order: per loop, the loss sets per stopping rule, then baselines."""
     setup = report["setup"]
@@ -294,6 +325,7 @@ def rows(report: dict[str, Any]) -> list[dict[str, Any]]:
             ]
             if members:
                 figures = aggregate(members, setup["trajectories"])
+                figures.update(worst_steps(members, report["runs"], setup["trajectories"]))
                 out.append({"method": method, "stopping": stopping, "loop": loop, **figures})
     return out
 
@@ -322,18 +354,26 @@ def format_table(report: dict[str, Any]) -> str:
         "Cells (mm): mean, pooled std and max of the 3-D tip error over all scored steps of "
         "all runs of the row; 'sd camp.' the std over campaigns of the per-campaign means, "
         "'sd seeds' the std over training seeds of the per-seed means; trajectory columns "
-        "the pooled mean; 'F val.' F's mean validation error; 'train' seconds per run.",
+        "the pooled mean; 'F val.' F's mean validation error; 'train' seconds per run; "
+        "'first worst' the trajectory runs whose first scored step is their worst; "
+        "'above open' (closed loop) the runs whose worst step is above the same model's "
+        "open-loop worst on the same trajectory.",
     ]
     table = report.get("rows") or rows(report)
     for loop in setup["loops"]:
+        paired = any(r["loop"] == loop and r["paired"] for r in table)
         lines += [
             "",
             f"{loop.capitalize()} loop:",
             "",
             "| method | stopping | mean | std | max | sd camp. | sd seeds | "
             + " | ".join(names)
-            + " | F val. | train (s) |",
-            "|---|---|---|---|---|---|---|" + "---|" * len(names) + "---|---|",
+            + " | F val. | train (s) | first worst |"
+            + (" above open |" if paired else ""),
+            "|---|---|---|---|---|---|---|"
+            + "---|" * len(names)
+            + "---|---|---|"
+            + ("---|" if paired else ""),
         ]
         for row in (r for r in table if r["loop"] == loop):
             cells = [row["method"], row["stopping"] or "-"]
@@ -341,6 +381,9 @@ def format_table(report: dict[str, Any]) -> str:
             cells += [_mm(row["campaign_std_mm"]), _mm(row["seed_std_mm"])]
             cells += [_mm(row["trajectory_mean_mm"][n]) for n in names]
             cells += [_mm(row["forward_val_mm"]), f"{row['train_seconds']:.0f}"]
+            cells.append(f"{row['first_worst']} of {row['trajectory_runs']}")
+            if paired:
+                cells.append(f"{row['worse_than_open']} of {row['paired']}")
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
