@@ -99,6 +99,9 @@ def test_closed_loop_without_mocap_falls_back_to_open_loop(
             "n_steps": 4,
             "lead_in_steps": 0,
             "closed_loop": True,
+            # The opt-in guards reach the controller (and stay idle without a measurement).
+            "move_gain_max": 3.0,
+            "span_radius_kpa": 60.0,
         },
         namespace="/softarm",
     )

@@ -141,6 +141,23 @@ class IkController(Node):
             lo=0,
             hi=50,
         )
+        move_gain_max = declare(
+            self,
+            "move_gain_max",
+            1.0,
+            "closed loop: largest factor by which each step's aim is shortened where the arm "
+            "has been moving further than F predicts (1: off)",
+            lo=1.0,
+            hi=5.0,
+        )
+        span_radius_kpa = declare(
+            self,
+            "span_radius_kpa",
+            0.0,
+            "closed loop: farthest a command may leave the training commands' span (0: no bound)",
+            lo=0.0,
+            hi=1000.0,
+        )
         stale_s = declare(
             self,
             "mocap_stale_s",
@@ -218,6 +235,8 @@ class IkController(Node):
             refine_iterations=refine_iterations,
             null_space_gain=null_space_gain,
             polish_iterations=polish_iterations,
+            move_gain_max=move_gain_max,
+            span_radius_kpa=span_radius_kpa or None,
         )
         plan = Plan.build(
             trajectory,

@@ -220,3 +220,54 @@ def test_the_pull_toward_g_stays_in_the_span_the_models_were_trained_on() -> Non
     assert outside[False] < 1e-6  # the reference's projection keeps every command in it
     assert np.mean(errors[True][10:]) > 10e-3  # where F is blind, the loop is too
     assert np.mean(errors[False][10:]) < 1e-4
+
+
+def steep_plant(u: np.ndarray) -> np.ndarray:
+    """An arm that moves 2.5 times as far as F says, equal to it at 125 kPa on every channel."""
+    return plant(np.full(6, 125.0)) + 2.5 * A @ (u - 125.0)
+
+
+def test_the_move_gain_keeps_the_loop_stable_where_the_arm_moves_further_than_f_says() -> None:
+    """Aimed at the whole gap, each step overshoots by 1.5 of it: the error grows."""
+    space = workspace()
+    angles = np.linspace(0, 2 * np.pi, 40)
+    targets = space.map_path(np.column_stack([np.cos(angles), np.sin(angles)]), fill=0.3)
+    errors, gains = {}, {}
+    for move_gain_max in (1.0, 3.0):
+        controller = InverseController(
+            LinearModel(), space, closed_loop=True, move_gain_max=move_gain_max
+        )
+        errors[move_gain_max] = track_plant(controller, targets, steep_plant)
+        gains[move_gain_max] = controller.move_gain.value
+    assert errors[1.0][10:].mean() > 0.1  # the default diverges to the pressure limits
+    assert errors[3.0][10:].mean() < 3e-3
+    assert gains[1.0] == 1.0
+    # Below the true 2.5 (the prior weighs against these 2-mm predicted moves), above the
+    # 1.25 at which the loop's overshoot (2.5 / gain - 1 of the gap) would stop shrinking.
+    assert 1.25 < gains[3.0] < 2.5
+    with pytest.raises(ConfigError, match="move_gain_max"):
+        InverseController(LinearModel(), space, move_gain_max=0.5)
+
+
+def test_the_span_radius_bounds_how_far_a_command_leaves_the_training_span() -> None:
+    """A campaign that moved the tip in a plane: targets off it need pressures off the span."""
+    space = workspace()
+    angles = np.linspace(0, 4 * np.pi, 40)
+    targets = space.map_path(np.column_stack([np.cos(angles), np.sin(angles)]), fill=0.5)
+    plane = PressureSpan(np.full(6, 125.0), SPAN.basis[:, :2])
+    outside = {}
+    for radius in (None, 5.0):
+        model = LinearModel(np.array([0.004, -0.003, 0.002]))
+        model.pressure_span = plane
+        controller = InverseController(model, space, closed_loop=True, span_radius_kpa=radius)
+        measured, gaps = None, []
+        for target in targets:
+            step = controller.step(target, measured)
+            measured = plant(step.pressure_kpa)
+            if step.closed_loop:  # the open loop's first step is G's, as in the paper
+                gaps.append(np.linalg.norm(step.pressure_kpa - plane.project(step.pressure_kpa)))
+        outside[radius] = max(gaps)
+    assert outside[None] > 10.0
+    assert outside[5.0] <= 5.0 + 1e-9
+    with pytest.raises(ConfigError, match="span_radius_kpa"):
+        InverseController(LinearModel(), space, span_radius_kpa=0.0)

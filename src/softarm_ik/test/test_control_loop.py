@@ -8,6 +8,7 @@ import pytest
 from softarm_common.health import Level
 from softarm_ik.control.controller import ControlStep
 from softarm_ik.control.loop import POSE_WAIT_S, ControlLoop, Finished, PoseWait, StepOutcome
+from softarm_ik.control.move_gain import MoveGain
 from softarm_ik.control.plan import Plan
 from softarm_ik.control.trajectories import LEAD_IN
 
@@ -21,6 +22,7 @@ class FakeController:
     def __init__(self, closed_loop: bool) -> None:
         self.closed_loop = closed_loop
         self.bias_m = np.zeros(3)
+        self.move_gain = MoveGain()
         self.calls: list[tuple[np.ndarray, np.ndarray | None]] = []
         self.projected = False
         self.error = ""
@@ -225,3 +227,12 @@ def test_health_reports_the_tracking_error_of_a_measured_step() -> None:
     assert outcome.health.values["last_error_mm"] == pytest.approx(3.0)
     assert outcome.health.values["closed_loop_steps"] == 1
     assert outcome.health.values["bias_mm"] == [0.0, 0.0, 0.0]
+    assert "move_gain" not in outcome.health.values  # off by default
+
+
+def test_health_shows_the_move_gain_when_it_is_on() -> None:
+    loop, controller = loop_of(3, closed_loop=True)
+    controller.move_gain = MoveGain(max_gain=3.0)
+    controller.move_gain.update(np.array([0.01, 0, 0]), np.array([0.02, 0, 0]))
+    outcome = step_at(loop, T0)
+    assert outcome.health.values["move_gain"] == round(controller.move_gain.value, 3) > 1.0

@@ -19,6 +19,12 @@ the redundant pressures stay where F was fitted. A few more iterations without t
 pull then close what it left of the gap to the aim. Without a fresh measurement the
 step falls back to open loop.
 
+Two guards, off by default (``docs/decisions/closed-loop.md`` has their measurements):
+``move_gain_max`` above 1 lets the aim be scaled down by how much further the arm has
+been moving than F predicted (``softarm_ik.control.move_gain``), and
+``span_radius_kpa`` keeps every iterate within that distance of the training commands'
+span, where F's extrapolation is trusted.
+
 Safety: every command is clipped to ``[0, max_pressure_kpa]``; a non-finite output of
 either model holds the last safe command and says so.
 """
@@ -31,6 +37,7 @@ import numpy as np
 
 from softarm_common.channels import N_CHANNELS, PRESSURE_CEILING_KPA
 from softarm_common.errors import ConfigError
+from softarm_ik.control.move_gain import MoveGain
 from softarm_ik.control.runtime import ControllerSession, DualModel
 from softarm_ik.control.trajectories import Workspace
 
@@ -70,6 +77,8 @@ class InverseController:
         refine_iterations: int = 5,
         null_space_gain: float = 0.5,
         polish_iterations: int = 5,
+        move_gain_max: float = 1.0,
+        span_radius_kpa: float | None = None,
     ) -> None:
         if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
             raise ConfigError(
@@ -83,6 +92,8 @@ class InverseController:
             raise ConfigError(f"polish_iterations must be in 0..50, got {polish_iterations}")
         if not 0.0 <= null_space_gain <= 1.0:
             raise ConfigError(f"null_space_gain must be in [0, 1], got {null_space_gain}")
+        if span_radius_kpa is not None and not span_radius_kpa > 0.0:
+            raise ConfigError(f"span_radius_kpa must be positive or None, got {span_radius_kpa}")
         self.model = model
         self.workspace = workspace
         self.max_pressure_kpa = float(max_pressure_kpa)
@@ -92,6 +103,8 @@ class InverseController:
         self.refine_iterations = refine_iterations
         self.null_space_gain = null_space_gain
         self.polish_iterations = polish_iterations
+        self.move_gain = MoveGain(move_gain_max)
+        self.span_radius_kpa = span_radius_kpa
         self.reset()
 
     def reset(self, pressure_kpa: np.ndarray | None = None) -> None:
@@ -102,6 +115,9 @@ class InverseController:
         self._bias = np.zeros(3)
         self._pending: np.ndarray | None = None
         self.last_command_kpa = rest.copy()
+        self.move_gain.reset()
+        # The last closed-loop step's measured tip and F's predicted move, for the gain.
+        self._last_move: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def bias_m(self) -> np.ndarray:
@@ -120,20 +136,24 @@ class InverseController:
         )
         if self._pending is not None:
             self.session.push(self._pending, measured_m if use_measurement else None)
+        held = np.zeros(3)
         try:
             if use_measurement:
+                measured = np.asarray(measured_m, dtype=float)
                 held = self.session.predict(self.last_command_kpa)
-                observed = np.asarray(measured_m, dtype=float) - held
-                self._bias += self.bias_gain * (observed - self._bias)
-            aim = target - self._bias if use_measurement else target
-            command = self.session.command(aim)
+                self._update_move_gain(measured)
+                self._bias += self.bias_gain * (measured - held - self._bias)
+            command = self.session.command(target - self._bias if use_measurement else target)
             if use_measurement:
+                # The gap F has to close, shortened by how much further the arm has moved.
+                aim = held + (target - self._bias - held) / self.move_gain.value
                 command = self._solve(aim, reference=self._within_span(command))
             command = np.clip(command, 0.0, self.max_pressure_kpa)
             predicted = self.session.predict(command)
             failed = not (np.isfinite(command).all() and np.isfinite(predicted).all())
         except (ConfigError, FloatingPointError, np.linalg.LinAlgError):
             failed = True
+        self._last_move = None
         if failed:
             self._pending = self.last_command_kpa.copy()
             return ControlStep(
@@ -146,8 +166,17 @@ class InverseController:
             )
         self._pending = command
         self.last_command_kpa = command
-        shown = predicted + self._bias if use_measurement else predicted
+        shown = predicted
+        if use_measurement:
+            self._last_move = (measured, predicted - held)
+            shown = held + self._bias + self.move_gain.value * (predicted - held)
         return ControlStep(command.copy(), target, shown, use_measurement, not inside)
+
+    def _update_move_gain(self, measured_m: np.ndarray) -> None:
+        """Compare the last closed-loop step's move as measured with F's prediction of it."""
+        if self.move_gain.enabled and self._last_move is not None:
+            before_m, predicted_move_m = self._last_move
+            self.move_gain.update(predicted_move_m, measured_m - before_m)
 
     def _within_span(self, pressure_kpa: np.ndarray) -> np.ndarray:
         """``pressure_kpa`` moved onto the span of the training commands, within the limits."""
@@ -190,4 +219,16 @@ class InverseController:
         if reference is not None:
             null_space = np.eye(N_CHANNELS) - pseudo_inverse @ jacobian
             delta += self.null_space_gain * null_space @ (reference - command)
-        return np.clip(command + delta, 0.0, self.max_pressure_kpa)
+        return self._near_span(np.clip(command + delta, 0.0, self.max_pressure_kpa))
+
+    def _near_span(self, pressure_kpa: np.ndarray) -> np.ndarray:
+        """``pressure_kpa`` with its part off the training span shortened to the radius."""
+        span = self.model.pressure_span
+        if self.span_radius_kpa is None or span is None:
+            return pressure_kpa
+        on_span = span.project(pressure_kpa)
+        off = float(np.linalg.norm(pressure_kpa - on_span))
+        if off <= self.span_radius_kpa:
+            return pressure_kpa
+        moved = on_span + (pressure_kpa - on_span) * (self.span_radius_kpa / off)
+        return np.clip(moved, 0.0, self.max_pressure_kpa)

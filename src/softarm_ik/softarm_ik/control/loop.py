@@ -221,6 +221,8 @@ class ControlLoop:
             "bias_mm": np.round(self.controller.bias_m * 1000, 2).tolist(),
             **self.counts,
         }
+        if self.controller.move_gain.enabled:
+            values["move_gain"] = round(self.controller.move_gain.value, 3)
         if measured is not None:
             error_m = float(np.linalg.norm(measured - control.target_m))
             values["last_error_mm"] = round(error_m * 1000, 2)
