@@ -136,7 +136,6 @@ class InverseController:
         )
         if self._pending is not None:
             self.session.push(self._pending, measured_m if use_measurement else None)
-        held = np.zeros(3)
         try:
             if use_measurement:
                 measured = np.asarray(measured_m, dtype=float)
