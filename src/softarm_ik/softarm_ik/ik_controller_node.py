@@ -309,6 +309,11 @@ class IkController(Node):
                 f"{model_path} records no span of its training commands (written before "
                 "it was kept): the closed loop pulls toward G's answer wherever it lies, "
                 "also where F was never fitted; retrain with softarm_train to keep it"
+                + (
+                    " (span_radius_kpa has no span to bound the commands by)"
+                    if span_radius_kpa
+                    else ""
+                )
             )
 
     def describe_posture(self, base_body: str, warn_deg: float, limit_deg: float) -> None:
