@@ -106,6 +106,12 @@ def test_a_recorded_bag_played_and_recorded_again_has_the_same_bytes_and_timing(
         lambda rec: publish_streams(probe, rec, streams, RELIABLE),
     )
 
+    # The probe's publishers leave the graph, so that what the second recording saw
+    # offered on these topics is the player's QoS alone, not also theirs.
+    for publisher in list(probe.node.publishers):
+        if publisher.topic_name in topics:
+            probe.node.destroy_publisher(publisher)
+
     def replay(_recorder) -> None:
         # No valve listens here: the bag's pressure commands may be played.
         player = launch.command(
