@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -276,6 +277,11 @@ class Probe:
         self.node.destroy_node()
         self.context.try_shutdown()
         self._thread.join(timeout=5)
+
+
+def diag_values(array: DiagnosticArray) -> dict[str, str]:
+    """Every key and value of a /diagnostics message, over all its statuses."""
+    return {kv.key: kv.value for status in array.status for kv in status.values}
 
 
 def wait_until(

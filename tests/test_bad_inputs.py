@@ -26,7 +26,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 
 from campaignbag import campaign_bag
-from harness import Probe, executable, mocap_node_on
+from harness import Probe, diag_values, executable, mocap_node_on
 from softarm_bag import BagMetadata, BagWriter, McapScan, TopicInfo, read_messages
 from softarm_common.qos import qos_profile
 from softarm_common.ros import POSE_QOS
@@ -562,10 +562,6 @@ def test_trc_to_bag_refuses_to_write_over_its_input(tmp_path) -> None:
 # mocap_node: network input that cannot mislead
 
 
-def _diag(array: DiagnosticArray) -> dict[str, str]:
-    return {kv.key: kv.value for status in array.status for kv in status.values}
-
-
 def test_a_far_pose_is_dropped_and_counted_never_published(launch, probe: Probe) -> None:
     with VrpnServer(port=0) as server:
         node = launch.node(
@@ -585,9 +581,9 @@ def test_a_far_pose_is_dropped_and_counted_never_published(launch, probe: Probe)
             time.sleep(0.01)
         node.wait_for_log("beyond max_reach_m 0.8 m: dropped", timeout=5)
         counted = diagnostics.wait(
-            lambda a: int(_diag(a).get("tip_dropped.out_of_reach", 0)) > 0, timeout=10
+            lambda a: int(diag_values(a).get("tip_dropped.out_of_reach", 0)) > 0, timeout=10
         )
-        assert _diag(counted)["max_reach_m"] == "0.8"
+        assert diag_values(counted)["max_reach_m"] == "0.8"
         assert not tips.messages
         # A pose within reach still goes out.
         deadline = time.monotonic() + 20

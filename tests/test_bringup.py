@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 
-from harness import ROOT, wait_until
+from harness import ROOT, Probe, diag_values, wait_until
 from softarm_bag import BagMetadata, read_messages, typestore
 from softarm_bringup.track import TrackingJob, run_job
 from softarm_ik.data.dataset import from_simulation
@@ -59,8 +60,9 @@ def test_the_device_path_tracks_like_the_topic_path(model_file: Path, tmp_path: 
 
 
 def test_ctrl_c_of_the_bringup_vents_the_valves_and_completes_the_bag(
-    model_file: Path, tmp_path: Path
+    model_file: Path, tmp_path: Path, probe: Probe
 ) -> None:
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
     with ValveBoard() as board:
         config = tmp_path / "arm.yaml"
         config.write_text(
@@ -76,6 +78,7 @@ def test_ctrl_c_of_the_bringup_vents_the_valves_and_completes_the_bag(
                                 "output_dir": str(tmp_path),
                                 "name": "session",
                                 "discovery_period_s": 0.2,
+                                "diagnostics_period_s": 0.2,
                             },
                         },
                         {
@@ -111,6 +114,14 @@ def test_ctrl_c_of_the_bringup_vents_the_valves_and_completes_the_bag(
             start_new_session=True,
         )
         try:
+            # The supervisor waits for each node's ready line, not for the recorder to
+            # discover the next node's topics: on a loaded machine that took longer than
+            # the whole run. The shipped node sets gate the first command on it
+            # (wait_for_recorder); this one has no mocap to gate on, so the test waits.
+            diagnostics.wait(
+                lambda a: int(diag_values(a).get("/softarm/valve_state messages", 0)) > 0,
+                timeout=60,
+            )
             # Five different setpoints: the bridge has run cycles since the first command
             # (each publishes a valve_state the recorder keeps), so the bag shows one
             # before the vent; stopping at the very first write raced that publish.

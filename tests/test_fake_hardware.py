@@ -284,7 +284,10 @@ def test_valve_bridge_and_mocap_node_run_unchanged_against_the_devices(
     launch.node(
         "softarm_driver",
         "valve_bridge",
-        params={"port": modbus_port, "start_enabled": True},
+        # The fake board shares its process with the simulated arm at twice real time:
+        # on a crowded CI machine it once answered later than the default 0.1 s, and the
+        # bridge rightly vented until enable. 0.5 s, as sim_devices_tracking.yaml has.
+        params={"port": modbus_port, "start_enabled": True, "io_timeout_s": 0.5},
         namespace="/softarm",
     )
     launch.node(

@@ -15,7 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 
-from harness import Probe, mocap_node_on
+from harness import Probe, diag_values, mocap_node_on
 from softarm_common.ros import POSE_QOS, STATE_QOS, from_stamp, to_stamp
 from softarm_mocap.frames import Y_UP_TO_Z_UP, Pose
 from softarm_mocap.vrpn import VrpnServer
@@ -60,10 +60,6 @@ class Feeder:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join()
-
-
-def diag_values(array: DiagnosticArray) -> dict[str, str]:
-    return {kv.key: kv.value for status in array.status for kv in status.values}
 
 
 def mocap_diag(array: DiagnosticArray) -> bool:
