@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from softarm_common.health import Health, Level
+from softarm_common.health import Health, Holds, Level
 from softarm_mocap.bodies import BodyTracker
 from softarm_mocap.vrpn import ConnectionState, VrpnClient
 from softarm_mocap.vrpn.client import ClientStats
@@ -52,13 +52,15 @@ def mocap_health(
     published: int,
     no_clock: int,
     stamp_restarts: int = 0,
+    holds: Holds | None = None,
 ) -> Health:
     """Judge the stream at ``now_s`` (monotonic s); ``expected_hz`` 0 checks no rate.
 
     Each body's rate is measured since the previous call (``BodyState.rate_hz``), so
     call this once per reporting period. ``published`` counts tip poses published,
     ``no_clock`` poses dropped before the node's clock had a time, ``stamp_restarts``
-    the server-clock offset's restarts (where server stamps jump).
+    the server-clock offset's restarts (where server stamps jump), ``holds`` the times
+    the node itself was held past the stale timeout (a loaded computer).
     """
     stats = client.stats
     values: dict[str, object] = {
@@ -107,6 +109,9 @@ def mocap_health(
     values["tip_published"] = published
     values["no_clock"] = no_clock
     values["stamp_restarts"] = stamp_restarts
+    if holds is not None:
+        values["held_events"] = holds.count
+        values["longest_hold_s"] = round(holds.longest_s, 3)
     if client.state is not ConnectionState.CONNECTED:
         return Health(Level.ERROR, f"{client.state.value}: {client.last_error}", values)
     if problems:

@@ -20,6 +20,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from softarm_common.cdr import PoseWriter
+from softarm_common.health import Holds
 from softarm_common.ros import (
     POSE_QOS,
     STATE_QOS,
@@ -142,6 +143,8 @@ class MocapNode(Node):
         self._restarts_said = 0
         self._reach_warned = 0
         self._started_s = time.monotonic()
+        self._holds = Holds(stale_s)
+        self._judge_from_s = 0.0  # after a hold, bodies and silence are judged from then
         self._diagnostics = Diagnostics(self, hardware_id=f"vrpn://{host}:{port}")
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(_WATCH_PERIOD_S, self._watch, clock=steady)
@@ -243,6 +246,19 @@ class MocapNode(Node):
         """Report stale bodies, a silent connection and implausible units (steady clock)."""
         now_s = time.monotonic()
         log = self.get_logger()
+        held_s = self._holds.check(now_s)
+        if held_s is not None:
+            # The reports of the hold still wait in the socket for the client's thread:
+            # judged now, every body would look stale and the server silent.
+            self._judge_from_s = now_s + self._tracker.stale_timeout_s
+            log.warning(
+                f"mocap_node was held for {held_s:.2f} s ({self._holds.count} so far): the "
+                "computer is too loaded for it, and the poses of that time reach tip_pose "
+                f"late; bodies are judged again in {self._tracker.stale_timeout_s} s, once "
+                "the reports that waited are read"
+            )
+        if now_s < self._judge_from_s:
+            return
         with self._lock:
             stale = self._tracker.newly_stale(now_s, self._started_s)
             silent_s = now_s - self._last_report_s
@@ -300,6 +316,7 @@ class MocapNode(Node):
                 published=self._published,
                 no_clock=self._no_clock,
                 stamp_restarts=self._restarts_said,
+                holds=self._holds,
             )
         self._diagnostics.publish(health.level, health.message, health.values)
         slow = str(health.values["slow"])
