@@ -39,8 +39,8 @@ class Holds:
     the meantime (reports in a socket), so what looks like silence from a device is
     this node's own stall. ``check`` is called from the periodic callback: a gap since
     the previous call longer than ``threshold_s`` (the device timeout it would trip)
-    is a hold, counted and returned, and the caller judges its devices again next
-    period, once the backlog has been read.
+    is a hold, counted and returned; the caller then leaves its devices unjudged until
+    the backlog has been read.
     """
 
     def __init__(self, threshold_s: float) -> None:
