@@ -29,7 +29,7 @@ class MoveGain:
         if not 1.0 <= max_gain <= 5.0:
             raise ConfigError(f"move_gain_max must be in [1, 5], got {max_gain}")
         if not 0.0 < forgetting < 1.0:
-            raise ConfigError(f"move_gain_forgetting must be in (0, 1), got {forgetting}")
+            raise ConfigError(f"the move gain's forgetting must be in (0, 1), got {forgetting}")
         self.max_gain = float(max_gain)
         self.forgetting = float(forgetting)
         self.reset()
