@@ -7,7 +7,9 @@ process (the XINGYING stand-in), the ``recorder`` recording the run's topics, an
 ``ik_controller`` tracking a circle in closed loop at the 3-s cadence with a small model
 trained here. After a warm-up, each process's CPU time and resident memory (RSS) are
 read over a window of ``seconds`` (RSS, and PSS, which splits the shared libraries
-every process maps among them); meanwhile a probe process stamps each ``tip_pose`` on
+every process maps among them; and how fast RSS grew over the window, in MB an hour:
+a leak shows there long before a ten-hour run runs out of memory, given a window of
+several minutes); meanwhile a probe process stamps each ``tip_pose`` on
 arrival (raw, under the events executor, as ik_controller takes it) against the
 server's send time: the mocap path's latency with the rest of the node set beside it.
 The probe has a process of its own so that neither its executor nor the VRPN server's
@@ -198,6 +200,7 @@ def run_set(
                 sys.exit(f"{name} exited with {process.returncode}: see {out}/{name}.log")
         handles = {name: psutil.Process(p.pid) for name, p in processes.items()}
         before = {name: h.cpu_times() for name, h in handles.items()}
+        rss_before = {name: h.memory_info().rss for name, h in handles.items()}
         window_ns = (time.time_ns(), 0)
         start = time.monotonic()
         time.sleep(seconds)
@@ -212,6 +215,7 @@ def run_set(
                 "cpu_pct": 100.0 * busy / elapsed,
                 "rss_mb": memory.rss / 1e6,
                 "pss_mb": memory.pss / 1e6,
+                "rss_growth_mb_per_h": (memory.rss - rss_before[name]) / 1e6 * 3600.0 / elapsed,
             }
         sent = int(seconds * MOCAP_HZ)
     finally:
@@ -281,13 +285,20 @@ def report(
 ) -> float:
     """Print one run's table; return our processes' total CPU %."""
     print(title)
-    print(f"  {'process':<18} {'CPU % of a core':>16} {'RSS MB':>8} {'PSS MB':>8}")
+    print(
+        f"  {'process':<18} {'CPU % of a core':>16} {'RSS MB':>8} {'PSS MB':>8} "
+        f"{'RSS growth MB/h':>16}"
+    )
     for name, f in figures.items():
         mark = "" if name in OURS else " (stand-in, not counted)"
-        print(f"  {name:<18} {f['cpu_pct']:>16.1f} {f['rss_mb']:>8.0f} {f['pss_mb']:>8.0f}{mark}")
-    cpu, rss, pss = (sum(figures[n][k] for n in OURS) for k in ("cpu_pct", "rss_mb", "pss_mb"))
+        print(
+            f"  {name:<18} {f['cpu_pct']:>16.1f} {f['rss_mb']:>8.0f} {f['pss_mb']:>8.0f} "
+            f"{f['rss_growth_mb_per_h']:>16.1f}{mark}"
+        )
+    keys = ("cpu_pct", "rss_mb", "pss_mb", "rss_growth_mb_per_h")
+    cpu, rss, pss, growth = (sum(figures[n][k] for n in OURS) for k in keys)
     print(
-        f"  {'ours, together':<18} {cpu:>16.1f} {rss:>8.0f} {pss:>8.0f}"
+        f"  {'ours, together':<18} {cpu:>16.1f} {rss:>8.0f} {pss:>8.0f} {growth:>16.1f}"
         "   (goal <= 25 % and <= 300 MB)"
     )
     if len(latency):
