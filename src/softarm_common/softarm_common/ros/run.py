@@ -33,6 +33,7 @@ from rclpy.signals import SignalHandlerOptions
 from softarm_common.cli import report_error
 from softarm_common.errors import SoftarmError
 from softarm_common.ros.params import declare, refuse_undeclared
+from softarm_common.ros.typesupport import without_interface_generator
 
 #: How long the loop may block before it looks at the stop flag again.
 _SPIN_PERIOD_S = 0.05
@@ -67,10 +68,12 @@ def run_node(
     The node may define ``close()`` (called once on the way out, ROS still up),
     ``finished`` (a bool property: true ends the loop) and ``exit_code`` (read after
     ``close()``, which may set it: a run stopped by a signal before its job was done).
-    A ``SoftarmError`` while building the node is reported as one line
-    (``<executable>: error: <message>``) and exit code 2, not a traceback: it is
-    the user's configuration to fix (``softarm_common.cli``'s rule).
+    The node's message types load without the interface code generator
+    (``softarm_common.ros.typesupport``). A ``SoftarmError`` while building the node
+    is reported as one line (``<executable>: error: <message>``) and exit code 2, not
+    a traceback: it is the user's configuration to fix (``softarm_common.cli``'s rule).
     """
+    without_interface_generator()
     rclpy.init(
         args=list(args) if args is not None else sys.argv,
         signal_handler_options=SignalHandlerOptions.NO,
