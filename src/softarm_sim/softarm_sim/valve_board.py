@@ -7,8 +7,8 @@ asyncio loop on a background thread. Whatever drives it (the fake valve board
 executable, fake_hardware, tests) reads what a client commanded with
 ``setpoints_kpa()`` (on the board's own full scale) and ``enabled()`` and
 provides sensor readings with ``set_measured_kpa()``; ``write_history()`` is
-every setpoint write, in counts. With an ``EffectorOutput`` it also serves the end
-effector's digital output (a coil, or a holding register): ``effector_on()`` is
+the last ``HISTORY_WRITES`` setpoint writes, in counts. With an ``EffectorOutput`` it
+also serves the end effector's digital output (a coil, or a holding register): ``effector_on()`` is
 what a client wrote there, as the gripper would see it. For tests of the client's fault handling it
 can answer every request with a Modbus exception (``fail_with``), answer late
 (``stall``), answer read-coils with a malformed frame (``malform_coil_reply``),
@@ -25,6 +25,7 @@ import termios
 import threading
 import time
 import tty
+from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -48,8 +49,10 @@ _WRITE_HOLDING = (6, 16)
 _READ_INPUT = 4
 
 _START_TIMEOUT_S = 10.0
-#: Setpoint writes kept by ``write_history`` (the oldest are dropped beyond this).
-_HISTORY_MAX = 1_000_000
+#: Setpoint writes kept by ``write_history``, the newest: 33 minutes of a bridge at
+#: 50 Hz, far more than any test writes, and about 11 MB, which a stand-in board in a
+#: ten-hour run holds at most (it held 110 MB at a million).
+HISTORY_WRITES = 100_000
 #: Board transports.
 BOARD_TRANSPORTS = ("tcp", "rtu")
 
@@ -147,7 +150,7 @@ class ValveBoard:
         self._coil = False
         self._coil_off_s: float | None = None
         self._writes = 0
-        self._history: list[tuple[int, ...]] = []
+        self._history: deque[tuple[int, ...]] = deque(maxlen=HISTORY_WRITES)
         self._fault: ExcCodes | None = None
         self._stall_s = 0.0
         self._malformed = False
@@ -176,7 +179,7 @@ class ValveBoard:
         return self.register_map.board_kpa(counts)
 
     def write_history(self) -> list[tuple[int, ...]]:
-        """Every setpoint write served (the registers after it), in counts, oldest first."""
+        """The newest ``HISTORY_WRITES`` setpoint writes (registers after each), oldest first."""
         with self._lock:
             return list(self._history)
 
@@ -427,8 +430,6 @@ class ValveBoard:
                     self._setpoints[first + i] = int(value)
                 self._writes += 1
                 self._history.append(tuple(self._setpoints))
-                if len(self._history) > _HISTORY_MAX:
-                    del self._history[: _HISTORY_MAX // 2]
                 self._written.notify_all()
             elif function_code == _READ_HOLDING:
                 offset = m.setpoint_address - start_address

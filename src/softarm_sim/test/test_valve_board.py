@@ -12,6 +12,7 @@ from pymodbus.exceptions import ConnectionException
 
 from softarm_common.errors import ConfigError
 from softarm_driver.valves.registers import RegisterMap
+from softarm_sim import valve_board
 from softarm_sim.valve_board import ValveBoard
 
 
@@ -57,6 +58,19 @@ def test_setpoints_coil_and_measurements_cross_the_wire_scaled(
     board.drop_enable()
     assert client.read_coils(0, count=1, device_id=1).bits[0] is False
     assert not board.enabled()
+
+
+def test_the_write_history_keeps_only_the_newest_writes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stand-in board in a ten-hour run must not hold every write it served."""
+    monkeypatch.setattr(valve_board, "HISTORY_WRITES", 3)
+    with ValveBoard() as board:
+        bare = ModbusTcpClient("127.0.0.1", port=board.port, timeout=1.0, retries=0)
+        assert bare.connect()
+        for k in range(5):
+            assert not bare.write_registers(0, [k] * 6, device_id=1).isError()
+        bare.close()
+        assert board.write_history() == [(2,) * 6, (3,) * 6, (4,) * 6]
+        assert board.write_count == 5
 
 
 def test_a_configured_map_is_served_where_it_says() -> None:
