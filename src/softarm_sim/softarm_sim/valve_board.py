@@ -25,7 +25,6 @@ import termios
 import threading
 import time
 import tty
-from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -50,8 +49,8 @@ _READ_INPUT = 4
 
 _START_TIMEOUT_S = 10.0
 #: Setpoint writes kept by ``write_history``, the newest: 33 minutes of a bridge at
-#: 50 Hz, far more than any test writes, and about 11 MB, which a stand-in board in a
-#: ten-hour run holds at most (it held 110 MB at a million).
+#: 50 Hz, far more than any test writes, in a ring of 16-bit registers (1.2 MB), all a
+#: stand-in board in a ten-hour run holds (a tuple per write took 250 bytes).
 HISTORY_WRITES = 100_000
 #: Board transports.
 BOARD_TRANSPORTS = ("tcp", "rtu")
@@ -150,7 +149,7 @@ class ValveBoard:
         self._coil = False
         self._coil_off_s: float | None = None
         self._writes = 0
-        self._history: deque[tuple[int, ...]] = deque(maxlen=HISTORY_WRITES)
+        self._history = np.zeros((HISTORY_WRITES, N_CHANNELS), dtype=np.uint16)
         self._fault: ExcCodes | None = None
         self._stall_s = 0.0
         self._malformed = False
@@ -181,7 +180,9 @@ class ValveBoard:
     def write_history(self) -> list[tuple[int, ...]]:
         """The newest ``HISTORY_WRITES`` setpoint writes (registers after each), oldest first."""
         with self._lock:
-            return list(self._history)
+            kept = min(self._writes, len(self._history))
+            rows = np.arange(self._writes - kept, self._writes) % len(self._history)
+            return [tuple(row) for row in self._history[rows].tolist()]
 
     def setpoint_counts(self) -> list[int]:
         """The six setpoint registers as raw counts."""
@@ -428,8 +429,8 @@ class ValveBoard:
                 first = address - m.setpoint_address
                 for i, value in enumerate(set_values):
                     self._setpoints[first + i] = int(value)
+                self._history[self._writes % len(self._history)] = self._setpoints
                 self._writes += 1
-                self._history.append(tuple(self._setpoints))
                 self._written.notify_all()
             elif function_code == _READ_HOLDING:
                 offset = m.setpoint_address - start_address
