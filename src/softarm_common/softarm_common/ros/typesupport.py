@@ -1,14 +1,15 @@
-"""Message type support without the interface code generator: 7 MB less per node process.
+"""Message type support without the interface code generator: 3 to 6 MB less per node.
 
 Every message type loads its C type support through
 ``rosidl_generator_py.import_type_support``, the first time a node publishes,
 subscribes or serves it. The package's ``__init__`` also imports its code generator
 (``generate_py``), which a running node never calls, and with it lark, empy,
-rosidl_pycommon and OpenSSL (through hashlib): about 7 MB resident in each process
-(docs/results/benchmarks.md, node set). Upstream already tolerates the generator
-failing to import at run time; ``without_interface_generator`` makes it lazy instead:
-``import_type_support`` is there at once, ``generate_py`` on first use, so nothing that
-uses the package sees a difference but the memory.
+rosidl_pycommon and OpenSSL (through hashlib): 7.8 MiB resident in a bare node process,
+3 to 6 MB in ours, some of which load OpenSSL anyway (docs/results/benchmarks.md, node
+set). Upstream already tolerates the generator failing to import at run time;
+``without_interface_generator`` makes it lazy instead: ``import_type_support`` is there
+at once, ``generate_py`` on first use, so nothing that uses the package sees a
+difference but the memory.
 """
 
 from __future__ import annotations
