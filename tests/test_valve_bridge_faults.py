@@ -287,21 +287,29 @@ def test_a_replayed_bag_cannot_actuate(tmp_path: Path, launch, probe: Probe, io,
     chatter.wait_for(count=10, timeout=10)
     assert heard.messages == [] and board.write_count > 0 and not any(board.setpoint_counts())
     # Allowed, the commands go out, and the bridge still refuses them: a day old.
-    allowed = launch.command(
-        [
-            str(executable("softarm_tools", "softarm")),
-            "bag",
-            "play",
-            str(bag),
-            "--wait-for-subscribers",
-            # The gate sees our publisher match the bridge; on a loaded machine the
-            # bridge can take a while longer to match it back, and takes nothing till then.
-            "--delay",
-            "1.0",
-            "--allow-actuation",
-        ]
-    )
-    assert allowed.wait(30) == 0 and "Played 20 messages" in allowed.log()
+    # The gate sees our publisher match the bridge; on a loaded machine the bridge can
+    # take a while longer to match it back, and takes nothing till then: a play whose
+    # first commands it missed is played again, until it has judged at least ten.
+    rejected = 0
+    for _ in range(5):
+        allowed = launch.command(
+            [
+                str(executable("softarm_tools", "softarm")),
+                "bag",
+                "play",
+                str(bag),
+                "--wait-for-subscribers",
+                "--delay",
+                "1.0",
+                "--allow-actuation",
+            ]
+        )
+        assert allowed.wait(30) == 0 and "Played 20 messages" in allowed.log()
+        try:
+            rejected = int(diagnostics_value(io, "rejected_stale_stamp", lambda v: int(v) >= 10))
+        except TimeoutError:
+            continue
+        break
     heard.wait_for(count=10, timeout=10)
-    assert diagnostics_value(io, "rejected_stale_stamp", lambda v: v == "10") == "10"
+    assert rejected >= 10
     assert not any(board.setpoint_counts())
