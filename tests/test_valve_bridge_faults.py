@@ -271,15 +271,13 @@ def test_a_replayed_bag_cannot_actuate(tmp_path: Path, launch, probe: Probe, io,
     connected(io)
     heard = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
     chatter = probe.subscribe(String, "/chatter", 10)
-    player = launch.command(
-        [
-            str(executable("softarm_tools", "softarm")),
-            "bag",
-            "play",
-            str(bag),
-            "--wait-for-subscribers",
-        ]
-    )
+
+    def play(*options: str):
+        return launch.command(
+            [str(executable("softarm_tools", "softarm")), "bag", "play", str(bag), *options]
+        )
+
+    player = play("--wait-for-subscribers")
     assert player.wait(30) == 0
     out = player.log()
     assert "pressure_command [softarm_msgs/msg/PressureCommand] is not played" in out
@@ -292,18 +290,7 @@ def test_a_replayed_bag_cannot_actuate(tmp_path: Path, launch, probe: Probe, io,
     # first commands it missed is played again, until it has judged at least ten.
     rejected = 0
     for _ in range(5):
-        allowed = launch.command(
-            [
-                str(executable("softarm_tools", "softarm")),
-                "bag",
-                "play",
-                str(bag),
-                "--wait-for-subscribers",
-                "--delay",
-                "1.0",
-                "--allow-actuation",
-            ]
-        )
+        allowed = play("--wait-for-subscribers", "--delay", "1.0", "--allow-actuation")
         assert allowed.wait(30) == 0 and "Played 20 messages" in allowed.log()
         try:
             rejected = int(diagnostics_value(io, "rejected_stale_stamp", lambda v: int(v) >= 10))
