@@ -33,6 +33,9 @@ $(VENV_STAMP): $(REQUIREMENTS) tools/fix_ros_exports.py
 	@touch $@
 
 $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
+	@# setuptools rewrites its console-script wrappers on each build; removing them first
+	@# lets an executable that became a plain script (a link) take the wrapper's place.
+	rm -f $$(grep -l -s EASY-INSTALL-ENTRY-SCRIPT install/*/lib/*/* || true)
 	source $(VENV)/bin/activate && \
 	  CMAKE_PREFIX_PATH=$$VIRTUAL_ENV AMENT_PREFIX_PATH=$$VIRTUAL_ENV \
 	  colcon --log-base log build --symlink-install --event-handlers console_cohesion- \

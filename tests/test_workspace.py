@@ -13,7 +13,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from harness import ROOT, Probe, loopback
+from harness import ROOT, Probe, executable, loopback
 from softarm_common.ros import COMMAND_QOS, from_stamp, to_stamp
 
 NODES = Path(__file__).parent / "nodes"
@@ -100,3 +100,58 @@ def test_second_setup_is_a_fast_no_op() -> None:
     assert time.monotonic() - start < 5
     assert "Nothing to be done" in result.stdout
     assert (ROOT / "install/.softarm-built").exists()
+
+
+SCRIPTS = sorted(ROOT.glob("src/*/scripts/*"))
+
+
+def _top_level_imports(import_profile: str) -> list[str]:
+    """The modules a process imported itself, in order, from ``-X importtime`` output."""
+    names = []
+    for line in import_profile.splitlines():
+        name = line.rsplit("|", 1)[-1]
+        if line.startswith("import time:") and not name.startswith("  "):
+            names.append(name.strip())
+    return names
+
+
+def _module_run_by(script: Path) -> str:
+    """The module whose ``main`` the script runs."""
+    return next(
+        line.split()[1]
+        for line in script.read_text().splitlines()
+        if line.startswith("from ") and line.endswith(" import main")
+    )
+
+
+def test_every_node_module_has_a_plain_script() -> None:
+    """A node added as a console script would pay for importlib.metadata (docs/architecture.md)."""
+    nodes = {path.stem for path in ROOT.glob("src/*/*/*_node.py")}
+    run = {_module_run_by(script).rsplit(".", 1)[1] for script in SCRIPTS}
+    assert nodes and nodes <= run, nodes - run
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda path: path.name)
+def test_a_session_executable_imports_its_module_and_nothing_first(
+    script: Path, tmp_path: Path
+) -> None:
+    """Installed where ``ros2 run`` looks, it runs the node's main with no entry-point lookup."""
+    installed = executable(script.parent.parent.name, script.name)
+    assert installed.read_text() == script.read_text()
+    args = ["--help"] if script.name == "bringup" else ["--ros-args", "-p", "no_such_parameter:=1"]
+    result = subprocess.run(
+        [str(installed), *args],
+        check=False,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPROFILEIMPORTTIME": "1"},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    module = _module_run_by(script)
+    top = _top_level_imports(result.stderr)
+    assert module in top and "importlib.metadata" not in top[: top.index(module) + 1], top
+    if script.name == "bringup":
+        assert result.returncode == 0 and "usage: bringup" in result.stdout
+    else:
+        assert result.returncode == 2 and f"{script.name}: error:" in result.stderr

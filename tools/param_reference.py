@@ -287,12 +287,16 @@ class Section:
 
 
 def _entry_points(src: Path) -> dict[str, tuple[str, str]]:
-    """Map module name -> (package, executable) from each package's setup.py."""
+    """Map module name -> (package, executable): console scripts and plain ``scripts/``."""
     found: dict[str, tuple[str, str]] = {}
     for setup in sorted(src.glob("*/setup.py")):
         text = setup.read_text(encoding="utf-8")
         for executable, module in re.findall(r"[\"'](\w+)\s*=\s*([\w.]+):main[\"']", text):
             found[module] = (setup.parent.name, executable)
+    for script in sorted(src.glob("*/scripts/*")):
+        text = script.read_text(encoding="utf-8")
+        for module in re.findall(r"^from ([\w.]+) import main$", text, re.MULTILINE):
+            found[module] = (script.parent.parent.name, script.name)
     return found
 
 

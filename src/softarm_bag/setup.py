@@ -9,6 +9,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("lib/" + package_name, ["scripts/recorder"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -18,7 +19,6 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "recorder = softarm_bag.recorder_node:main",
             "bag_recover = softarm_bag.recover:main",
         ],
     },

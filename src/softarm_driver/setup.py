@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*")),
+        ("lib/" + package_name, ["scripts/valve_bridge"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -19,9 +20,4 @@ setup(
     maintainer_email="softarm@example.com",
     description="softarm proportional-valve bridge over Modbus (TCP or RTU) and its safety rules.",
     license="Apache-2.0",
-    entry_points={
-        "console_scripts": [
-            "valve_bridge = softarm_driver.valve_bridge_node:main",
-        ],
-    },
 )

@@ -12,6 +12,10 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config/tasks", glob("config/tasks/*.yaml")),
+        (
+            "lib/" + package_name,
+            ["scripts/collector", "scripts/ik_controller", "scripts/task_node"],
+        ),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -21,9 +25,6 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "collector = softarm_ik.collector_node:main",
-            "ik_controller = softarm_ik.ik_controller_node:main",
-            "task_node = softarm_ik.task_node:main",
             "softarm_train = softarm_ik.learn.train:main",
             "softarm_evaluate = softarm_ik.evaluation.evaluate:main",
             "softarm_ablation = softarm_ik.evaluation.ablation:main",

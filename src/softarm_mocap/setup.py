@@ -13,6 +13,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*")),
         ("share/" + package_name + "/launch", glob("launch/*")),
+        ("lib/" + package_name, ["scripts/mocap_node"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -22,7 +23,6 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "mocap_node = softarm_mocap.mocap_node:main",
             "trc_to_bag = softarm_mocap.trc:main",
         ],
     },

@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*")),
+        ("lib/" + package_name, ["scripts/fake_hardware", "scripts/fake_valve_board"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -21,8 +22,6 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "fake_hardware = softarm_sim.fake_hardware_node:main",
-            "fake_valve_board = softarm_sim.fake_valve_board_node:main",
             "softarm_arm = softarm_sim.armfile:main",
         ],
     },
