@@ -9,8 +9,12 @@
    ``write_registers`` of six setpoints and ``read_holding_registers`` back. It
    writes the setpoints the bridge last wrote, so the board's state never changes
    under the bridge.
+3. The floor, same run, a second board: a process of this file (``--floor PORT``)
+   whose only callback takes the ``PressureCommand`` under the events executor, as the
+   bridge does, and writes its counts with pymodbus from there: what any Python node
+   fed over DDS pays before the bridge's own checks, its link thread and its reads.
 
-The two alternate, one sample of each in turn, with the bridge and this process's
+The three alternate, one sample of each in turn, with the bridge and this process's
 ROS node running throughout: a change in the shared machine's load between the two
 halves of a run cannot make the ratio (earlier, each half ran for a few seconds on
 its own, and the ratio of one run to the next moved by half).
@@ -26,7 +30,9 @@ the node's own: compare ``single`` against it).
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -56,10 +62,49 @@ def percentiles(samples_s: list[float]) -> tuple[float, float]:
     return float(np.median(ms)), float(np.percentile(ms, 99))
 
 
+def command_to_register(
+    probe: Probe, publisher: object, msg: PressureCommand, board: ValveBoard, expected: list[int]
+) -> float:
+    """Stamp and publish ``msg``; seconds until ``board`` holds ``expected``."""
+    msg.header.stamp = probe.node.get_clock().now().to_msg()
+    start = time.perf_counter()
+    publisher.publish(msg)
+    if not board.wait_for_setpoints(expected, timeout=5.0):
+        raise RuntimeError(f"{expected} never reached the registers of {board.where()}")
+    return time.perf_counter() - start
+
+
+def run_floor(port: int) -> None:
+    """The floor's node until SIGINT: each command's counts written from its callback."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    client = ModbusTcpClient("127.0.0.1", port=port, timeout=1.0, retries=0)
+    if not client.connect():
+        sys.exit(f"floor: cannot connect to 127.0.0.1:{port}")
+
+    def on_command(msg: PressureCommand) -> None:
+        client.write_registers(0, [round(kpa * 100) for kpa in msg.pressure_kpa], device_id=1)
+
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("valve_floor")
+    node.create_subscription(PressureCommand, "pressure_command", on_command, COMMAND_QOS)
+    spinner = EventsExecutor()
+    spinner.add_node(node)
+    while not stop.is_set():
+        spinner.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    client.close()
+
+
 def measure(
-    board: ValveBoard, samples: int, executor: str | None
-) -> tuple[list[float], list[float]]:
-    """(bridge, bare) latencies in seconds, ``samples`` of each, taken in turn."""
+    board: ValveBoard, floor_board: ValveBoard, samples: int, executor: str | None
+) -> tuple[list[float], list[float], list[float]]:
+    """(bridge, bare, floor) latencies in seconds, ``samples`` of each, taken in turn."""
     launcher = Launcher(fresh_log_dir("bench-valve-bridge"))
     probe = Probe("bench_valve_bridge")
     client = ModbusTcpClient("127.0.0.1", port=board.port, timeout=1.0, retries=0)
@@ -73,26 +118,24 @@ def measure(
         params["executor"] = executor
     try:
         launcher.node("softarm_driver", "valve_bridge", params=params, namespace="/softarm")
+        launcher.script(Path(__file__), "--floor", str(floor_board.port), namespace="/floor")
         publisher = probe.publisher(PressureCommand, "/softarm/pressure_command", COMMAND_QOS)
+        floor_publisher = probe.publisher(PressureCommand, "/floor/pressure_command", COMMAND_QOS)
         states = probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
         probe.wait_for_subscribers(publisher)
+        probe.wait_for_subscribers(floor_publisher)
         states.wait(lambda m: m.enabled, timeout=30)
         if not client.connect():
             raise RuntimeError(f"bare client: cannot connect to {board.where()}")
-        bridge, bare = [], []
-        gaps = np.random.default_rng(0).uniform(*GAP_S, size=(samples + WARMUP, 2))
+        bridge, bare, floor = [], [], []
+        gaps = np.random.default_rng(0).uniform(*GAP_S, size=(samples + WARMUP, 3))
         for k in range(samples + WARMUP):
             kpa = 1.0 + (k % 200) * 0.5
             msg = PressureCommand()
             msg.header.frame_id = "softarm_base"
             msg.pressure_kpa = [kpa] * 6
             expected = [round(kpa * 100)] * 6
-            msg.header.stamp = probe.node.get_clock().now().to_msg()
-            start = time.perf_counter()
-            publisher.publish(msg)
-            if not board.wait_for_setpoints(expected, timeout=5.0):
-                raise RuntimeError(f"sample {k}: {expected} never reached the registers")
-            elapsed = time.perf_counter() - start
+            elapsed = command_to_register(probe, publisher, msg, board, expected)
             time.sleep(gaps[k, 0])
             start = time.perf_counter()
             client.write_registers(0, expected, device_id=1)
@@ -100,11 +143,14 @@ def measure(
             bare_elapsed = time.perf_counter() - start
             if back != expected:
                 raise RuntimeError(f"sample {k}: bare read back {back}, wrote {expected}")
+            time.sleep(gaps[k, 1])
+            floor_elapsed = command_to_register(probe, floor_publisher, msg, floor_board, expected)
             if k >= WARMUP:
                 bridge.append(elapsed)
                 bare.append(bare_elapsed)
-            time.sleep(gaps[k, 1])
-        return bridge, bare
+                floor.append(floor_elapsed)
+            time.sleep(gaps[k, 2])
+        return bridge, bare, floor
     finally:
         client.close()
         launcher.stop_all()
@@ -112,22 +158,35 @@ def measure(
 
 
 def main() -> None:
+    if sys.argv[1:2] == ["--floor"]:
+        run_floor(int(sys.argv[2]))
+        return
     samples = int(sys.argv[1]) if len(sys.argv) > 1 else 300
     executor = sys.argv[2] if len(sys.argv) > 2 else None
-    with ValveBoard() as board:
-        bridge, bare = measure(board, samples, executor)
-    bridge_med, bridge_p99 = percentiles(bridge)
-    bare_med, bare_p99 = percentiles(bare)
+    with ValveBoard() as board, ValveBoard() as floor_board:
+        bridge, bare, floor = measure(board, floor_board, samples, executor)
+    figures = {
+        "bridge": percentiles(bridge),
+        "bare": percentiles(bare),
+        "floor": percentiles(floor),
+    }
+    labels = {
+        "bridge": "bridge command-to-register",
+        "bare": "bare pymodbus write+read",
+        "floor": "floor: DDS, callback, write",
+    }
     print(
         f"valve bridge, {samples} samples, executor {executor or 'the node default'}: "
-        "PressureCommand publish -> holding registers, in turn with the bare round trip"
+        "PressureCommand publish -> holding registers, in turn with the bare round trip "
+        "and the floor"
     )
-    print(f"  bridge command-to-register   median {bridge_med:7.3f} ms   p99 {bridge_p99:7.3f} ms")
-    print(f"  bare pymodbus write+read     median {bare_med:7.3f} ms   p99 {bare_p99:7.3f} ms")
-    print(
-        f"  ratio bridge / bare          median {bridge_med / bare_med:7.2f} x   "
-        f"p99 {bridge_p99 / bare_p99:7.2f} x"
-    )
+    for name, (median, p99) in figures.items():
+        print(f"  {labels[name]:29s} median {median:7.3f} ms   p99 {p99:7.3f} ms")
+    for over, under in (("bridge", "bare"), ("floor", "bare"), ("bridge", "floor")):
+        (over_med, over_p99), (under_med, under_p99) = figures[over], figures[under]
+        label = f"ratio {over} / {under}"
+        ratios = f"median {over_med / under_med:7.2f} x   p99 {over_p99 / under_p99:7.2f} x"
+        print(f"  {label:29s} {ratios}")
 
 
 if __name__ == "__main__":
