@@ -33,9 +33,13 @@ $(VENV_STAMP): $(REQUIREMENTS) tools/fix_ros_exports.py
 	@touch $@
 
 $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
-	@# setuptools rewrites its console-script wrappers on each build; removing them first
-	@# lets an executable that became a plain script (a link) take the wrapper's place.
-	rm -f $$(grep -l -s EASY-INSTALL-ENTRY-SCRIPT install/*/lib/*/* || true)
+	@# A node executable is a plain script that colcon links into lib/<package>; it will
+	@# not replace the console-script wrapper a build before that change wrote there.
+	for script in src/*/scripts/*; do \
+	  package=$${script#src/}; package=$${package%%/*}; \
+	  installed=install/$$package/lib/$$package/$${script##*/}; \
+	  [ -L "$$installed" ] || rm -f "$$installed"; \
+	done
 	source $(VENV)/bin/activate && \
 	  CMAKE_PREFIX_PATH=$$VIRTUAL_ENV AMENT_PREFIX_PATH=$$VIRTUAL_ENV \
 	  colcon --log-base log build --symlink-install --event-handlers console_cohesion- \
