@@ -233,10 +233,13 @@ def test_frame_zero_waits_until_the_recorder_records_tip_pose(launch, probe, tmp
         # commands (with two, frame 0 could go out before the probe was matched).
         params={"use_sim_time": True, "n_frames": 5, "min_subscribers": 3, "wait_for_data": False},
     )
-    collector.wait_for_log("recording tip_pose", timeout=30)
+    # At last the recorder's tip_pose alone is missing: the recorder subscribes to
+    # pressure_command only once it has discovered the collector's publisher.
+    collector.wait_for_log(
+        "waiting before frame 0 for: recorder 'recorder' recording tip_pose", timeout=30
+    )
     time.sleep(2.0)
     assert not commands.messages  # nothing went out while tip_pose was not recorded
-    assert "waiting before frame 0 for: recorder 'recorder' recording tip_pose" in collector.log()
     assert partial.stop() == 0
     full = launch.node(
         "softarm_bag",

@@ -38,7 +38,7 @@ from softarm_bag import (
     TopicInfo,
     message_definition,
 )
-from softarm_bag.recording import ArrivalOrder, Recording, Taken
+from softarm_bag.recording import ArrivalOrder, Recording, Taken, default_bag_name
 from softarm_common.arm import arm_label, load_arm
 from softarm_common.cdr import CdrError, time_of
 from softarm_common.cli import EXIT_ERROR
@@ -79,7 +79,12 @@ class Recorder(Node):
     def __init__(self) -> None:
         super().__init__("recorder")
         output_dir = declare(self, "output_dir", "bags", "directory the bag directory goes into")
-        name = declare(self, "name", "", "bag name (directory); empty: softarm_<UTC time>")
+        name = declare(
+            self,
+            "name",
+            "",
+            "bag name (directory); empty: softarm_<UTC time>, with _2, _3... if taken",
+        )
         topics = declare(
             self,
             "topics",
@@ -156,7 +161,7 @@ class Recorder(Node):
         )
         self._topics = {self.resolve_topic_name(t) for t in (topics or []) if t}
         self._exclude = {self.resolve_topic_name(t) for t in (exclude or []) if t}
-        name = name or time.strftime("softarm_%Y%m%d_%H%M%S", time.gmtime())
+        name = name or default_bag_name(Path(output_dir))
         custom = {}
         self.arm_label = "none"
         if arm != "none":

@@ -5,7 +5,9 @@ deque); a writer thread drains the deque into a ``BagWriter``, closes the open c
 every ``flush_s`` seconds and stops at ``close()`` only once every queued message
 is written. Losses are counted per topic from gaps in the publishers'
 publication sequence numbers (``LossCounter``); messages taken topic by topic
-in batches are put back in the order they arrived (``ArrivalOrder``).
+in batches are put back in the order they arrived (``ArrivalOrder``). A bag the user
+did not name gets a name of its start time that no bag in its directory has
+(``default_bag_name``).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from softarm_bag import LOST_MESSAGES_KEY, BagError, BagMetadata, BagWriter, TopicInfo
 
@@ -25,6 +28,20 @@ _IDLE_S = 0.02
 
 #: A message taken off a subscription: its receive time (ns), topic, bytes and info.
 Taken = tuple[int, str, bytes, dict[str, int]]
+
+
+def default_bag_name(directory: Path, utc_s: float | None = None) -> str:
+    """``softarm_<UTC time>``, with ``_2``, ``_3``... if a bag of that second is there.
+
+    A recorder restarted, or a second one started, within the same second must not
+    fail on the first one's bag.
+    """
+    stem = time.strftime("softarm_%Y%m%d_%H%M%S", time.gmtime(utc_s))
+    name, count = stem, 1
+    while (directory / name).exists():
+        count += 1
+        name = f"{stem}_{count}"
+    return name
 
 
 def _received(taken: Taken) -> int:

@@ -1,4 +1,4 @@
-"""ArrivalOrder: messages taken topic by topic in batches go out in the order they arrived."""
+"""ArrivalOrder: messages taken topic by topic go out in arrival order; default bag names."""
 
 from __future__ import annotations
 
@@ -50,3 +50,14 @@ def test_simulated_takes_of_three_topics_give_every_message_in_arrival_order() -
         out += order.release([taken(t, s) for t, s in now], began)
     out += order.release([], None)
     assert [(t[0], t[1]) for t in out] == arrivals
+
+
+def test_an_unnamed_bag_takes_the_next_free_name_of_its_second(tmp_path) -> None:
+    from softarm_bag.recording import default_bag_name
+
+    at = 1_798_120_940.7  # 2026-12-24 14:02:20 UTC
+    assert default_bag_name(tmp_path, at) == "softarm_20261224_140220"
+    (tmp_path / "softarm_20261224_140220").mkdir()
+    (tmp_path / "softarm_20261224_140220_2").mkdir()
+    assert default_bag_name(tmp_path, at) == "softarm_20261224_140220_3"
+    assert default_bag_name(tmp_path, at + 1) == "softarm_20261224_140221"
