@@ -67,34 +67,28 @@ def test_declared_overrides_and_rclpy_own_parameters_pass(make_node) -> None:
     refuse_undeclared(node)
 
 
-def test_a_node_process_refuses_a_misspelt_limit(launch, tmp_path) -> None:
+def refused_recorder_log(launch, tmp_path, **params) -> str:
+    """Start the recorder with ``params``; it must exit 2 with a one-line error."""
     recorder = launch.node(
-        "softarm_bag", "recorder", params={"output_dir": str(tmp_path), "max_presure_kpa": 50.0}
+        "softarm_bag", "recorder", params={"output_dir": str(tmp_path), **params}
     )
     assert recorder.wait(30) == 2
     log = recorder.log()
-    assert "no parameter 'max_presure_kpa'" in log
     assert "Traceback" not in log
+    return log
+
+
+def test_a_node_process_refuses_a_misspelt_limit(launch, tmp_path) -> None:
+    log = refused_recorder_log(launch, tmp_path, max_presure_kpa=50.0)
+    assert "no parameter 'max_presure_kpa'" in log
 
 
 def test_a_node_process_reports_a_wrong_type_in_one_line(launch, tmp_path) -> None:
-    recorder = launch.node(
-        "softarm_bag",
-        "recorder",
-        params={"output_dir": str(tmp_path), "discovery_period_s": "soon"},
-    )
-    assert recorder.wait(30) == 2
-    log = recorder.log()
+    log = refused_recorder_log(launch, tmp_path, discovery_period_s="soon")
     assert "'discovery_period_s' is a string 'soon'; expected a float" in log
-    assert "Traceback" not in log
 
 
 def test_a_node_refuses_an_executor_it_cannot_run_under(launch, tmp_path) -> None:
     # rclpy's EventsExecutor cannot call the recorder's callbacks (they take the info).
-    recorder = launch.node(
-        "softarm_bag", "recorder", params={"output_dir": str(tmp_path), "executor": "events"}
-    )
-    assert recorder.wait(30) == 2
-    log = recorder.log()
+    log = refused_recorder_log(launch, tmp_path, executor="events")
     assert "parameter 'executor' is 'events'; allowed: single, multi" in log
-    assert "Traceback" not in log
