@@ -30,9 +30,7 @@ the node's own: compare ``single`` against it).
 from __future__ import annotations
 
 import os
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -74,31 +72,31 @@ def command_to_register(
     return time.perf_counter() - start
 
 
-def run_floor(port: int) -> None:
+def run_floor(port: int) -> int:
     """The floor's node until SIGINT: each command's counts written from its callback."""
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
+    from rclpy.node import Node
 
-    client = ModbusTcpClient("127.0.0.1", port=port, timeout=1.0, retries=0)
-    if not client.connect():
-        sys.exit(f"floor: cannot connect to 127.0.0.1:{port}")
+    from softarm_common.ros import run_node
 
-    def on_command(msg: PressureCommand) -> None:
-        client.write_registers(0, [round(kpa * 100) for kpa in msg.pressure_kpa], device_id=1)
+    class Floor(Node):
+        def __init__(self) -> None:
+            super().__init__("valve_floor")
+            self.client = ModbusTcpClient("127.0.0.1", port=port, timeout=1.0, retries=0)
+            if not self.client.connect():
+                raise RuntimeError(f"floor: cannot connect to 127.0.0.1:{port}")
+            self.create_subscription(
+                PressureCommand, "pressure_command", self.on_command, COMMAND_QOS
+            )
 
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("valve_floor")
-    node.create_subscription(PressureCommand, "pressure_command", on_command, COMMAND_QOS)
-    spinner = EventsExecutor()
-    spinner.add_node(node)
-    while not stop.is_set():
-        spinner.spin_once(timeout_sec=0.05)
-    node.destroy_node()
-    rclpy.try_shutdown()
-    client.close()
+        def on_command(self, msg: PressureCommand) -> None:
+            counts = [round(kpa * 100) for kpa in msg.pressure_kpa]
+            self.client.write_registers(0, counts, device_id=1)
+
+        def close(self) -> None:
+            self.client.close()
+
+    # The bridge's own plumbing: run_node, the events executor.
+    return run_node(Floor, sys.argv[:1] + sys.argv[3:], executor="events")
 
 
 def measure(
@@ -159,8 +157,7 @@ def measure(
 
 def main() -> None:
     if sys.argv[1:2] == ["--floor"]:
-        run_floor(int(sys.argv[2]))
-        return
+        sys.exit(run_floor(int(sys.argv[2])))
     samples = int(sys.argv[1]) if len(sys.argv) > 1 else 300
     executor = sys.argv[2] if len(sys.argv) > 2 else None
     with ValveBoard() as board, ValveBoard() as floor_board:
