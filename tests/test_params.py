@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import ClassVar
 
 import pytest
 import rclpy
@@ -11,6 +12,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from softarm_common.errors import ConfigError
+from softarm_common.ros import run_node
 from softarm_common.ros.params import declare, refuse_undeclared
 
 
@@ -68,13 +70,14 @@ def test_declared_overrides_and_rclpy_own_parameters_pass(make_node) -> None:
 
 
 def refused_recorder_log(launch, tmp_path, **params) -> str:
-    """Start the recorder with ``params``; it must exit 2 with a one-line error."""
+    """Start the recorder with ``params``; it must exit 2 with a one-line error, no bag."""
     recorder = launch.node(
         "softarm_bag", "recorder", params={"output_dir": str(tmp_path), **params}
     )
     assert recorder.wait(30) == 2
     log = recorder.log()
     assert "Traceback" not in log
+    assert not list(tmp_path.iterdir()), "a refused recorder opened a bag"
     return log
 
 
@@ -92,3 +95,52 @@ def test_a_node_refuses_an_executor_it_cannot_run_under(launch, tmp_path) -> Non
     # rclpy's EventsExecutor cannot call the recorder's callbacks (they take the info).
     log = refused_recorder_log(launch, tmp_path, executor="events")
     assert "parameter 'executor' is 'events'; allowed: single, multi" in log
+
+
+class Effects(Node):
+    """A node that notes when ``run_node`` starts and closes it, and ends at once."""
+
+    calls: ClassVar[list[str]] = []
+
+    def __init__(self) -> None:
+        super().__init__("effects")
+        declare(self, "limit_kpa", 100.0, "a limit", lo=0.0, hi=250.0)
+        self.finished = False
+
+    def start(self) -> None:
+        Effects.calls.append("start")
+        self.finished = True  # the loop ends on its first look
+
+    def close(self) -> None:
+        Effects.calls.append("close")
+
+
+class EffectsInConstructor(Effects):
+    """The same node without ``start()``: its constructor is where it starts."""
+
+    start = None  # type: ignore[assignment]
+
+
+@pytest.fixture
+def calls() -> Iterator[list[str]]:
+    Effects.calls = []
+    yield Effects.calls
+
+
+def test_a_refused_node_is_neither_started_nor_closed(calls) -> None:
+    # A task node closed after a refusal would stop the controller and vent the arm.
+    code = run_node(Effects, ["effects", "--ros-args", "-p", "limit_kp:=50.0"])
+    assert code == 2
+    assert calls == []
+
+
+def test_a_node_whose_parameters_pass_is_started_then_closed(calls) -> None:
+    assert run_node(Effects, ["effects", "--ros-args", "-p", "limit_kpa:=50.0"]) == 0
+    assert calls == ["start", "close"]
+
+
+def test_a_node_without_start_is_closed_even_when_refused(calls) -> None:
+    # What it opened in its constructor must still be released.
+    code = run_node(EffectsInConstructor, ["effects", "--ros-args", "-p", "executor:=fast"])
+    assert code == 2
+    assert calls == ["close"]

@@ -71,7 +71,7 @@ class TakenByTimer(CallbackGroup):
 
 
 class Recorder(Node):
-    """Records topics into ``output_dir/name``; ``close()`` finishes the bag."""
+    """Records topics into ``output_dir/name``: ``start()`` opens the bag, ``close()`` ends it."""
 
     #: Not ``events``: its callbacks take the message info (sequence numbers, stamps).
     executors = ("single", "multi")
@@ -161,32 +161,42 @@ class Recorder(Node):
         )
         self._topics = {self.resolve_topic_name(t) for t in (topics or []) if t}
         self._exclude = {self.resolve_topic_name(t) for t in (exclude or []) if t}
-        name = name or default_bag_name(Path(output_dir))
-        custom = {}
+        self._custom: dict[str, str] = {}
         self.arm_label = "none"
         if arm != "none":
             record = load_arm(arm)
-            custom[ARM_CONFIG_KEY] = json.dumps(record, sort_keys=True)
+            self._custom[ARM_CONFIG_KEY] = json.dumps(record, sort_keys=True)
             self.arm_label = arm_label(record)
-        self.path = Path(output_dir) / name
+        self._output_dir = Path(output_dir)
+        self._name = name
+        self._split_size_bytes = int(split_mb * 1_000_000)
+        self._split_duration_ns = int(split_s * 1e9)
+        self._compression = compression
+        self._flush_s = flush_s
+        self._diagnostics_period_s = diag_s
+        self.take_period_s = take_s
+
+    def start(self) -> None:
+        """Open the bag, subscribe and start the timers (``run_node``, parameters passed)."""
+        self.path = self._output_dir / (self._name or default_bag_name(self._output_dir))
         try:
             writer = BagWriter(
                 self.path,
-                split_size_bytes=int(split_mb * 1_000_000),
-                split_duration_ns=int(split_s * 1e9),
-                compression=compression,
-                custom_data=custom,
+                split_size_bytes=self._split_size_bytes,
+                split_duration_ns=self._split_duration_ns,
+                compression=self._compression,
+                custom_data=self._custom,
             )
         except BagError as error:
             raise ConfigError(str(error)) from error
-        self.recording = Recording(writer, flush_s)
+        self.recording = Recording(writer, self._flush_s)
         self._recorded: dict[str, Subscription] = {}
         self._skipped: set[str] = set()
         self._publisher_counts: dict[str, int] = {}
         self._diagnostics = Diagnostics(self)
         self._failed = False
         self.exit_code = 0
-        self.take_period_s = take_s
+        take_s = self.take_period_s
         self._by_timer = TakenByTimer() if take_s else None
         self._arrivals = ArrivalOrder()
         #: Under use_sim_time, /clock taken with the messages: their log times come from it.
@@ -210,7 +220,7 @@ class Recorder(Node):
         if self.take_period_s:
             self.create_timer(self.take_period_s, self._take_batch, clock=wall)
         self.create_timer(self._discovery_s, self._discover, clock=wall)
-        self.create_timer(diag_s, self._publish_diagnostics, clock=wall)
+        self.create_timer(self._diagnostics_period_s, self._publish_diagnostics, clock=wall)
         self.get_logger().info(
             f"recording into {self.path}: "
             + (", ".join(sorted(self._topics)) if self._topics else "every topic of known type")

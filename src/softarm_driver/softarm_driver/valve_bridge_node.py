@@ -126,7 +126,7 @@ class ValveBridge(Node):
         self._period_s = link.period_s
         self._where = link.where()
         valves = ModbusValves(link, registers)
-        self._link = ValveLink(valves, safety.max_pressure_kpa, effector).start()
+        self._link = ValveLink(valves, safety.max_pressure_kpa, effector)
         self._core = BridgeCore(
             SafetyMachine(safety, enabled=False),
             self._link,
@@ -152,7 +152,7 @@ class ValveBridge(Node):
         # Both on the steady clock: a held or absent simulated clock cannot stop the watchdog.
         self.create_timer(self._period_s, self._on_tick, clock=steady)
         self.create_timer(_DIAGNOSTICS_PERIOD_S, self._on_diagnostics, clock=steady)
-        self.get_logger().info(
+        self._summary = (
             f"valve bridge to {self._where}, unit {registers.unit_id}, max "
             f"{safety.max_pressure_kpa} kPa, board full scale {registers.full_scale_counts} "
             f"counts = {registers.full_scale_kpa} kPa ({registers.register_bits}-bit), slew "
@@ -162,6 +162,11 @@ class ValveBridge(Node):
             f"{'enabled once connected' if start_enabled else 'disabled until enable'}; "
             f"{effector.describe()}"
         )
+
+    def start(self) -> None:
+        """Connect to the board (``run_node``, parameters passed): the link thread runs."""
+        self._link.start()
+        self.get_logger().info(self._summary)
 
     # ----- callbacks
     def _on_command(self, msg: PressureCommand) -> None:

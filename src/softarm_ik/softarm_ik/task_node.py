@@ -162,6 +162,9 @@ class TaskNode(Node):
         self.action_future = None
         self.finished = False
         self.exit_code = 0
+
+    def start(self) -> None:
+        """Begin the task (``run_node``, parameters passed): from here a stop vents."""
         self.say(self.run.start(self.resolve))
         self.get_logger().info(
             f"task {self.task.name} from {self.task.source}: {len(self.task.steps)} steps, "

@@ -165,6 +165,9 @@ class MocapNode(Node):
             )
             + f", scale {scale}, {up_axis}-up, stamps from {stamp_source}"
         )
+
+    def start(self) -> None:
+        """Connect to the server (``run_node``, parameters passed)."""
         self._client.start()
 
     def close(self) -> None:

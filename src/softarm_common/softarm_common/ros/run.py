@@ -65,9 +65,15 @@ def run_node(
     ``executor`` is the node's default; its ``executor`` parameter overrides it, among
     the node's ``executors`` attribute if it has one (the ones it can run under).
 
-    The node may define ``close()`` (called once on the way out, ROS still up),
-    ``finished`` (a bool property: true ends the loop) and ``exit_code`` (read after
-    ``close()``, which may set it: a run stopped by a signal before its job was done).
+    The node may define ``start()``, ``close()``, ``finished`` (a bool property: true
+    ends the loop) and ``exit_code`` (read after ``close()``, which may set it: a run
+    stopped by a signal before its job was done). ``start()`` is where the node's
+    effects on the world begin (a bag on disk, a device link, a service it calls); it
+    runs once its parameters have passed (the executor, no undeclared override), so a
+    node refused for a typo has opened nothing and is destroyed without ``close()``.
+    ``close()`` runs once on the way out, ROS still up, for a node that started (one
+    without ``start()`` starts in its constructor). A ``start()`` that raises leaves
+    nothing open, as a constructor would.
     The node's message types load without the interface code generator
     (``softarm_common.ros.typesupport``). A ``SoftarmError`` while building the node
     is reported as one line (``<executable>: error: <message>``) and exit code 2, not
@@ -85,11 +91,14 @@ def run_node(
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
+    started = False
     spinner: Executor | None = None
     refused: int | None = None
     try:
         try:
             node = make_node()
+            start = getattr(node, "start", None)
+            started = start is None
             kind = declare(
                 node,
                 "executor",
@@ -98,6 +107,9 @@ def run_node(
                 choices=getattr(node, "executors", EXECUTORS),
             )
             refuse_undeclared(node)
+            if start is not None:
+                start()
+                started = True
         except SoftarmError as error:
             refused = report_error(Path(sys.argv[0]).name, error)
         else:
@@ -108,7 +120,7 @@ def run_node(
     finally:
         if node is not None:
             close = getattr(node, "close", None)
-            if close is not None:
+            if started and close is not None:
                 close()
             if spinner is not None:
                 spinner.remove_node(node)
