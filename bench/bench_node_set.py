@@ -46,7 +46,7 @@ import numpy as np
 import psutil
 
 from softarm_common.launching import find_executable, node_command, write_params_file
-from softarm_mocap.vrpn import VrpnServer
+from softarm_mocap.vrpn import FrameReport, VrpnServer
 
 ROOT = Path(__file__).resolve().parents[1]
 NS = "/softarm"
@@ -122,7 +122,7 @@ PACKAGES = {
 
 
 class Poses:
-    """A VRPN server sending the base and tip bodies at ``MOCAP_HZ``, with send times."""
+    """A VRPN server sending frames of the base and tip bodies at ``MOCAP_HZ``, with send times."""
 
     def __init__(self) -> None:
         self.server = VrpnServer(port=0).start()
@@ -143,12 +143,14 @@ class Poses:
             delay = start + i * period - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            self.server.publish("arm_base", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
-            # The index rides in the tip's y (0.1 um a step: invisible to the controller).
+            # One write a frame, as a VRPN server sends its trackers' packed reports. The
+            # index rides in the tip's y (0.1 um a step: invisible to the controller).
+            frame = [
+                FrameReport("arm_base", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
+                FrameReport("arm_tip", (TIP[0], TIP[1] + i * 1e-7, TIP[2]), (0.0, 0.0, 0.0, 1.0)),
+            ]
             self.sent_ns[i] = time.time_ns()
-            self.server.publish(
-                "arm_tip", (TIP[0], TIP[1] + i * 1e-7, TIP[2]), (0.0, 0.0, 0.0, 1.0)
-            )
+            self.server.publish_frame(frame)
             i += 1
 
     def stop(self) -> None:

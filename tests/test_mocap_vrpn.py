@@ -12,7 +12,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from harness import wait_until
-from softarm_mocap.vrpn import ConnectionState, VrpnClient, VrpnProtocolError, VrpnServer, codec
+from softarm_mocap.vrpn import (
+    ConnectionState,
+    FrameReport,
+    VrpnClient,
+    VrpnProtocolError,
+    VrpnServer,
+    codec,
+)
 from softarm_mocap.vrpn.codec import (
     POS_QUAT_TYPE,
     SENDER_DESCRIPTION,
@@ -291,6 +298,41 @@ def test_server_speaks_vrpn_to_a_raw_socket(server: VrpnServer) -> None:
             events,
             lambda e: any(isinstance(m, Message) and m.type == codec.PONG_TYPE for m in e),
         )
+
+
+def test_a_frame_reaches_a_client_in_one_write_with_every_body(
+    server: VrpnServer, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A VRPN server sends what its trackers packed once per main loop: one wake a frame.
+    writes: list[bytes] = []
+    send = server._send
+    monkeypatch.setattr(
+        server, "_send", lambda client, data: writes.append(data) or send(client, data)
+    )
+    sock, decoder, events = _raw_connect(server.port)
+    with sock:
+        assert server.wait_for_clients(1, timeout=5)
+        writes.clear()
+        frame = [
+            FrameReport("base", (0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 1.0)),
+            FrameReport("tip@xingying", (0.1, 0.2, 0.3), (0.0, 0.0, 1.0, 0.0), sensor=2),
+            FrameReport("cup", (0.5, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
+        ]
+        assert server.publish_frame(frame, time_s=1234.5) == 1
+        assert server.publish_frame(frame[:2], time_s=1235.0) == 1
+        assert len(writes) == 2
+        _read_until(sock, decoder, events, lambda e: len(_reports(e)) == 5)
+    reports = _reports(events)
+    assert [(r.sender, r.sensor, r.position) for r in reports[:3]] == [
+        ("base", 0, (0.0, 0.0, 1.0)),
+        ("tip", 2, (0.1, 0.2, 0.3)),
+        ("cup", 0, (0.5, 0.0, 0.0)),
+    ]
+    assert [r.server_time_s for r in reports] == [1234.5] * 3 + [1235.0] * 2
+    assert [r.seq for r in reports] == sorted({r.seq for r in reports})
+    # Each sender described once, before its first report; the second frame needs none.
+    senders = [e.name for e in events if isinstance(e, Described) and e.kind == "sender"]
+    assert senders == ["base", "tip", "cup"]
 
 
 def test_server_drops_a_client_with_a_wrong_cookie(server: VrpnServer) -> None:

@@ -29,7 +29,7 @@ from softarm_common.health import Health, Level
 from softarm_driver.valves.registers import EffectorOutput, RegisterMap
 from softarm_driver.valves.safety import SafetyMachine
 from softarm_mocap.frames import Y_UP_TO_Z_UP, Pose, WorldFrame
-from softarm_mocap.vrpn import VrpnServer
+from softarm_mocap.vrpn import FrameReport, VrpnServer
 from softarm_sim.hardware import HardwareSim, PoseSample, ValveSample
 from softarm_sim.valve_board import ValveBoard
 
@@ -186,18 +186,17 @@ class DevicesInterface:
         position, orientation = self._arm.to_world(
             sample.position_m[0], sample.orientation_xyzw[0]
         )
-        self.vrpn.publish(
-            self._base_tracker, *self._raw(base_position[0], base_orientation[0]), time_s=time_s
-        )
-        self.vrpn.publish(self._tip_tracker, *self._raw(position, orientation), time_s=time_s)
+        frame = [
+            FrameReport(self._base_tracker, *self._raw(base_position[0], base_orientation[0])),
+            FrameReport(self._tip_tracker, *self._raw(position, orientation)),
+        ]
         payload = event.payload
         if payload is not None:
             position, orientation = self._arm.to_world(
                 payload.position_m, payload.orientation_xyzw
             )
-            self.vrpn.publish(
-                self._object_tracker, *self._raw(position, orientation), time_s=time_s
-            )
+            frame.append(FrameReport(self._object_tracker, *self._raw(position, orientation)))
+        self.vrpn.publish_frame(frame, time_s=time_s)
 
     def _raw(self, position: np.ndarray, orientation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A Z-up world pose in metres as the server streams it."""

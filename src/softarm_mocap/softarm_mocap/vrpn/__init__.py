@@ -2,12 +2,13 @@
 
 from softarm_mocap.vrpn.client import ConnectionState, VrpnClient
 from softarm_mocap.vrpn.codec import DEFAULT_PORT, Decoder, TrackerReport, VrpnProtocolError
-from softarm_mocap.vrpn.server import VrpnServer
+from softarm_mocap.vrpn.server import FrameReport, VrpnServer
 
 __all__ = [
     "DEFAULT_PORT",
     "ConnectionState",
     "Decoder",
+    "FrameReport",
     "TrackerReport",
     "VrpnClient",
     "VrpnProtocolError",

@@ -8,7 +8,7 @@ answers ``vrpn_Base ping_message`` with ``pong``, so a real VRPN client (such as
 ``vrpn_print_devices Tip@localhost``) accepts it too.
 
 One background thread accepts connections and reads what clients send;
-``publish`` may be called from any thread.
+``publish`` and ``publish_frame`` may be called from any thread.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from softarm_mocap.vrpn.codec import (
     DEFAULT_PORT,
@@ -46,6 +47,15 @@ _log = logging.getLogger(__name__)
 #: How long a client may take to send its cookie before it is dropped.
 _HANDSHAKE_TIMEOUT_S = 5.0
 _POLL_S = 0.1
+
+
+class FrameReport(NamedTuple):
+    """One body's pose in a frame ``VrpnServer.publish_frame`` sends."""
+
+    tracker_name: str
+    position: Sequence[float]
+    orientation_xyzw: Sequence[float]
+    sensor: int = 0
 
 
 @dataclass(eq=False)
@@ -155,29 +165,54 @@ class VrpnServer:
         ``tracker_name`` may be ``Name`` or ``Name@host`` (the sender is ``Name``);
         ``time_s`` is the header's wall-clock time (now when None).
         """
-        body = pack_pos_quat(
-            sensor, [float(v) for v in position], [float(v) for v in orientation_xyzw]
+        return self.publish_frame(
+            [FrameReport(tracker_name, position, orientation_xyzw, sensor)], time_s
         )
-        name = sender_name(tracker_name)
-        with self._lock:
-            sender_id = self._sender_ids.setdefault(name, len(self._sender_ids))
-            self._seq += 1
-            message = pack_message(
-                sender_id, self._type_ids[POS_QUAT_TYPE], body, time_s, self._seq
-            )
-            return self._send_all(sender_id, name, message)
 
-    def _send_all(self, sender_id: int, name: str, message: bytes) -> int:
-        """Send ``message`` from ``sender_id`` to every ready client (lock held)."""
+    def publish_frame(self, reports: Sequence[FrameReport], time_s: float | None = None) -> int:
+        """Send one capture frame's reports to every client in one write; return how many got it.
+
+        A VRPN server's trackers pack their reports into the connection's buffer, and
+        its main loop sends the buffer once per frame: a client reads a frame's bodies
+        in one wake, not one per body.
+        """
+        bodies = [
+            (
+                sender_name(r.tracker_name),
+                pack_pos_quat(
+                    r.sensor,
+                    [float(v) for v in r.position],
+                    [float(v) for v in r.orientation_xyzw],
+                ),
+            )
+            for r in reports
+        ]
+        with self._lock:
+            messages = []
+            for name, body in bodies:
+                sender_id = self._sender_ids.setdefault(name, len(self._sender_ids))
+                self._seq += 1
+                message = pack_message(
+                    sender_id, self._type_ids[POS_QUAT_TYPE], body, time_s, self._seq
+                )
+                messages.append((sender_id, name, message))
+            return self._send_all(messages)
+
+    def _send_all(self, messages: list[tuple[int, str, bytes]]) -> int:
+        """Send ``(sender id, name, message)``s to every ready client at once (lock held)."""
         delivered = 0
         for client in list(self._clients):
             if not client.ready:
                 continue
-            data = message
-            if sender_id not in client.described_senders:
-                data = pack_description(SENDER_DESCRIPTION, sender_id, name) + message
-            if self._send(client, data):
-                client.described_senders.add(sender_id)
+            described = set(client.described_senders)
+            data = bytearray()
+            for sender_id, name, message in messages:
+                if sender_id not in described:
+                    data += pack_description(SENDER_DESCRIPTION, sender_id, name)
+                    described.add(sender_id)
+                data += message
+            if self._send(client, bytes(data)):
+                client.described_senders = described
                 delivered += 1
         return delivered
 
