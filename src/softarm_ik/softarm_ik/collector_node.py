@@ -299,7 +299,7 @@ class Collector(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(_POLL_S, self._tick, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
-        self.get_logger().info(
+        self._summary = (
             f"campaign: frames {self.start_frame} to {self.n_frames - 1}"
             + (f" after redoing {self.campaign.redo}" if self.campaign.redo else "")
             + f", one every {period} s ({'sim' if self.sim_time else 'system'} time), seed "
@@ -307,6 +307,10 @@ class Collector(Node):
             f"on a fault: {self.on_fault}"
             + (", enabling the valves itself" if self.auto_enable else "")
         )
+
+    def start(self) -> None:
+        """Begin the campaign (``run_node``, parameters passed): from here a stop reports."""
+        self.get_logger().info(self._summary)
 
     # ----- inputs
     def _on_state(self, data: bytes) -> None:

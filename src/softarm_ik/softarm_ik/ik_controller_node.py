@@ -295,8 +295,6 @@ class IkController(Node):
             }
         self.listeners = SubscriberGate(self, wanted)
         self.finished = False
-        if not plan.follows_target:
-            self.publish_path(plan.targets())
         mode = "closed loop" if closed_loop else "open loop"
         self.get_logger().info(
             f"model {model_path} (trained on arm {self.model.arm_label}; this arm is "
@@ -315,6 +313,12 @@ class IkController(Node):
                     else ""
                 )
             )
+
+    def start(self) -> None:
+        """Publish the path (``run_node``, parameters passed): from here a stop is reported."""
+        plan = self.loop.plan
+        if not plan.follows_target:
+            self.publish_path(plan.targets())
 
     def describe_posture(self, base_body: str, warn_deg: float, limit_deg: float) -> None:
         """Say at start what the posture is judged against (a missing reference at WARN)."""
