@@ -9,11 +9,14 @@ import threading
 import time
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosbags.rosbag2 import Reader
 
 import bagrecord
-from harness import Probe, executable, wait_until
+from harness import Probe, diag_values, executable, wait_until
 from softarm_bag import BagMetadata, read_messages, recover
 
 TOPIC = "/softarm/pressure_command"
@@ -23,10 +26,29 @@ def start_recorder(launch, tmp_path, name: str, **params):
     return bagrecord.start_recorder(launch, tmp_path, name, [TOPIC], **params)
 
 
+#: The publishers ``connect`` made in the running test, with their probes.
+_connected: list[tuple[Probe, object]] = []
+
+
+@pytest.fixture(autouse=True)
+def _publishers_end_with_their_test():
+    """A later test's recorder must not subscribe on an old publisher before its own.
+
+    It would, and the new publisher could then match the recorder's reader before the
+    reader matched it; a volatile reader skips what was sent in between (message 0).
+    """
+    yield
+    while _connected:
+        probe, publisher = _connected.pop()
+        if probe.context.ok():  # a probe of the test's own is closed already
+            probe.node.destroy_publisher(publisher)
+
+
 def connect(probe: Probe, recorder, depth: int = 1000):
     from softarm_msgs.msg import PressureCommand
 
     publisher = probe.publisher(PressureCommand, TOPIC, QoSProfile(depth=depth))
+    _connected.append((probe, publisher))
     recorder.wait_for_log(f"recording {TOPIC}")
     probe.wait_for_subscribers(publisher)
     return publisher
@@ -282,3 +304,49 @@ def test_under_sim_time_each_message_is_stamped_with_the_clock_it_arrived_at(
     messages = list(read_messages(tmp_path / "sim", [TOPIC]))
     assert stamps(tmp_path / "sim") == list(range(1, 41))
     assert [m.log_time_ns for m in messages] == [(1000 + k) * 10**9 for k in range(1, 41)]
+
+
+def test_a_disk_below_min_free_mb_is_refused_before_any_bag(launch, tmp_path) -> None:
+    recorder = launch.node(
+        "softarm_bag",
+        "recorder",
+        params={"output_dir": str(tmp_path / "bags"), "min_free_mb": 1e9},
+    )
+    assert recorder.wait(30) == 2
+    log = recorder.log()
+    assert f"MB free on the disk of {tmp_path / 'bags'}, below min_free_mb 1e+09" in log
+    assert "Traceback" not in log
+    assert not (tmp_path / "bags").exists()
+
+
+def test_the_bag_is_finished_whole_when_free_space_falls_below_min_free_mb(
+    launch, probe, tmp_path
+) -> None:
+    recorder = start_recorder(
+        launch, tmp_path, "disk", diagnostics_period_s=0.2, chunk_flush_s=0.2
+    )
+    publisher = connect(probe, recorder)
+    for i in range(300):
+        publisher.publish(command(i))
+    recorder.wait_for_log("recording /softarm/pressure_command")
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
+    diagnostics.wait(
+        lambda a: (
+            diag_values(a).get(f"{TOPIC} messages") == "300"
+            and float(diag_values(a)["disk free MB"]) > 0
+        ),
+        timeout=20,
+    )
+    # The disk here has room: raising the floor above its free space is the disk filling.
+    request = SetParameters.Request(
+        parameters=[Parameter("min_free_mb", Parameter.Type.DOUBLE, 1e9).to_parameter_msg()]
+    )
+    assert probe.call(SetParameters, "/recorder/set_parameters", request).results[0].successful
+    assert recorder.wait(30) == 2
+    log = recorder.log()
+    assert "finishing the bag before the disk fills:" in log
+    assert "below min_free_mb 1e+09" in log and "Traceback" not in log
+    info = BagMetadata.read(tmp_path / "disk")  # metadata written: the bag is complete
+    with Reader(tmp_path / "disk") as reader:
+        assert reader.message_count == info.message_count
+    assert stamps(tmp_path / "disk") == list(range(300))

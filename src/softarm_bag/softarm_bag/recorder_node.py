@@ -38,6 +38,7 @@ from softarm_bag import (
     TopicInfo,
     message_definition,
 )
+from softarm_bag.disk import DiskReport, DiskWatch
 from softarm_bag.recording import ArrivalOrder, Recording, Taken, default_bag_name
 from softarm_common.arm import arm_label, load_arm
 from softarm_common.cdr import CdrError, time_of
@@ -159,6 +160,27 @@ class Recorder(Node):
             lo=0.0,
             hi=1.0,
         )
+        declare(
+            self,
+            "min_free_mb",
+            200.0,
+            "free space below this on the bag's disk: finish the bag (complete) and exit "
+            "with an error, before the disk fills; refused at start; 0: never, MB "
+            "(settable while recording)",
+            lo=0.0,
+            hi=1e9,
+            read_only=False,
+        )
+        declare(
+            self,
+            "disk_warn_s",
+            1800.0,
+            "warn while the disk would reach min_free_mb within this time at the rate of "
+            "the last minute, s (0: never; settable while recording)",
+            lo=0.0,
+            hi=1e6,
+            read_only=False,
+        )
         self._topics = {self.resolve_topic_name(t) for t in (topics or []) if t}
         self._exclude = {self.resolve_topic_name(t) for t in (exclude or []) if t}
         self._custom: dict[str, str] = {}
@@ -178,6 +200,17 @@ class Recorder(Node):
 
     def start(self) -> None:
         """Open the bag, subscribe and start the timers (``run_node``, parameters passed)."""
+        self._disk = DiskWatch(self._output_dir, 0, 0.0)
+        try:
+            disk = self._check_disk()
+        except OSError as error:
+            raise ConfigError(
+                f"cannot read the free space of {self._output_dir}: {error}"
+            ) from error
+        if disk.status == "full":
+            raise ConfigError(
+                f"{disk.line()}: free space or choose another output_dir (or lower min_free_mb)"
+            )
         self.path = self._output_dir / (self._name or default_bag_name(self._output_dir))
         try:
             writer = BagWriter(
@@ -195,6 +228,7 @@ class Recorder(Node):
         self._publisher_counts: dict[str, int] = {}
         self._diagnostics = Diagnostics(self)
         self._failed = False
+        self._disk_full = False
         self.exit_code = 0
         take_s = self.take_period_s
         self._by_timer = TakenByTimer() if take_s else None
@@ -339,12 +373,38 @@ class Recorder(Node):
                         throttle_duration_sec=10,
                     )
 
+    def _check_disk(self) -> DiskReport:
+        """Judge the bag's disk with the floor and the warning time as they are set now."""
+        self._disk.min_free_bytes = int(self.get_parameter("min_free_mb").value * 1_000_000)
+        self._disk.warn_s = self.get_parameter("disk_warn_s").value
+        return self._disk.check(time.monotonic())
+
     def _publish_diagnostics(self) -> None:
         recording = self.recording
         if recording.error is not None and not self._failed:
             self._failed = True
             self.exit_code = EXIT_ERROR
             self.get_logger().error(f"recording stopped: {recording.error}")
+        try:
+            disk: DiskReport | None = self._check_disk()
+        except OSError as error:
+            disk = None
+            self.get_logger().warning(
+                f"cannot read the free space of {self._output_dir}: {error}",
+                throttle_duration_sec=60.0,
+            )
+        status = None if disk is None else disk.status
+        if status == "full" and not self._failed:
+            self._failed = self._disk_full = True
+            self.exit_code = EXIT_ERROR
+            self.get_logger().error(
+                f"finishing the bag before the disk fills: {disk.line()}; free space, then "
+                "record the rest into a new bag"
+            )
+        elif status == "low":
+            self.get_logger().warning(
+                f"the disk is filling: {disk.line()}", throttle_duration_sec=60.0
+            )
         values: dict[str, object] = {
             "bag": self.path,
             "files": len(recording.writer.files),
@@ -353,6 +413,11 @@ class Recorder(Node):
             "malformed /clock": self._bad_clocks,
             "written": recording.written,
         }
+        if disk is not None:
+            values["disk free MB"] = round(disk.free_bytes / 1_000_000, 1)
+            values["disk min free MB"] = disk.min_free_bytes / 1_000_000
+            left = disk.seconds_left
+            values["disk at min free in s"] = "never" if left is None else round(left)
         for topic, stats in recording.stats.items():
             values[f"{topic} messages"] = stats.messages
             values[f"{topic} lost"] = stats.losses.lost
@@ -360,6 +425,10 @@ class Recorder(Node):
         lost = sum(recording.lost.values())
         if recording.error is not None:
             level, message = ERROR, f"recording stopped: {recording.error}"
+        elif self._disk_full:
+            level, message = ERROR, "bag finished before the disk filled"
+        elif status == "low":
+            level, message = WARN, f"recording; the disk is filling: {disk.line()}"
         elif lost:
             level, message = WARN, f"recording; {lost} messages lost upstream"
         elif self._bad_clocks:
