@@ -9,6 +9,7 @@ why, enables the valves again itself (``auto_enable``, simulation only), redoes 
 did not happen, and finishes its N frames; the dataset holds exactly N valid frames,
 none with the valves vented, and the log and the report name the fault.
 
+A recorder that stops mid-campaign pauses it until another one records.
 The last test is the start gate: frame 0 waits until the recorder records tip_pose.
 """
 
@@ -208,6 +209,42 @@ def test_a_ten_second_mocap_dropout_pauses_and_is_redone(launch, probe: Probe, t
     assert "campaign paused" in log and "mocap_stale" in log
     assert "mocap_stale" in {f["reason"] for f in report["faults"]}
     assert report["failed_by_reason"]
+
+
+def test_a_recorder_lost_mid_campaign_pauses_it_until_another_records(launch, probe, tmp_path):
+    commands = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    rig = start_rig(launch, tmp_path)
+    fake, recorder, bridge, mocap, collector = rig
+    wait_commands(commands, 8)
+    assert recorder.stop() == 0  # its bag ends here, complete
+    collector.wait_for_log("recorder_lost", timeout=30)
+    time.sleep(0.5)  # a command sent just before the pause may still be on its way
+    sent = len(commands.messages)
+    time.sleep(2.0)  # 20 s of arm time: six frames' worth
+    assert len(commands.messages) == sent  # none goes out unrecorded
+    second = start_recorder(
+        launch, tmp_path, "campaign_2", TOPICS, namespace=NS, timeout=30, use_sim_time=True
+    )
+    assert collector.wait(90) == 0, collector.log()
+    assert second.stop() == 0
+    for node in (bridge, mocap, fake):
+        node.stop()
+    log = collector.log()
+    assert "campaign paused" in log and "waiting for a recorder named 'recorder'" in log
+    assert "campaign resumed" in log
+    # Every frame of the schedule is in one bag or the other. An attempt whose end came
+    # after the last look that saw the recorder is redone, so it may be in both.
+    data = from_bags([tmp_path / "campaign", tmp_path / "campaign_2"], rules=RULES)
+    got = data.commanded_kpa[data.valid]
+    counts = [
+        int((got == row).all(axis=1).sum())
+        for row in Schedule(CollectionConfig(), SEED).frames(0, N)
+    ]
+    assert min(counts) >= 1 and sum(counts) <= N + 2, counts
+    last = [m.data for m in read_messages(tmp_path / "campaign_2", {f"{NS}/campaign_report": "r"})]
+    report = json.loads(last[-1][8:].rstrip(b"\x00").decode())
+    assert report["outcome"] == "complete" and report["frames"]["done"] == N
+    assert "recorder_lost" in {f["reason"] for f in report["faults"]}
 
 
 def test_frame_zero_waits_until_the_recorder_records_tip_pose(launch, probe, tmp_path):

@@ -12,9 +12,10 @@ poses arrive; the waiting line says for what.
 
 The node watches ``valve_state`` and ``tip_pose`` and judges every frame by the
 dataset's rules (``softarm_ik.data.validity``); the bookkeeping, pause reasons and redo
-list are ``softarm_ik.data.progress``. On a vent, a device error, a silent bridge or
-stale mocap it stops sending, logs one WARN/ERROR line with the reason and since when,
-reports it on ``/diagnostics`` and waits for the rig (``softarm valves enable`` on the
+list are ``softarm_ik.data.progress``. On a vent, a device error, a silent bridge,
+stale mocap or a recorder that no longer records the campaign topics it stops sending,
+logs one WARN/ERROR line with the reason and since when, reports it on
+``/diagnostics`` and waits for the rig (``softarm valves enable`` on the
 real arm; with ``auto_enable`` it enables the valves itself: simulation only), then
 redoes the frames that did not happen, from the same schedule. ``on_fault: stop``, more
 than ``max_pause_s`` paused, or ``max_attempts`` failures of one frame end the campaign
@@ -56,7 +57,7 @@ from softarm_ik.data.progress import (
     StateSample,
     assess,
 )
-from softarm_ik.data.validity import FrameRules
+from softarm_ik.data.validity import FrameRules, Verdict
 from softarm_msgs.msg import PressureCommand, ValveState
 
 #: How often the node looks at its clock (wall time), s.
@@ -71,6 +72,8 @@ _WAITING_S = 30.0
 _ENABLE_EVERY_S = 1.0
 #: A simulated clock that has not moved for this long (wall) is held (lock-step).
 _HELD_S = 1.0
+#: Wall seconds between looks at whether the recorder still records (the ROS graph).
+_RECORDER_CHECK_S = 0.1
 _REPORT_QOS = QoSProfile(
     depth=1,
     reliability=ReliabilityPolicy.RELIABLE,
@@ -290,6 +293,11 @@ class Collector(Node):
         self._waiting_logged = 0.0
         self._suspect_wall: float | None = None
         self._suspect_ns = 0
+        #: The campaign topics the recorder was missing at the last look, and the node
+        #: time of the last look that found it recording them all.
+        self._unrecorded: list[str] = []
+        self._recorded_ns = 0
+        self._recorder_checked_wall = 0.0
         self._paused_wall: float | None = None
         self._enable_wall = 0.0
         self._clock_seen = (0, time.monotonic())
@@ -361,6 +369,8 @@ class Collector(Node):
             if not self._gate(now, wall):
                 return
             self._start(now, wall)
+        else:
+            self._watch_recorder(now, wall)
         try:
             self._judge(now, wall)
         except CampaignStoppedError as error:
@@ -394,6 +404,8 @@ class Collector(Node):
         self.slots = PeriodicSchedule(self.period_ns)
         self.slots.start(now)
         self._watch_since_ns = now
+        # The gate has just seen the recorder record every campaign topic.
+        self._recorded_ns, self._recorder_checked_wall = now, wall
         self._wall_start, self._arm_start_ns = wall, now
         self._publish_report("running", now, wall)
 
@@ -428,6 +440,13 @@ class Collector(Node):
                 if watched
                 else None
             )
+            if verdict is None and self._unrecorded and attempt.end_ns > self._recorded_ns:
+                # It happened, but its end reached no bag: the dataset could not keep it.
+                verdict = Verdict(
+                    "not_recorded",
+                    f"recorder {self.recorder!r} not recording {', '.join(self._unrecorded)} "
+                    f"since arm time {self._recorded_ns / _NS:.3f} s",
+                )
             self.campaign.resolve(attempt, verdict)
             if verdict is None:
                 if watched:
@@ -445,7 +464,7 @@ class Collector(Node):
 
     # ----- faults
     def _problems(self, now: int) -> list[Problem]:
-        return assess(
+        problems = assess(
             now,
             self.limits,
             self.evidence.last_state,
@@ -454,6 +473,24 @@ class Collector(Node):
             watch_valves=self.watch_valves,
             watch_pose=self.watch_pose,
         )
+        if self._unrecorded:
+            problems.append(
+                Problem(
+                    "recorder_lost",
+                    f"recorder {self.recorder!r} not recording {', '.join(self._unrecorded)}",
+                    self._recorded_ns,
+                )
+            )
+        return problems
+
+    def _watch_recorder(self, now: int, wall: float) -> None:
+        """Look (a few times a second) whether the recorder still records every topic."""
+        if not self.recorder or wall - self._recorder_checked_wall < _RECORDER_CHECK_S:
+            return
+        self._recorder_checked_wall = wall
+        self._unrecorded = [t for t in self._campaign_topics() if not self._recorded(t)]
+        if not self._unrecorded:
+            self._recorded_ns = now
 
     def _pause_on(self, problems: list[Problem], now: int, wall: float) -> bool:
         """Pause on ``problems`` once confirmed; True when the loop may go on."""
@@ -564,6 +601,11 @@ class Collector(Node):
             return "waiting for tip poses (softarm mocap check; is the tip body tracked?)"
         if reason == "valve_state_silent":
             return "waiting for the valve bridge (is valve_bridge running?)"
+        if reason == "recorder_lost":
+            return (
+                f"waiting for a recorder named {self.recorder!r} (its bag ends here; a new "
+                "one records the rest into a new bag)"
+            )
         if self.auto_enable:
             return "enabling the valves once they can be (auto_enable)"
         return "waiting for the operator: softarm valves enable"
@@ -703,10 +745,7 @@ class Collector(Node):
         if have < self.min_subscribers:
             missing.append(f"{self.min_subscribers} subscribers on pressure_command (have {have})")
         if self.recorder:
-            topics = ["pressure_command"]
-            topics += ["valve_state"] if self.watch_valves else []
-            topics += ["tip_pose"] if self.watch_pose else []
-            absent = [t for t in topics if not self._recorded(t)]
+            absent = [t for t in self._campaign_topics() if not self._recorded(t)]
             if absent:
                 missing.append(f"recorder {self.recorder!r} recording {', '.join(absent)}")
         if self.wait_for_data:
@@ -732,6 +771,13 @@ class Collector(Node):
                 else:
                     missing.append(f"valves enabled ({problem.detail}): softarm valves enable")
         return missing
+
+    def _campaign_topics(self) -> list[str]:
+        """The topics the recorder must record: the commands and what the frames are judged on."""
+        topics = ["pressure_command"]
+        topics += ["valve_state"] if self.watch_valves else []
+        topics += ["tip_pose"] if self.watch_pose else []
+        return topics
 
     def _recorded(self, topic: str) -> bool:
         name = self.resolve_topic_name(topic)

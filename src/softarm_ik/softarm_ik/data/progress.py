@@ -50,6 +50,7 @@ PAUSE_REASONS: dict[str, tuple[str, str]] = {
     "device_error": ("ERROR", "valve board failure"),
     "estop": ("ERROR", "emergency stop"),
     "mocap_stale": ("WARN", "no fresh tip pose"),
+    "recorder_lost": ("ERROR", "the recorder stopped recording the campaign topics"),
 }
 
 #: ``valve_state.status`` to pause reason (OK with enabled false is ``valves_disabled``).

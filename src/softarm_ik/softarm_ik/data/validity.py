@@ -41,6 +41,7 @@ REASONS: dict[str, str] = {
     "pose_missing": "no valid tip pose in the frame",
     "pose_stale": "end pose older than max_pose_age_s before the frame's end",
     "redone": "the collector judged the attempt failed and redid the frame",
+    "not_recorded": "the recorder was not recording the campaign topics at the frame's end",
 }
 
 #: ``softarm_msgs/ValveState.status`` names, by value.
