@@ -13,6 +13,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from rclpy.duration import Duration
 from rclpy.qos import QoSProfile
 
 from harness import Launcher, Probe
@@ -86,3 +87,8 @@ def publish_streams(
         if delay > 0:
             time.sleep(delay)
         publishers[topic].publish(message)
+    # Gone once delivered: a later recorder must not subscribe on them before its own
+    # publishers appear (a volatile reader then skips what the new ones sent first).
+    for publisher in publishers.values():
+        publisher.wait_for_all_acked(Duration(seconds=10))
+        probe.node.destroy_publisher(publisher)
