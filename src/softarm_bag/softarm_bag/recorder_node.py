@@ -160,7 +160,7 @@ class Recorder(Node):
             lo=0.0,
             hi=1.0,
         )
-        declare(
+        min_free_mb = declare(
             self,
             "min_free_mb",
             200.0,
@@ -171,7 +171,7 @@ class Recorder(Node):
             hi=1e9,
             read_only=False,
         )
-        declare(
+        disk_warn_s = declare(
             self,
             "disk_warn_s",
             1800.0,
@@ -197,10 +197,10 @@ class Recorder(Node):
         self._flush_s = flush_s
         self._diagnostics_period_s = diag_s
         self.take_period_s = take_s
+        self._disk = DiskWatch(self._output_dir, int(min_free_mb * 1_000_000), disk_warn_s)
 
     def start(self) -> None:
         """Open the bag, subscribe and start the timers (``run_node``, parameters passed)."""
-        self._disk = DiskWatch(self._output_dir, 0, 0.0)
         try:
             disk = self._check_disk()
         except OSError as error:
@@ -374,7 +374,7 @@ class Recorder(Node):
                     )
 
     def _check_disk(self) -> DiskReport:
-        """Judge the bag's disk with the floor and the warning time as they are set now."""
+        """Judge the bag's disk with the floor and the warning time as set now (settable)."""
         self._disk.min_free_bytes = int(self.get_parameter("min_free_mb").value * 1_000_000)
         self._disk.warn_s = self.get_parameter("disk_warn_s").value
         return self._disk.check(time.monotonic())
