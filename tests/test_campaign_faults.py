@@ -232,15 +232,16 @@ def test_a_recorder_lost_mid_campaign_pauses_it_until_another_records(launch, pr
     log = collector.log()
     assert "campaign paused" in log and "waiting for a recorder named 'recorder'" in log
     assert "campaign resumed" in log
-    # Every frame of the schedule is in one bag or the other. An attempt whose end came
-    # after the last look that saw the recorder is redone, so it may be in both.
+    # Every frame of the schedule once, from one bag or the other. An attempt whose end
+    # came after the last look that saw the recorder was redone; the second bag's report
+    # says so, and the dataset drops it from the first bag too.
     data = from_bags([tmp_path / "campaign", tmp_path / "campaign_2"], rules=RULES)
     got = data.commanded_kpa[data.valid]
     counts = [
         int((got == row).all(axis=1).sum())
         for row in Schedule(CollectionConfig(), SEED).frames(0, N)
     ]
-    assert min(counts) >= 1 and sum(counts) <= N + 2, counts
+    assert counts == [1] * N, counts
     last = [m.data for m in read_messages(tmp_path / "campaign_2", {f"{NS}/campaign_report": "r"})]
     report = json.loads(last[-1][8:].rstrip(b"\x00").decode())
     assert report["outcome"] == "complete" and report["frames"]["done"] == N

@@ -98,3 +98,40 @@ def test_softarm_dataset_prints_reasons_and_refuses_too_many_invalid(tmp_path, c
     saved = Dataset.load(out)
     assert saved.reason[1] == "valves_not_enabled" and int(saved.valid.sum()) == 3
     assert saved.select(slice(0, 2)).reason.tolist() == ["", "valves_not_enabled"]
+
+
+def run_bags(tmp_path, run_a: str, run_b: str):
+    """Two bags of a campaign whose recorder was replaced after frame 2's command.
+
+    Frame 2 was recorded whole in bag ``a``, but the collector judged it not recorded
+    after ``a`` ended and redid it in ``b``: only ``b``'s report names it.
+    """
+    starts = [T0 + k * P for k in range(5)]
+    commands, states, poses = [], [], []
+    for k in range(3):
+        commands.append((starts[k], CMD))
+        s, p = frame_messages(k, starts[k])
+        states += s
+        poses += p
+    campaign_bag(tmp_path / "a", commands, states, poses, report={"failed": [], "run": run_a})
+    commands, states, poses = [], [], []
+    for k in (3, 4):
+        commands.append((starts[k], CMD))
+        s, p = frame_messages(k, starts[k])
+        states += s
+        poses += p
+    failed = [{"frame": 2, "command_stamp_ns": starts[2], "reason": "not_recorded"}]
+    campaign_bag(tmp_path / "b", commands, states, poses, report={"failed": failed, "run": run_b})
+    return from_bags([tmp_path / "a", tmp_path / "b"])
+
+
+def test_an_attempt_failed_in_a_later_bag_of_the_same_run_is_not_kept(tmp_path) -> None:
+    data = run_bags(tmp_path, "r1", "r1")
+    assert data.reason.tolist() == ["", "", "redone", "", ""]
+    assert data.provenance["episodes"][0]["redone_by_collector"] == 1
+
+
+def test_another_run_s_failures_leave_a_bag_alone(tmp_path) -> None:
+    # Two campaigns on simulated clocks can share command stamps: only the run joins.
+    data = run_bags(tmp_path, "r1", "r2")
+    assert data.reason.tolist() == [""] * 5

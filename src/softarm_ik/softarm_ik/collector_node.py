@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import uuid
 
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
@@ -267,6 +268,7 @@ class Collector(Node):
             redo=list(redo or []),
             max_attempts=max_attempts,
             evidence_wait_s=self.evidence_wait_s,
+            run=uuid.uuid4().hex,
         )
         self.evidence = Evidence()
         self.sim_time = bool(self.get_parameter("use_sim_time").value)

@@ -373,7 +373,17 @@ def from_bags(
     period_s = check_period(period_s)
     topics = {role: f"{namespace.rstrip('/')}/{name}" for role, name in _TOPIC_NAMES.items()}
     rules = rules or FrameRules()
-    parts = [_episode(Path(p), i, topics, period_s, rules) for i, p in enumerate(paths)]
+    recorded = [_read_bag(Path(p), topics) for p in paths]
+    # One collector run can span bags (its recorder replaced mid-campaign): an attempt
+    # it judged failed after one bag ended is named only in the next bag's report.
+    failed_by_run: dict[str, set[int]] = {}
+    for bag in recorded:
+        if bag.report.get("run"):
+            failed_by_run.setdefault(bag.report["run"], set()).update(_failed(bag.report))
+    parts = [
+        _episode(bag, i, period_s, rules, failed_by_run.get(bag.report.get("run"), set()))
+        for i, bag in enumerate(recorded)
+    ]
     for part in parts:
         if not part.fingerprint:
             raise DatasetError(
@@ -421,10 +431,19 @@ def from_bags(
     )
 
 
-def _episode(
-    bag: Path, episode: int, topics: dict[str, str], period_s: float | None, rules: FrameRules
-) -> Dataset:
-    """One bag's frames (a dataset of one episode)."""
+@dataclass
+class _RecordedBag:
+    """What one bag holds for a dataset, read once, before any frame is judged."""
+
+    path: Path
+    rows: dict[str, list[tuple[int, tuple[float, ...]]]]
+    flags: list[tuple[bool, int]]
+    base: list[tuple[float, ...]]
+    report: dict[str, Any]
+
+
+def _read_bag(bag: Path, topics: dict[str, str]) -> _RecordedBag:
+    """The commands, valve states, poses, base poses and last campaign report of ``bag``."""
     wanted = {topic: role for role, topic in topics.items()}
     prefix = topics["command"].rsplit("/", 1)[0] + "/"
     wanted[prefix + REPORT_TOPIC] = "report"
@@ -462,6 +481,22 @@ def _episode(
                 f"{bag}: no {TOPIC_TYPES[role]} messages on {topics[role]}; the bag has "
                 + (", ".join(f"{t} ({m})" for t, m in sorted(seen.items())) or "no messages")
             )
+    return _RecordedBag(bag, rows, flags, base, report)
+
+
+def _episode(
+    recorded: _RecordedBag,
+    episode: int,
+    period_s: float | None,
+    rules: FrameRules,
+    failed_in_run: set[int],
+) -> Dataset:
+    """One bag's frames (a dataset of one episode).
+
+    ``failed_in_run``: the attempts (command stamps, ns) its collector run judged failed,
+    in any of the run's bags.
+    """
+    bag, rows, report = recorded.path, recorded.rows, recorded.report
     command_ns = np.array([r[0] for r in rows["command"]], dtype=np.int64)
     commanded = np.array([r[1] for r in rows["command"]], dtype=float)
     n = len(command_ns)
@@ -479,18 +514,18 @@ def _episode(
     reason, redone = _frame_reasons(
         rules,
         rows=rows,
-        flags=flags,
+        flags=recorded.flags,
         command_ns=command_ns,
         commanded=commanded,
         end_ns=end_ns,
         period_ns=period_ns,
-        report=report,
+        failed=_failed(report) | failed_in_run,
     )
     valid = reason == ""
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
     arm = _bag_arm(bag, custom_json(metadata.custom_data, ARM_CONFIG_KEY, str(bag)))
     lost = custom_json(metadata.custom_data, LOST_MESSAGES_KEY, str(bag))
-    poses = np.array(base, dtype=float).reshape(-1, 7)
+    poses = np.array(recorded.base, dtype=float).reshape(-1, 7)
     orientations = poses[_valid_poses(poses), 3:]
     reference = BaseReference.from_samples(orientations).to_meta() if len(orientations) else None
     return Dataset(
@@ -540,7 +575,7 @@ def _frame_reasons(
     commanded: np.ndarray,
     end_ns: np.ndarray,
     period_ns: int,
-    report: dict[str, Any],
+    failed: set[int],
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each frame's reason ("" where it happened), and which ones the collector redid."""
     states = ValveStates.of(
@@ -562,7 +597,6 @@ def _frame_reasons(
         )
         reasons.append("" if verdict is None else verdict.reason)
     reason = np.array(reasons, dtype=np.str_).reshape(-1)
-    failed = {int(f["command_stamp_ns"]) for f in report.get("failed", [])}
     redone = np.isin(command_ns, np.array(sorted(failed), dtype=np.int64))
     reason = np.where(redone & (reason == ""), "redone", reason)
     return reason, redone
@@ -588,6 +622,11 @@ def _valve_flags(data: bytes, bag: Path) -> tuple[bool, int]:
     except CdrError as error:
         raise DatasetError(f"{bag}: {error}") from error
     return state.enabled, state.status
+
+
+def _failed(report: dict[str, Any]) -> set[int]:
+    """The command stamps (ns) of the attempts a campaign report says failed."""
+    return {int(f["command_stamp_ns"]) for f in report.get("failed", [])}
 
 
 def _campaign_report(data: bytes, bag: Path) -> dict[str, Any]:

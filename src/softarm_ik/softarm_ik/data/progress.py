@@ -268,6 +268,9 @@ class Campaign:
     redo: list[int] = field(default_factory=list)
     max_attempts: int = 3
     evidence_wait_s: float = 0.5
+    #: Names this collector run in its reports: a run whose recorder was replaced writes
+    #: one bag per recorder, and the dataset joins their reports by it.
+    run: str = ""
 
     def __post_init__(self) -> None:
         if not 0 <= self.start_frame <= self.n_frames:
@@ -461,6 +464,7 @@ class Campaign:
             "wall_time_s": round(wall_s, 3),
             "faults": [asdict(f) for f in self.faults],
             "resume": self.resume_hint() if outcome != "complete" else "",
+            "run": self.run,
         }
 
 
