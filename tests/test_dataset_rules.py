@@ -128,7 +128,9 @@ def run_bags(tmp_path, run_a: str, run_b: str):
 def test_an_attempt_failed_in_a_later_bag_of_the_same_run_is_not_kept(tmp_path) -> None:
     data = run_bags(tmp_path, "r1", "r1")
     assert data.reason.tolist() == ["", "", "redone", "", ""]
-    assert data.provenance["episodes"][0]["redone_by_collector"] == 1
+    episode = data.provenance["episodes"][0]
+    assert episode["redone_by_collector"] == 1 and episode["valid"] == 2
+    assert episode["invalid"]["redone"]["frames"] == 1 and episode["unexplained_invalid"] == 0
 
 
 def test_another_run_s_failures_leave_a_bag_alone(tmp_path) -> None:

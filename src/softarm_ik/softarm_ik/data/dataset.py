@@ -373,17 +373,8 @@ def from_bags(
     period_s = check_period(period_s)
     topics = {role: f"{namespace.rstrip('/')}/{name}" for role, name in _TOPIC_NAMES.items()}
     rules = rules or FrameRules()
-    recorded = [_read_bag(Path(p), topics) for p in paths]
-    # One collector run can span bags (its recorder replaced mid-campaign): an attempt
-    # it judged failed after one bag ended is named only in the next bag's report.
-    failed_by_run: dict[str, set[int]] = {}
-    for bag in recorded:
-        if bag.report.get("run"):
-            failed_by_run.setdefault(bag.report["run"], set()).update(_failed(bag.report))
-    parts = [
-        _episode(bag, i, period_s, rules, failed_by_run.get(bag.report.get("run"), set()))
-        for i, bag in enumerate(recorded)
-    ]
+    parts = [_episode(Path(p), i, topics, period_s, rules) for i, p in enumerate(paths)]
+    _join_runs(parts)
     for part in parts:
         if not part.fingerprint:
             raise DatasetError(
@@ -431,19 +422,10 @@ def from_bags(
     )
 
 
-@dataclass
-class _RecordedBag:
-    """What one bag holds for a dataset, read once, before any frame is judged."""
-
-    path: Path
-    rows: dict[str, list[tuple[int, tuple[float, ...]]]]
-    flags: list[tuple[bool, int]]
-    base: list[tuple[float, ...]]
-    report: dict[str, Any]
-
-
-def _read_bag(bag: Path, topics: dict[str, str]) -> _RecordedBag:
-    """The commands, valve states, poses, base poses and last campaign report of ``bag``."""
+def _episode(
+    bag: Path, episode: int, topics: dict[str, str], period_s: float | None, rules: FrameRules
+) -> Dataset:
+    """One bag's frames (a dataset of one episode)."""
     wanted = {topic: role for role, topic in topics.items()}
     prefix = topics["command"].rsplit("/", 1)[0] + "/"
     wanted[prefix + REPORT_TOPIC] = "report"
@@ -481,22 +463,6 @@ def _read_bag(bag: Path, topics: dict[str, str]) -> _RecordedBag:
                 f"{bag}: no {TOPIC_TYPES[role]} messages on {topics[role]}; the bag has "
                 + (", ".join(f"{t} ({m})" for t, m in sorted(seen.items())) or "no messages")
             )
-    return _RecordedBag(bag, rows, flags, base, report)
-
-
-def _episode(
-    recorded: _RecordedBag,
-    episode: int,
-    period_s: float | None,
-    rules: FrameRules,
-    failed_in_run: set[int],
-) -> Dataset:
-    """One bag's frames (a dataset of one episode).
-
-    ``failed_in_run``: the attempts (command stamps, ns) its collector run judged failed,
-    in any of the run's bags.
-    """
-    bag, rows, report = recorded.path, recorded.rows, recorded.report
     command_ns = np.array([r[0] for r in rows["command"]], dtype=np.int64)
     commanded = np.array([r[1] for r in rows["command"]], dtype=float)
     n = len(command_ns)
@@ -514,18 +480,18 @@ def _episode(
     reason, redone = _frame_reasons(
         rules,
         rows=rows,
-        flags=recorded.flags,
+        flags=flags,
         command_ns=command_ns,
         commanded=commanded,
         end_ns=end_ns,
         period_ns=period_ns,
-        failed=_failed(report) | failed_in_run,
+        report=report,
     )
     valid = reason == ""
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
     arm = _bag_arm(bag, custom_json(metadata.custom_data, ARM_CONFIG_KEY, str(bag)))
     lost = custom_json(metadata.custom_data, LOST_MESSAGES_KEY, str(bag))
-    poses = np.array(recorded.base, dtype=float).reshape(-1, 7)
+    poses = np.array(base, dtype=float).reshape(-1, 7)
     orientations = poses[_valid_poses(poses), 3:]
     reference = BaseReference.from_samples(orientations).to_meta() if len(orientations) else None
     return Dataset(
@@ -575,7 +541,7 @@ def _frame_reasons(
     commanded: np.ndarray,
     end_ns: np.ndarray,
     period_ns: int,
-    failed: set[int],
+    report: dict[str, Any],
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each frame's reason ("" where it happened), and which ones the collector redid."""
     states = ValveStates.of(
@@ -597,7 +563,7 @@ def _frame_reasons(
         )
         reasons.append("" if verdict is None else verdict.reason)
     reason = np.array(reasons, dtype=np.str_).reshape(-1)
-    redone = np.isin(command_ns, np.array(sorted(failed), dtype=np.int64))
+    redone = np.isin(command_ns, np.array(sorted(_failed(report)), dtype=np.int64))
     reason = np.where(redone & (reason == ""), "redone", reason)
     return reason, redone
 
@@ -627,6 +593,42 @@ def _valve_flags(data: bytes, bag: Path) -> tuple[bool, int]:
 def _failed(report: dict[str, Any]) -> set[int]:
     """The command stamps (ns) of the attempts a campaign report says failed."""
     return {int(f["command_stamp_ns"]) for f in report.get("failed", [])}
+
+
+#: How near a frame's time must be to a failed attempt's command stamp to be it, ns: the
+#: times are float seconds, about 240 ns coarse at the epoch's wall-clock stamps.
+_STAMP_MATCH_NS = 10_000
+
+
+def _join_runs(parts: list[Dataset]) -> None:
+    """Apply to each episode the failures its collector run reported in its other bags.
+
+    A run whose recorder was replaced mid-campaign writes a bag per recorder. An attempt
+    the collector judged ``not_recorded`` after the first bag ended is named only in a
+    later bag's report, though the first may hold it whole: without this it would be a
+    valid row of the first bag and again, redone, of the next.
+    """
+    by_run: dict[str, set[int]] = {}
+    for part in parts:
+        report = part.provenance["campaign_report"]
+        if report.get("run"):
+            by_run.setdefault(report["run"], set()).update(_failed(report))
+    for part in parts:
+        report = part.provenance["campaign_report"]
+        elsewhere = by_run.get(report.get("run"), set()) - _failed(report)
+        if not elsewhere:
+            continue
+        command_ns = part.time_s * 1e9
+        stamps = np.array(sorted(elsewhere), dtype=float)
+        redone = (np.abs(command_ns[:, None] - stamps[None, :]) < _STAMP_MATCH_NS).any(axis=1)
+        explained = redone & ~part.valid  # invalid by a rule, and redone: not unexplained
+        part.reason = np.where(redone & part.valid, "redone", part.reason)
+        part.valid = part.reason == ""
+        provenance = part.provenance
+        provenance["valid"] = int(part.valid.sum())
+        provenance["invalid"] = _by_reason(part.reason, command_ns.astype(np.int64))
+        provenance["redone_by_collector"] += int(redone.sum())
+        provenance["unexplained_invalid"] -= int(explained.sum())
 
 
 def _campaign_report(data: bytes, bag: Path) -> dict[str, Any]:
