@@ -9,6 +9,7 @@ plus deserializing the three topics.
 
 from __future__ import annotations
 
+import json
 import sys
 import tempfile
 import time
@@ -20,6 +21,7 @@ from rosbags.rosbag2 import Reader
 from softarm_bag import BagWriter, TopicInfo, typestore
 from softarm_common.qos import qos_profile
 from softarm_ik.data.dataset import from_bags
+from softarm_sim import SimulatorConfig
 
 FRAMES = int(sys.argv[1]) if len(sys.argv) > 1 else 13_000
 PER_FRAME = 6  # 2 Hz for 3 s
@@ -28,7 +30,9 @@ PER_FRAME = 6  # 2 Hz for 3 s
 def make_bag(path: Path) -> int:
     store = typestore()
     t = store.types
-    writer = BagWriter(path, custom_data={"softarm_arm_config": '{"fingerprint": "bench"}'})
+    # The packaged simulated arm's record: a dataset must know its arm.
+    arm = json.dumps(SimulatorConfig.default().record(0))
+    writer = BagWriter(path, custom_data={"softarm_arm_config": arm})
     topics = {
         "/softarm/pressure_command": "softarm_msgs/msg/PressureCommand",
         "/softarm/valve_state": "softarm_msgs/msg/ValveState",

@@ -130,7 +130,7 @@ def check_dataset(data, report, bag) -> None:
     got = data.commanded_kpa[data.valid]
     assert all(int((got == row).all(axis=1).sum()) == 1 for row in expected)
     states = [
-        (_header_and_doubles(m.data, bag, 0, 12)[0], _valve_flags(m.data, bag))
+        (_header_and_doubles(m.data, bag, 12)[0], _valve_flags(m.data, bag))
         for m in read_messages(bag, {f"{NS}/valve_state": "s"}, strict=True)
     ]
     starts = (data.time_s * S).astype(np.int64)

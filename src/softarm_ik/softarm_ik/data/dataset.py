@@ -25,6 +25,7 @@ import json
 import struct
 import time
 import zipfile
+from array import array
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -430,11 +431,10 @@ def _episode(
     prefix = topics["command"].rsplit("/", 1)[0] + "/"
     wanted[prefix + REPORT_TOPIC] = "report"
     wanted[prefix + BASE_TOPIC] = "base"
-    base: list[tuple[float, ...]] = []
-    rows: dict[str, list[tuple[int, tuple[float, ...]]]] = {role: [] for role in topics}
-    flags: list[tuple[bool, int]] = []
+    base = _Rows(7)
+    rows = {"command": _Rows(6), "state": _Rows(12), "pose": _Rows(7)}
+    enabled, status = array("b"), array("q")
     report: dict[str, Any] = {}
-    doubles = {"command": (0, 6), "state": (0, 12), "pose": (0, 7)}
     try:
         for message in read_messages(bag, wanted, strict=True):
             role = wanted[message.topic]
@@ -443,17 +443,18 @@ def _episode(
                 continue
             if role == "base":
                 if message.msgtype == TOPIC_TYPES["pose"]:
-                    base.append(_header_and_doubles(message.data, bag, 0, 7)[1])
+                    base.add(*_header_and_doubles(message.data, bag, rows["pose"].width))
                 continue
             if role == "state":
-                flags.append(_valve_flags(message.data, bag))
+                flag = _valve_flags(message.data, bag)
+                enabled.append(flag[0])
+                status.append(flag[1])
             if message.msgtype != TOPIC_TYPES[role]:
                 raise DatasetError(
                     f"{bag}: topic {message.topic} is {message.msgtype or 'untyped'}, "
                     f"expected {TOPIC_TYPES[role]}"
                 )
-            start, stop = doubles[role]
-            rows[role].append(_header_and_doubles(message.data, bag, start, stop))
+            rows[role].add(*_header_and_doubles(message.data, bag, rows[role].width))
     except BagError as error:
         raise DatasetError(f"{bag}: {error}") from error
     for role in ("command", "pose"):
@@ -463,8 +464,8 @@ def _episode(
                 f"{bag}: no {TOPIC_TYPES[role]} messages on {topics[role]}; the bag has "
                 + (", ".join(f"{t} ({m})" for t, m in sorted(seen.items())) or "no messages")
             )
-    command_ns = np.array([r[0] for r in rows["command"]], dtype=np.int64)
-    commanded = np.array([r[1] for r in rows["command"]], dtype=float)
+    command_ns = rows["command"].stamps_ns()
+    commanded = rows["command"].values()
     n = len(command_ns)
     if period_s is None:
         if n < 2:
@@ -473,14 +474,22 @@ def _episode(
     period_ns = round(period_s * 1e9)
     end_ns = command_ns + period_ns
     end_ns[:-1] = np.minimum(end_ns[:-1], command_ns[1:])
-    measured = _last_in_frames(
-        [(stamp, values[6:]) for stamp, values in rows["state"]], command_ns, end_ns, N_CHANNELS
+    state_ns, state = rows["state"].stamps_ns(), rows["state"].values()
+    states = ValveStates.from_arrays(
+        state_ns,
+        np.frombuffer(enabled, dtype=np.int8).astype(bool),
+        np.frombuffer(status, dtype=np.int64),
+        state[:, :N_CHANNELS],
+        state[:, N_CHANNELS:],
     )
-    pose = _last_in_frames(rows["pose"], command_ns, end_ns, 7, valid=_valid_poses)
+    measured = last_in_frames(state_ns, state[:, N_CHANNELS:], command_ns, end_ns)
+    pose_ns, poses = rows["pose"].stamps_ns(), rows["pose"].values()
+    usable = _valid_poses(poses)
+    pose = last_in_frames(pose_ns[usable], poses[usable], command_ns, end_ns)
     reason, redone = _frame_reasons(
         rules,
-        rows=rows,
-        flags=flags,
+        states=states,
+        pose_ns=np.sort(pose_ns[usable]),
         command_ns=command_ns,
         commanded=commanded,
         end_ns=end_ns,
@@ -491,8 +500,8 @@ def _episode(
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
     arm = _bag_arm(bag, custom_json(metadata.custom_data, ARM_CONFIG_KEY, str(bag)))
     lost = custom_json(metadata.custom_data, LOST_MESSAGES_KEY, str(bag))
-    poses = np.array(base, dtype=float).reshape(-1, 7)
-    orientations = poses[_valid_poses(poses), 3:]
+    base_poses = base.values()
+    orientations = base_poses[_valid_poses(base_poses), 3:]
     reference = BaseReference.from_samples(orientations).to_meta() if len(orientations) else None
     return Dataset(
         time_s=command_ns / 1e9,
@@ -535,21 +544,18 @@ def _bag_arm(bag: Path, record: dict[str, Any]) -> dict[str, Any]:
 def _frame_reasons(
     rules: FrameRules,
     *,
-    rows: dict[str, list[tuple[int, tuple[float, ...]]]],
-    flags: list[tuple[bool, int]],
+    states: ValveStates,
+    pose_ns: np.ndarray,
     command_ns: np.ndarray,
     commanded: np.ndarray,
     end_ns: np.ndarray,
     period_ns: int,
     report: dict[str, Any],
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Each frame's reason ("" where it happened), and which ones the collector redid."""
-    states = ValveStates.of(
-        [(r[0], f[0], f[1], r[1][:6], r[1][6:]) for r, f in zip(rows["state"], flags, strict=True)]
-    )
-    poses = np.array([r[1] for r in rows["pose"]], dtype=float).reshape(-1, 7)
-    stamps = np.array([r[0] for r in rows["pose"]], dtype=np.int64)
-    pose_ns = np.sort(stamps[_valid_poses(poses)]) if len(stamps) else stamps
+    """Each frame's reason ("" where it happened), and which ones the collector redid.
+
+    ``pose_ns``: the stamps of the usable poses, sorted.
+    """
     reasons = []
     for k in range(len(command_ns)):
         verdict = judge(
@@ -643,39 +649,47 @@ def _campaign_report(data: bytes, bag: Path) -> dict[str, Any]:
     return report if isinstance(report, dict) else {}
 
 
-def _header_and_doubles(
-    data: bytes, bag: Path, start: int, stop: int
-) -> tuple[int, tuple[float, ...]]:
-    """Return the header stamp (ns) and float64 fields ``start:stop`` after the header."""
+def _header_and_doubles(data: bytes, bag: Path, count: int) -> tuple[int, tuple[float, ...]]:
+    """Return the header stamp (ns) and the first ``count`` float64 fields after it."""
     try:
-        stamp_ns, values = header_and_doubles(data, stop)
+        return header_and_doubles(data, count)
     except CdrError as error:
         raise DatasetError(f"{bag}: {error}") from error
-    return stamp_ns, values[start:]
+
+
+class _Rows:
+    """Stamped rows of ``width`` doubles, kept as flat machine arrays while a bag is read.
+
+    A ten-hour campaign at 360 Hz is some 14 million poses: as Python tuples that is
+    about 0.6 KB each, here 64 bytes.
+    """
+
+    def __init__(self, width: int) -> None:
+        self.width = width
+        self._stamps = array("q")
+        self._values = array("d")
+
+    def add(self, stamp_ns: int, values: tuple[float, ...]) -> None:
+        """Append one row."""
+        self._stamps.append(stamp_ns)
+        self._values.extend(values)
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def stamps_ns(self) -> np.ndarray:
+        """The stamps, ns, in the order read."""
+        return np.frombuffer(self._stamps, dtype=np.int64).copy()
+
+    def values(self) -> np.ndarray:
+        """The rows, (rows, width)."""
+        return np.frombuffer(self._values, dtype=np.float64).reshape(-1, self.width).copy()
 
 
 def _valid_poses(values: np.ndarray) -> np.ndarray:
     """Which rows are usable mocap poses: finite, with a non-zero quaternion."""
     finite = np.isfinite(values).all(axis=1)
     return finite & (np.linalg.norm(np.nan_to_num(values[:, 3:]), axis=1) > 1e-6)
-
-
-def _last_in_frames(
-    rows: list[tuple[int, tuple[float, ...]]],
-    start_ns: np.ndarray,
-    end_ns: np.ndarray,
-    width: int,
-    valid: Any = None,
-) -> np.ndarray:
-    """``last_in_frames`` over decoded (stamp, values) rows; ``valid`` drops rows it rejects."""
-    if not rows:
-        return np.full((len(start_ns), width), np.nan)
-    stamps = np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows))
-    values = np.array([r[1] for r in rows], dtype=float)
-    if valid is not None:
-        keep = valid(values)
-        stamps, values = stamps[keep], values[keep]
-    return last_in_frames(stamps, values.reshape(-1, width), start_ns, end_ns)
 
 
 def last_in_frames(

@@ -108,18 +108,31 @@ class ValveStates:
         cls, rows: list[tuple[int, bool, int, tuple[float, ...], tuple[float, ...]]]
     ) -> ValveStates:
         """Build from ``(stamp_ns, enabled, status, commanded, measured)`` rows, in any order."""
-        stamps = np.array([r[0] for r in rows], dtype=np.int64)
-        order = np.argsort(stamps, kind="stable")
+        return cls.from_arrays(
+            np.array([r[0] for r in rows], dtype=np.int64),
+            np.array([bool(r[1]) for r in rows], dtype=bool),
+            np.array([int(r[2]) for r in rows], dtype=np.int64),
+            np.array([r[3] for r in rows], dtype=float).reshape(-1, N_CHANNELS),
+            np.array([r[4] for r in rows], dtype=float).reshape(-1, N_CHANNELS),
+        )
+
+    @classmethod
+    def from_arrays(
+        cls,
+        stamp_ns: np.ndarray,
+        enabled: np.ndarray,
+        status: np.ndarray,
+        commanded_kpa: np.ndarray,
+        measured_kpa: np.ndarray,
+    ) -> ValveStates:
+        """Build from one array per field, one row per message, in any order."""
+        order = np.argsort(stamp_ns, kind="stable")
         return cls(
-            stamp_ns=stamps[order],
-            enabled=np.array([bool(r[1]) for r in rows], dtype=bool)[order],
-            status=np.array([int(r[2]) for r in rows], dtype=np.int64)[order],
-            commanded_kpa=np.array([r[3] for r in rows], dtype=float).reshape(-1, N_CHANNELS)[
-                order
-            ],
-            measured_kpa=np.array([r[4] for r in rows], dtype=float).reshape(-1, N_CHANNELS)[
-                order
-            ],
+            stamp_ns=np.asarray(stamp_ns, dtype=np.int64)[order],
+            enabled=np.asarray(enabled, dtype=bool)[order],
+            status=np.asarray(status, dtype=np.int64)[order],
+            commanded_kpa=np.asarray(commanded_kpa, dtype=float).reshape(-1, N_CHANNELS)[order],
+            measured_kpa=np.asarray(measured_kpa, dtype=float).reshape(-1, N_CHANNELS)[order],
         )
 
 
