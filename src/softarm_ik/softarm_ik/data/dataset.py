@@ -443,7 +443,7 @@ def _episode(
                 continue
             if role == "base":
                 if message.msgtype == TOPIC_TYPES["pose"]:
-                    base.add(*_header_and_doubles(message.data, bag, rows["pose"].width))
+                    base.add(*_header_and_doubles(message.data, bag, base.width))
                 continue
             if role == "state":
                 flag = _valve_flags(message.data, bag)
