@@ -12,11 +12,13 @@ bad chunk never costs the chunks after it. The dataset builder, the reading API 
 
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import zstandard
 
@@ -41,6 +43,8 @@ _MESSAGE = struct.Struct("<HIQQ")
 #: A message record from its opcode on: the record header, then the message header.
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")
 _CHUNK = struct.Struct("<QQQI")
+#: The records a scan reads; the others (indexes, the summary's copies) it steps over.
+_READ = frozenset({OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_METADATA})
 
 
 class BagError(SoftarmError):
@@ -127,24 +131,29 @@ class McapScan:
     _skip: set[int] = field(default_factory=set)
 
     def messages(self) -> Iterator[tuple[int, int, int, int, bytes]]:
-        """Yield ``(channel_id, sequence, log_time, publish_time, data)`` in file order."""
+        """Yield ``(channel_id, sequence, log_time, publish_time, data)`` in file order.
+
+        The file is read a record at a time (a chunk is one record), so a bag of
+        hours holds one chunk in memory, not the whole file.
+        """
         try:
-            data = self.path.read_bytes()
+            stream = self.path.open("rb")
         except OSError as error:
             raise BagError(f"cannot read {self.path}: {error.strerror}") from error
-        problem = start_problem(data[: len(SQLITE_MAGIC)])
-        if problem is not None:
-            self.problem = problem
-            self.not_mcap = True
-            return
-        yield from self._walk(memoryview(data))
+        with stream:
+            problem = start_problem(stream.read(len(SQLITE_MAGIC)))
+            if problem is not None:
+                self.problem = problem
+                self.not_mcap = True
+                return
+            stream.seek(len(MAGIC))
+            yield from self._walk(stream, os.fstat(stream.fileno()).st_size)
 
-    def _walk(self, data: memoryview) -> Iterator[tuple[int, int, int, int, bytes]]:
-        end = len(data)
-        pos = 8
+    def _walk(self, stream: BinaryIO, end: int) -> Iterator[tuple[int, int, int, int, bytes]]:
+        pos = len(MAGIC)
         try:
             while pos + 9 <= end:
-                opcode, length = _RECORD.unpack_from(data, pos)
+                opcode, length = _RECORD.unpack(stream.read(9))
                 body = pos + 9
                 if body + length > end:
                     self.problem = (
@@ -152,7 +161,14 @@ class McapScan:
                         f"runs past the end ({end} bytes)"
                     )
                     return
-                record = data[body : body + length]
+                if opcode not in _READ:
+                    stream.seek(length, os.SEEK_CUR)
+                    pos = body + length
+                    continue
+                record = memoryview(stream.read(length))
+                if len(record) < length:
+                    self.problem = f"truncated at byte {pos}: the file shrank while it was read"
+                    return
                 pos = body + length
                 if opcode == OP_CHUNK:
                     inner = self._chunk(record, body - 9)
@@ -164,7 +180,7 @@ class McapScan:
                     if _U16.unpack_from(record, 0)[0] not in self._skip:
                         yield _message(record)
                 elif opcode == OP_FOOTER:
-                    self.complete = bytes(data[pos : pos + 8]) == MAGIC
+                    self.complete = stream.read(len(MAGIC)) == MAGIC
                     if not self.complete:
                         self.problem = "the footer is not followed by the closing magic"
                     return

@@ -48,8 +48,6 @@ from softarm_common.cli import command_main, report_error
 #: Suffix of the originals kept beside what replaced them.
 BACKUP_SUFFIX = ".orig"
 
-_Message = tuple[int, int, int, int, bytes]
-
 
 @dataclass
 class RecoveryReport:
@@ -108,7 +106,10 @@ class _File:
 
     path: Path
     scan: McapScan
-    messages: list[_Message]
+    #: The readable messages' count and log-time span (the messages are read again to write).
+    info: FileInfo
+    #: Readable messages per channel id.
+    counts: dict[int, int]
     #: keep (complete, undamaged), rewrite, or empty (nothing in it to read).
     action: str
 
@@ -202,14 +203,18 @@ def _file_index(path: Path) -> tuple[int, str]:
 def _scan(path: Path) -> _File:
     """Scan one file; refuse (``BagError``) one that holds something other than MCAP."""
     scan = McapScan(path)
-    messages = list(scan.messages())
+    info, counts = FileInfo(path.name), dict[int, int]()
+    for channel_id, _seq, log_time, _pub, _data in scan.messages():
+        info.add(log_time)
+        counts[channel_id] = counts.get(channel_id, 0) + 1
     if scan.not_mcap:
-        head = path.read_bytes()[: len(MAGIC)]
+        with path.open("rb") as stream:
+            head = stream.read(len(MAGIC))
         if MAGIC.startswith(head):  # empty, or killed before its magic was out
-            return _File(path, scan, [], "empty")
+            return _File(path, scan, info, counts, "empty")
         raise BagError(f"{path}: {scan.problem}: cannot recover it; nothing changed")
     action = "keep" if scan.complete and not scan.damaged else "rewrite"
-    return _File(path, scan, messages, action)
+    return _File(path, scan, info, counts, action)
 
 
 def _recorded(
@@ -247,12 +252,10 @@ def _rebuild(
     metadata = BagMetadata(custom_data=custom_data)
     for file in files:
         scan = file.scan
-        info = FileInfo(file.path.name)
-        for channel_id, _seq, log_time, _pub, _data in file.messages:
-            info.add(log_time)
+        for channel_id, count in file.counts.items():
             topic = scan.channels[channel_id].topic
-            metadata.counts[topic] = metadata.counts.get(topic, 0) + 1
-        metadata.files.append(info)
+            metadata.counts[topic] = metadata.counts.get(topic, 0) + count
+        metadata.files.append(file.info)
         for channel in scan.channels.values():
             if channel.topic in metadata.topics:
                 continue
@@ -283,7 +286,7 @@ def _account(file: _File, report: RecoveryReport) -> None:
         report.damaged[name] = list(file.scan.damaged)
         summary = _summary_count(file.path) if file.scan.complete else None
         if summary is not None:
-            report.lost_messages += max(0, summary - len(file.messages))
+            report.lost_messages += max(0, summary - file.info.message_count)
         else:
             counts = [chunk.messages for chunk in file.scan.damaged]
             report.lost_messages += sum(c for c in counts if c is not None)
@@ -376,7 +379,10 @@ def _replace(tmp: Path, path: Path) -> None:
 
 
 def _rewrite(file: _File, target: Path, metadata: BagMetadata) -> None:
-    """Write ``file``'s messages, schemas and channels into a complete file ``target``."""
+    """Write ``file``'s messages, schemas and channels into a complete file ``target``.
+
+    The messages are read from ``file`` again as they are written, one chunk at a time.
+    """
     scan = file.scan
     try:
         with target.open("wb") as stream:
@@ -392,7 +398,9 @@ def _rewrite(file: _File, target: Path, metadata: BagMetadata) -> None:
                 )
                 for cid, c in scan.channels.items()
             }
-            for channel_id, sequence, log_time, publish_time, data in file.messages:
+            for channel_id, sequence, log_time, publish_time, data in McapScan(
+                file.path
+            ).messages():
                 writer.add_message(channel_ids[channel_id], log_time, data, publish_time, sequence)
             records: dict[str, Any] = dict(scan.metadata)
             records["rosbag2"] = {"serialized_metadata": metadata.to_yaml()}

@@ -141,3 +141,28 @@ def test_a_bag_is_exactly_the_files_its_metadata_lists(tmp_path) -> None:
     (bag / "metadata.yaml").unlink()
     with pytest.raises(BagError, match=r"no metadata\.yaml.*bag_recover"):
         bag_files(bag)
+
+
+def test_recovering_a_long_bag_holds_a_chunk_not_its_messages(tmp_path) -> None:
+    """A crashed ten-hour campaign is gigabytes: recovery must stream it, not hold it."""
+    import tracemalloc
+
+    payload = bytes(range(256)) * 2
+    writer = BagWriter(tmp_path / "long", chunk_size=1 << 18)
+    writer.add_topic(TopicInfo("/x", PC, [qos_profile()]))
+    for i in range(20_000):
+        writer.write("/x", payload, 1000 + i, 900 + i, i)
+    writer.close()
+    mcap = tmp_path / "long" / "long_0.mcap"
+    size = mcap.stat().st_size
+    os.truncate(mcap, size - 300_000)  # the summary and the last chunks: a kill -9
+    tracemalloc.start()
+    try:
+        report = recover(tmp_path / "long", output=tmp_path / "out")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    kept = sum(1 for m in read_messages(tmp_path / "out", strict=True) if m.data == payload)
+    assert kept == report.messages and 15_000 < kept < 20_000
+    # Our 256-KB chunk and its copy, and the writer's own chunk of 1 MB: not the file.
+    assert peak < size / 3, f"recovering a {size}-byte bag peaked at {peak} bytes"

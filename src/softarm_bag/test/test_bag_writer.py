@@ -218,3 +218,27 @@ def test_an_older_message_definition_reads_what_was_recorded_before_a_field() ->
     assert old.deserialize_cdr(data, state).step == 7
     with pytest.raises(UnknownTypeError, match="no field 'colour'"):
         typestore_before(state, "colour")
+
+
+def test_reading_a_bag_holds_a_chunk_not_the_file(tmp_path):
+    """A ten-hour bag is gigabytes: the reader must not hold the whole file to read it."""
+    import tracemalloc
+
+    payload = bytes(range(256)) * 2
+    writer = BagWriter(tmp_path / "long", chunk_size=1 << 18)
+    writer.add_topic(TopicInfo("/softarm/tip_pose", POSE, [qos_profile()]))
+    count = 20_000
+    for i in range(count):
+        writer.write("/softarm/tip_pose", payload, i * 1000, i * 1000)
+    writer.close()
+    size = sum(p.stat().st_size for p in (tmp_path / "long").glob("*.mcap"))
+    assert size > 10_000_000
+    tracemalloc.start()
+    try:
+        read = sum(1 for m in read_messages(tmp_path / "long", strict=True) if m.data == payload)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert read == count
+    # One chunk (256 KB) and its copy, its message list, and slack: far below the file.
+    assert peak < size / 5, f"reading a {size}-byte bag peaked at {peak} bytes"
