@@ -18,6 +18,8 @@ import struct
 from collections.abc import Sequence
 from typing import NamedTuple
 
+import numpy as np
+
 from softarm_common.errors import SoftarmError
 
 NS_PER_S = 1_000_000_000
@@ -53,6 +55,32 @@ def header_and_doubles(data: bytes, count: int) -> tuple[int, tuple[float, ...]]
     body = 12 + length
     body += -body % 8  # float64s align to 8
     return sec * NS_PER_S + nanosec, _unpack(f"{count}d", data, 4 + body)
+
+
+def headers_and_doubles(messages: Sequence[bytes], count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``header_and_doubles`` of many messages at once: stamps (n,) ns and values (n, count).
+
+    Messages of one stream share their layout (byte order, frame name length, size), so
+    they are read as the columns of one array; a batch that does not is read one
+    message at a time, with the same results and errors.
+    """
+    n = len(messages)
+    size = len(messages[0]) if n else 0
+    if n and all(len(m) == size for m in messages) and size >= 16:
+        rows = np.frombuffer(b"".join(messages), dtype=np.uint8).reshape(n, size)
+        length = rows[:, 12:16].copy().view("<u4")[:, 0]
+        start = 4 + 12 + int(length[0])
+        start += -(start - 4) % 8
+        if (rows[:, 1] == 1).all() and (length == length[0]).all() and start + 8 * count <= size:
+            sec = rows[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
+            nanosec = rows[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+            values = rows[:, start : start + 8 * count].copy().view("<f8")
+            return sec * NS_PER_S + nanosec, values
+    stamps = np.empty(n, dtype=np.int64)
+    values = np.empty((n, count))
+    for i, data in enumerate(messages):
+        stamps[i], values[i] = header_and_doubles(data, count)
+    return stamps, values
 
 
 def time_of(data: bytes) -> int:

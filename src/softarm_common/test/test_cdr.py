@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import struct
 
+import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from rclpy.serialization import deserialize_message, serialize_message
@@ -16,6 +18,7 @@ from softarm_common.cdr import (
     clock_bytes,
     header_and_doubles,
     header_end,
+    headers_and_doubles,
     valve_state,
 )
 from softarm_msgs.msg import ValveState
@@ -43,6 +46,48 @@ def test_stamp_and_pose_of_a_pose_stamped(frame_id: str) -> None:
     assert values == (0.1, -0.25, 0.3125, 0.5, -0.5, 0.5, -0.5)
     endian, end = header_end(data)
     assert endian == "<" and end == 12 + len(frame_id) + 1  # the string's length counts its NUL
+
+
+def stamped_pose(frame_id: str, k: int) -> bytes:
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_797_000_000 + k, 999_999_000 - k
+    msg.pose.position.x, msg.pose.position.y = 0.001 * k, math.nan if k == 2 else -0.5
+    msg.pose.orientation.w = 1.0 - 0.01 * k
+    return serialize_message(msg)
+
+
+@pytest.mark.parametrize("frame_id", FRAMES)
+def test_many_poses_read_at_once_are_each_read_alone(frame_id: str) -> None:
+    batch = [stamped_pose(frame_id, k) for k in range(5)]
+    stamps, values = headers_and_doubles(batch, 7)
+    for k, data in enumerate(batch):
+        stamp, alone = header_and_doubles(data, 7)
+        assert stamps[k] == stamp == (1_797_000_000 + k) * 1_000_000_000 + 999_999_000 - k
+        assert np.array_equal(values[k], alone, equal_nan=True)
+    assert np.isnan(values[2, 1]) and values[4, 6] == 0.96
+
+
+def big_endian_pose(frame_id: str, k: int) -> bytes:
+    """A ``PoseStamped`` as a big-endian CDR writer sends it (rclpy writes little-endian)."""
+    name = frame_id.encode() + b"\0"
+    body = struct.pack(">iII", 1_797_000_000 + k, 999_999_000 - k, len(name)) + name
+    body += b"\0" * (-len(body) % 8)
+    return b"\x00\x00\x00\x00" + body + struct.pack(">7d", 0.001 * k, -0.5, 0, 0, 0, 0, 1)
+
+
+def test_a_batch_of_mixed_layouts_is_read_message_by_message() -> None:
+    batch = [stamped_pose("a", 0), stamped_pose("softarm_base", 1), stamped_pose("abc", 2)]
+    batch.append(big_endian_pose("abc", 3))
+    assert len(batch[3]) == len(batch[2])  # same size, other byte order
+    stamps, values = headers_and_doubles(batch, 7)
+    for k, data in enumerate(batch):
+        stamp, alone = header_and_doubles(data, 7)
+        assert stamps[k] == stamp and np.array_equal(values[k], alone, equal_nan=True)
+    assert values[3, 0] == 0.003 and stamps[3] == 1_797_000_003_999_998_997
+    with pytest.raises(CdrError):
+        headers_and_doubles([stamped_pose("ab", 0), stamped_pose("ab", 1)[:40]], 7)
+    assert headers_and_doubles([], 7)[1].shape == (0, 7)
 
 
 def test_bytes_too_short_are_a_cdr_error() -> None:

@@ -270,3 +270,84 @@ def test_softarm_dataset_prints_a_summary(tmp_path, capsys) -> None:
     assert "frames 6, valid 5, episodes 1" in out
     assert "tip mm: x 0.0 to 5.0" in out
     assert "commanded kPa: 0.0 to 55.5" in out
+
+
+def test_from_bags_streams_poses_in_batches_to_the_alignment_rule(tmp_path, monkeypatch) -> None:
+    """Poses out of stamp order, sharing stamps across batches: each frame's end pose is
+    the last valid one stamped in (t_k, e_k], of equal stamps the one recorded last."""
+    from softarm_bag import BagWriter, TopicInfo
+    from softarm_common.qos import qos_profile
+    from softarm_ik.data import dataset
+
+    monkeypatch.setattr(dataset, "_POSE_BATCH", 7)  # a frame's poses span batches
+    store = _store()
+    t = store.types
+    writer = BagWriter(tmp_path / "bag", custom_data={"softarm_arm_config": json.dumps(ARM)})
+    for topic, msgtype in (
+        ("pressure_command", "softarm_msgs/msg/PressureCommand"),
+        ("valve_state", "softarm_msgs/msg/ValveState"),
+        ("tip_pose", "geometry_msgs/msg/PoseStamped"),
+    ):
+        writer.add_topic(TopicInfo(f"{NS}/{topic}", msgtype, [qos_profile()]))
+
+    def put(topic, msg, msgtype, ns):
+        writer.write(f"{NS}/{topic}", bytes(store.serialize_cdr(msg, msgtype)), ns, ns)
+
+    rng = np.random.default_rng(3)
+    frames, poses = 30, []  # poses as recorded: (stamp, position, usable)
+    for k in range(frames):
+        tk = T0 + k * P_NS
+        cmd = np.full(6, 10.0 + k)
+        put(
+            "pressure_command",
+            t["softarm_msgs/msg/PressureCommand"](header=_header(store, tk), pressure_kpa=cmd),
+            "softarm_msgs/msg/PressureCommand",
+            tk,
+        )
+        for j in range(1, 31):
+            s = tk + j * 100_000_000
+            state = t["softarm_msgs/msg/ValveState"](
+                header=_header(store, s),
+                commanded_kpa=cmd,
+                measured_kpa=cmd,
+                enabled=True,
+                status=0,
+                detail="ok",
+            )
+            put("valve_state", state, "softarm_msgs/msg/ValveState", s)
+        # Stamps drawn around the frame's end, some before its start, some repeated.
+        stamps = tk + rng.integers(-3, 31, size=12) * 100_000_000
+        if k % 5 == 1:
+            stamps[-1] = stamps[:-1].max()  # the end pose's stamp twice: collapsed
+        for s in stamps:
+            pos = rng.normal(0, 0.1, 3)
+            usable = rng.uniform() > 0.15
+            if not usable:
+                pos[0] = np.nan
+            poses.append((int(s), pos, usable))
+            pose = t["geometry_msgs/msg/PoseStamped"](
+                header=_header(store, int(s)),
+                pose=t["geometry_msgs/msg/Pose"](
+                    position=t["geometry_msgs/msg/Point"](x=pos[0], y=pos[1], z=pos[2]),
+                    orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                ),
+            )
+            put("tip_pose", pose, "geometry_msgs/msg/PoseStamped", T0 + len(poses))
+    writer.close()
+    data = dataset.from_bags([tmp_path / "bag"], period_s=3.0)
+
+    collapsed = 0
+    for k in range(frames):
+        start, end = T0 + k * P_NS, T0 + (k + 1) * P_NS
+        before = [(s, i) for i, (s, _p, ok) in enumerate(poses) if ok and s <= end]
+        if not before or max(before)[0] <= start:
+            assert np.isnan(data.tip_position_m[k]).all() and data.reason[k] == "pose_missing"
+            continue
+        stamp, last = max(before)
+        assert np.array_equal(data.tip_position_m[k], poses[last][1]), k
+        shared = sum(s == stamp for s, _i in before)
+        collapsed += shared > 1
+        expected = "stamps_collapsed" if shared > 1 else "pose_stale" if end - stamp > 1e9 else ""
+        assert data.reason[k] == expected, k
+    assert collapsed >= 4
+    assert data.provenance["episodes"][0]["messages"]["pose"] == len(poses)

@@ -39,6 +39,7 @@ from softarm_bag import (
     METADATA_FILE,
     BagError,
     BagMetadata,
+    RawMessage,
     bag_topics,
     read_messages,
 )
@@ -50,7 +51,7 @@ from softarm_common.arm import (
     load_arm,
     upgrade_record,
 )
-from softarm_common.cdr import CdrError, header_and_doubles, valve_state
+from softarm_common.cdr import CdrError, header_and_doubles, headers_and_doubles, valve_state
 from softarm_common.channels import N_CHANNELS
 from softarm_common.cli import command_main
 from softarm_common.errors import ConfigError
@@ -64,7 +65,7 @@ from softarm_ik.data.checks import (
     check_values,
     custom_json,
 )
-from softarm_ik.data.validity import REASONS, FrameRules, ValveStates, judge
+from softarm_ik.data.validity import REASONS, EndPose, FrameRules, ValveStates, judge
 from softarm_sim import SimulatorConfig
 
 #: The alignment rule, recorded in every dataset's provenance.
@@ -426,13 +427,18 @@ def from_bags(
 def _episode(
     bag: Path, episode: int, topics: dict[str, str], period_s: float | None, rules: FrameRules
 ) -> Dataset:
-    """One bag's frames (a dataset of one episode)."""
-    wanted = {topic: role for role, topic in topics.items()}
+    """One bag's frames (a dataset of one episode).
+
+    Two passes: the first reads everything but the poses and fixes the frames, the
+    second streams the poses into each frame's end pose, so a ten-hour bag's millions
+    of poses are never held at once.
+    """
+    wanted = {topic: role for role, topic in topics.items() if role != "pose"}
     prefix = topics["command"].rsplit("/", 1)[0] + "/"
     wanted[prefix + REPORT_TOPIC] = "report"
     wanted[prefix + BASE_TOPIC] = "base"
     base = _Rows(7)
-    rows = {"command": _Rows(6), "state": _Rows(12), "pose": _Rows(7)}
+    rows = {"command": _Rows(6), "state": _Rows(12)}
     enabled, status = array("b"), array("q")
     report: dict[str, Any] = {}
     try:
@@ -449,31 +455,25 @@ def _episode(
                 flag = _valve_flags(message.data, bag)
                 enabled.append(flag[0])
                 status.append(flag[1])
-            if message.msgtype != TOPIC_TYPES[role]:
-                raise DatasetError(
-                    f"{bag}: topic {message.topic} is {message.msgtype or 'untyped'}, "
-                    f"expected {TOPIC_TYPES[role]}"
-                )
+            _check_type(message, role, bag)
             rows[role].add(*_header_and_doubles(message.data, bag, rows[role].width))
+        if not rows["command"]:
+            raise _no_messages(bag, "command", topics)
+        command_ns = rows["command"].stamps_ns()
+        commanded = rows["command"].values()
+        n = len(command_ns)
+        if period_s is None:
+            if n < 2:
+                raise DatasetError(f"{bag}: one command only: give the frame period (--period-s)")
+            period_s = float(np.median(np.diff(command_ns))) / 1e9
+        period_ns = round(period_s * 1e9)
+        end_ns = command_ns + period_ns
+        end_ns[:-1] = np.minimum(end_ns[:-1], command_ns[1:])
+        poses, pose_count = _end_poses(bag, topics["pose"], end_ns)
     except BagError as error:
         raise DatasetError(f"{bag}: {error}") from error
-    for role in ("command", "pose"):
-        if not rows[role]:
-            seen = bag_topics(bag)
-            raise DatasetError(
-                f"{bag}: no {TOPIC_TYPES[role]} messages on {topics[role]}; the bag has "
-                + (", ".join(f"{t} ({m})" for t, m in sorted(seen.items())) or "no messages")
-            )
-    command_ns = rows["command"].stamps_ns()
-    commanded = rows["command"].values()
-    n = len(command_ns)
-    if period_s is None:
-        if n < 2:
-            raise DatasetError(f"{bag}: one command only: give the frame period (--period-s)")
-        period_s = float(np.median(np.diff(command_ns))) / 1e9
-    period_ns = round(period_s * 1e9)
-    end_ns = command_ns + period_ns
-    end_ns[:-1] = np.minimum(end_ns[:-1], command_ns[1:])
+    if not pose_count:
+        raise _no_messages(bag, "pose", topics)
     state_ns, state = rows["state"].stamps_ns(), rows["state"].values()
     states = ValveStates.from_arrays(
         state_ns,
@@ -483,13 +483,15 @@ def _episode(
         state[:, N_CHANNELS:],
     )
     measured = last_in_frames(state_ns, state[:, N_CHANNELS:], command_ns, end_ns)
-    pose_ns, poses = rows["pose"].stamps_ns(), rows["pose"].values()
-    usable = _valid_poses(poses)
-    pose = last_in_frames(pose_ns[usable], poses[usable], command_ns, end_ns)
+    end_stamp, shared, pose = poses.of_frames(end_ns)
+    pose[end_stamp <= command_ns] = np.nan
+    end_poses = [
+        None if shared[k] == 0 else EndPose(int(end_stamp[k]), int(shared[k])) for k in range(n)
+    ]
     reason, redone = _frame_reasons(
         rules,
         states=states,
-        pose_ns=np.sort(pose_ns[usable]),
+        end_poses=end_poses,
         command_ns=command_ns,
         commanded=commanded,
         end_ns=end_ns,
@@ -521,7 +523,7 @@ def _episode(
             "redone_by_collector": int(redone.sum()),
             "unexplained_invalid": int((~valid & ~redone).sum()),
             "campaign_report": report,
-            "messages": {role: len(r) for role, r in rows.items()},
+            "messages": {"command": n, "state": len(state_ns), "pose": pose_count},
             "period_s": period_s,
             "lost_messages": lost,
             "base_orientation": reference,
@@ -545,17 +547,14 @@ def _frame_reasons(
     rules: FrameRules,
     *,
     states: ValveStates,
-    pose_ns: np.ndarray,
+    end_poses: list[EndPose | None],
     command_ns: np.ndarray,
     commanded: np.ndarray,
     end_ns: np.ndarray,
     period_ns: int,
     report: dict[str, Any],
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Each frame's reason ("" where it happened), and which ones the collector redid.
-
-    ``pose_ns``: the stamps of the usable poses, sorted.
-    """
+    """Each frame's reason ("" where it happened), and which ones the collector redid."""
     reasons = []
     for k in range(len(command_ns)):
         verdict = judge(
@@ -565,7 +564,7 @@ def _frame_reasons(
             period_ns=period_ns,
             command_kpa=commanded[k],
             states=states,
-            pose_stamps_ns=pose_ns,
+            end_pose=end_poses[k],
         )
         reasons.append("" if verdict is None else verdict.reason)
     reason = np.array(reasons, dtype=np.str_).reshape(-1)
@@ -657,6 +656,87 @@ def _header_and_doubles(data: bytes, bag: Path, count: int) -> tuple[int, tuple[
         raise DatasetError(f"{bag}: {error}") from error
 
 
+def _check_type(message: RawMessage, role: str, bag: Path) -> None:
+    if message.msgtype != TOPIC_TYPES[role]:
+        raise DatasetError(
+            f"{bag}: topic {message.topic} is {message.msgtype or 'untyped'}, "
+            f"expected {TOPIC_TYPES[role]}"
+        )
+
+
+def _no_messages(bag: Path, role: str, topics: dict[str, str]) -> DatasetError:
+    seen = bag_topics(bag)
+    return DatasetError(
+        f"{bag}: no {TOPIC_TYPES[role]} messages on {topics[role]}; the bag has "
+        + (", ".join(f"{t} ({m})" for t, m in sorted(seen.items())) or "no messages")
+    )
+
+
+#: Poses decoded at a time in the second pass over a bag.
+_POSE_BATCH = 1 << 16
+
+
+def _end_poses(bag: Path, topic: str, end_ns: np.ndarray) -> tuple[_LastRows, int]:
+    """Each frame end's last valid pose, from the poses on ``topic``; and how many there were."""
+    last, batch, count = _LastRows(end_ns, 7), [], 0
+    for message in read_messages(bag, [topic], strict=True):
+        _check_type(message, "pose", bag)
+        batch.append(message.data)
+        if len(batch) == _POSE_BATCH:
+            count += last.add_valid_poses(bag, batch)
+            batch = []
+    return last, count + last.add_valid_poses(bag, batch)
+
+
+class _LastRows:
+    """For each frame end, the row stamped last at or before it, fed a batch at a time.
+
+    ``last_in_frames`` with its tie rule (of rows sharing a stamp, the one read last),
+    without holding every row: per distinct end it keeps the latest stamp so far, how
+    many rows carry it, and that row.
+    """
+
+    def __init__(self, end_ns: np.ndarray, width: int) -> None:
+        self._ends = np.unique(end_ns)
+        self._stamp = np.zeros(len(self._ends), dtype=np.int64)
+        self._shared = np.zeros(len(self._ends), dtype=np.int64)
+        self._values = np.full((len(self._ends), width), np.nan)
+
+    def add_valid_poses(self, bag: Path, poses: list[bytes]) -> int:
+        """Add the usable ones of ``poses`` (``PoseStamped`` bytes); return how many there were."""
+        try:
+            stamps, values = headers_and_doubles(poses, 7)
+        except CdrError as error:
+            raise DatasetError(f"{bag}: {error}") from error
+        usable = _valid_poses(values)
+        self.add(stamps[usable], values[usable])
+        return len(poses)
+
+    def add(self, stamps_ns: np.ndarray, values: np.ndarray) -> None:
+        """Add rows read after every row added before."""
+        if not len(stamps_ns):
+            return
+        order = np.argsort(stamps_ns, kind="stable")
+        stamps, values = stamps_ns[order], values[order]
+        last = np.searchsorted(stamps, self._ends, side="right") - 1
+        ends = np.flatnonzero(last >= 0)
+        last = last[ends]
+        found = stamps[last]
+        count = last + 1 - np.searchsorted(stamps, found, side="left")
+        held, empty = self._stamp[ends], self._shared[ends] == 0
+        newer, same = empty | (found > held), ~empty & (found == held)
+        self._shared[ends[newer]] = count[newer]
+        self._shared[ends[same]] += count[same]
+        take = newer | same
+        self._stamp[ends[take]] = found[take]
+        self._values[ends[take]] = values[last[take]]
+
+    def of_frames(self, end_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per frame: the stamp, how many rows share it (0: no row at all) and the row."""
+        at = np.searchsorted(self._ends, end_ns)
+        return self._stamp[at], self._shared[at], self._values[at]
+
+
 class _Rows:
     """Stamped rows of ``width`` doubles, kept as flat machine arrays while a bag is read.
 
@@ -678,12 +758,12 @@ class _Rows:
         return len(self._stamps)
 
     def stamps_ns(self) -> np.ndarray:
-        """The stamps, ns, in the order read."""
-        return np.frombuffer(self._stamps, dtype=np.int64).copy()
+        """The stamps, ns, in the order read (a view: no row can be added after)."""
+        return np.frombuffer(self._stamps, dtype=np.int64)
 
     def values(self) -> np.ndarray:
-        """The rows, (rows, width)."""
-        return np.frombuffer(self._values, dtype=np.float64).reshape(-1, self.width).copy()
+        """The rows, (rows, width) (a view: no row can be added after)."""
+        return np.frombuffer(self._values, dtype=np.float64).reshape(-1, self.width)
 
 
 def _valid_poses(values: np.ndarray) -> np.ndarray:

@@ -27,7 +27,14 @@ from typing import Any
 import numpy as np
 
 from softarm_common.errors import ConfigError
-from softarm_ik.data.validity import STATUS_NAMES, FrameRules, ValveStates, Verdict, judge
+from softarm_ik.data.validity import (
+    STATUS_NAMES,
+    EndPose,
+    FrameRules,
+    ValveStates,
+    Verdict,
+    judge,
+)
 
 _NS = 1_000_000_000
 
@@ -226,7 +233,7 @@ class Evidence:
             period_ns=period_ns,
             command_kpa=attempt.command_kpa,
             states=states,
-            pose_stamps_ns=poses,
+            end_pose=EndPose.last_of(poses, attempt.end_ns),
             check_valves=valves,
             check_pose=pose,
         )

@@ -136,6 +136,25 @@ class ValveStates:
         )
 
 
+@dataclass(frozen=True)
+class EndPose:
+    """The last valid tip pose at or before a frame's end: all the pose rules look at."""
+
+    stamp_ns: int
+    #: How many valid poses carry that stamp (more than one: the stamps collapsed).
+    shared: int
+
+    @classmethod
+    def last_of(cls, stamps_ns: np.ndarray, end_ns: int) -> EndPose | None:
+        """The end pose among ``stamps_ns`` (valid poses' stamps, sorted), or None."""
+        last = int(np.searchsorted(stamps_ns, end_ns, side="right")) - 1
+        if last < 0:
+            return None
+        stamp = int(stamps_ns[last])
+        first = int(np.searchsorted(stamps_ns, stamp, side="left"))
+        return cls(stamp, last + 1 - first)
+
+
 def judge(
     rules: FrameRules,
     *,
@@ -144,13 +163,13 @@ def judge(
     period_ns: int,
     command_kpa: np.ndarray,
     states: ValveStates,
-    pose_stamps_ns: np.ndarray,
+    end_pose: EndPose | None,
     check_valves: bool = True,
     check_pose: bool = True,
 ) -> Verdict | None:
     """Check one frame against the rules; ``None`` when it happened.
 
-    ``pose_stamps_ns`` are the stamps of the *valid* tip poses, sorted (duplicates kept).
+    ``end_pose``: the last valid tip pose stamped at or before ``end_ns`` (None: none).
     ``check_valves`` or ``check_pose`` false skips those rules (nothing watched them).
     """
     length = end_ns - start_ns
@@ -164,7 +183,7 @@ def judge(
         if verdict is not None:
             return verdict
     if check_pose:
-        return _judge_pose(rules, start_ns, end_ns, np.asarray(pose_stamps_ns, dtype=np.int64))
+        return _judge_pose(rules, start_ns, end_ns, end_pose)
     return None
 
 
@@ -226,19 +245,17 @@ def _judge_valves(
 
 
 def _judge_pose(
-    rules: FrameRules, start_ns: int, end_ns: int, stamps: np.ndarray
+    rules: FrameRules, start_ns: int, end_ns: int, end_pose: EndPose | None
 ) -> Verdict | None:
-    last = int(np.searchsorted(stamps, end_ns, side="right")) - 1
-    if last < 0 or stamps[last] <= start_ns:
+    if end_pose is None or end_pose.stamp_ns <= start_ns:
         return Verdict(
             "pose_missing", f"no valid tip pose in ({start_ns / _NS:.3f}, {end_ns / _NS:.3f}] s"
         )
-    stamp = int(stamps[last])
-    first = int(np.searchsorted(stamps, stamp, side="left"))
-    shared = int(np.searchsorted(stamps, stamp, side="right")) - first
-    if shared > 1:
+    stamp = end_pose.stamp_ns
+    if end_pose.shared > 1:
         return Verdict(
-            "stamps_collapsed", f"{shared} poses share the end pose's stamp {stamp / _NS:.3f} s"
+            "stamps_collapsed",
+            f"{end_pose.shared} poses share the end pose's stamp {stamp / _NS:.3f} s",
         )
     age = end_ns - stamp
     if age > rules.max_pose_age_ns:
