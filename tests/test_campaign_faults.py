@@ -22,6 +22,8 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
@@ -216,7 +218,14 @@ def test_a_recorder_lost_mid_campaign_pauses_it_until_another_records(launch, pr
     rig = start_rig(launch, tmp_path)
     fake, recorder, bridge, mocap, collector = rig
     wait_commands(commands, 8)
-    assert recorder.stop() == 0  # its bag ends here, complete
+    # The disk here has room: raising the recorder's floor above its free space is the
+    # disk filling. The recorder finishes its bag, complete, and exits 2.
+    request = SetParameters.Request(
+        parameters=[Parameter("min_free_mb", Parameter.Type.DOUBLE, 1e9).to_parameter_msg()]
+    )
+    response = probe.call(SetParameters, f"{NS}/recorder/set_parameters", request)
+    assert response.results[0].successful
+    assert recorder.wait(30) == 2
     collector.wait_for_log("recorder_lost", timeout=30)
     time.sleep(0.5)  # a command sent just before the pause may still be on its way
     sent = len(commands.messages)
@@ -245,7 +254,14 @@ def test_a_recorder_lost_mid_campaign_pauses_it_until_another_records(launch, pr
     last = [m.data for m in read_messages(tmp_path / "campaign_2", {f"{NS}/campaign_report": "r"})]
     report = json.loads(last[-1][8:].rstrip(b"\x00").decode())
     assert report["outcome"] == "complete" and report["frames"]["done"] == N
-    assert "recorder_lost" in {f["reason"] for f in report["faults"]}
+    lost = [f for f in report["faults"] if f["reason"] == "recorder_lost"]
+    # Why it went, from the recorder's last status, in the report and in the first bag.
+    disk = "its last status: ERROR bag finished before the disk filled: "
+    assert lost and disk in lost[0]["detail"], lost
+    assert "below min_free_mb 1e+09" in lost[0]["detail"]
+    first = data.provenance["episodes"][0]
+    assert first["recording_end"].startswith("bag finished before the disk filled: ")
+    assert f"{tmp_path / 'campaign'}: the recorder ended it: bag finished" in data.summary()
 
 
 def test_frame_zero_waits_until_the_recorder_records_tip_pose(launch, probe, tmp_path):

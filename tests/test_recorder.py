@@ -17,7 +17,7 @@ from rosbags.rosbag2 import Reader
 
 import bagrecord
 from harness import Probe, diag_values, executable, wait_until
-from softarm_bag import BagMetadata, read_messages, recover
+from softarm_bag import RECORDING_END_KEY, BagMetadata, read_messages, recover
 
 TOPIC = "/softarm/pressure_command"
 
@@ -347,6 +347,8 @@ def test_the_bag_is_finished_whole_when_free_space_falls_below_min_free_mb(
     assert "finishing the bag before the disk fills:" in log
     assert "below min_free_mb 1e+09" in log and "Traceback" not in log
     info = BagMetadata.read(tmp_path / "disk")  # metadata written: the bag is complete
+    ended = info.custom_data[RECORDING_END_KEY]  # the bag says why it ends there
+    assert ended.startswith("bag finished before the disk filled: ") and "1e+09" in ended
     with Reader(tmp_path / "disk") as reader:
         assert reader.message_count == info.message_count
     assert stamps(tmp_path / "disk") == list(range(300))

@@ -38,11 +38,14 @@ from softarm_bag.writer import BagWriter
 LOST_MESSAGES_KEY = "softarm_lost_messages"
 #: custom_data key of the arm's record (JSON: softarm_common.arm.arm_record).
 ARM_CONFIG_KEY = "softarm_arm_config"
+#: custom_data key of why the recorder ended the bag itself (a line; absent: it was stopped).
+RECORDING_END_KEY = "softarm_recording_end"
 
 __all__ = [
     "ARM_CONFIG_KEY",
     "LOST_MESSAGES_KEY",
     "METADATA_FILE",
+    "RECORDING_END_KEY",
     "BagError",
     "BagMetadata",
     "BagWriteError",

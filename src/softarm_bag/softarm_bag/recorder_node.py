@@ -33,6 +33,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from softarm_bag import (
     ARM_CONFIG_KEY,
+    RECORDING_END_KEY,
     BagError,
     BagWriter,
     TopicInfo,
@@ -229,6 +230,8 @@ class Recorder(Node):
         self._diagnostics = Diagnostics(self)
         self._failed = False
         self._disk_full = False
+        #: Why this node ended the bag itself, kept in its custom_data ("": it was stopped).
+        self._end_reason = ""
         self.exit_code = 0
         take_s = self.take_period_s
         self._by_timer = TakenByTimer() if take_s else None
@@ -397,6 +400,7 @@ class Recorder(Node):
         if status == "full" and not self._failed:
             self._failed = self._disk_full = True
             self.exit_code = EXIT_ERROR
+            self._end_reason = f"bag finished before the disk filled: {disk.line()}"
             self.get_logger().error(
                 f"finishing the bag before the disk fills: {disk.line()}; free space, then "
                 "record the rest into a new bag"
@@ -426,7 +430,7 @@ class Recorder(Node):
         if recording.error is not None:
             level, message = ERROR, f"recording stopped: {recording.error}"
         elif self._disk_full:
-            level, message = ERROR, "bag finished before the disk filled"
+            level, message = ERROR, self._end_reason
         elif status == "low":
             level, message = WARN, f"recording; the disk is filling: {disk.line()}"
         elif lost:
@@ -451,7 +455,8 @@ class Recorder(Node):
         """Write every received message and finish the bag."""
         self._drain_subscriptions()
         try:
-            metadata = self.recording.close()
+            ended = {RECORDING_END_KEY: self._end_reason} if self._end_reason else None
+            metadata = self.recording.close(ended)
         except SoftarmError as error:
             self.get_logger().error(f"the bag is incomplete: {error}; run bag_recover on it")
             self.exit_code = EXIT_ERROR

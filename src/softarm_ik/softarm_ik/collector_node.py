@@ -32,6 +32,7 @@ import math
 import time
 import uuid
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -46,7 +47,7 @@ from softarm_common.cdr import CdrError, header_and_doubles, valve_state
 from softarm_common.cli import EXIT_ERROR, EXIT_INTERRUPTED
 from softarm_common.periodic import PeriodicSchedule
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
-from softarm_common.ros.diagnostics import ERROR, OK, WARN
+from softarm_common.ros.diagnostics import ERROR, OK, STALE, WARN
 from softarm_common.ros.gate import SETTLE_S
 from softarm_ik.data.campaign import MODES, CollectionConfig, Schedule
 from softarm_ik.data.progress import (
@@ -75,6 +76,7 @@ _ENABLE_EVERY_S = 1.0
 _HELD_S = 1.0
 #: Wall seconds between looks at whether the recorder still records (the ROS graph).
 _RECORDER_CHECK_S = 0.1
+_LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 _REPORT_QOS = QoSProfile(
     depth=1,
     reliability=ReliabilityPolicy.RELIABLE,
@@ -285,6 +287,10 @@ class Collector(Node):
             # Reliable or best effort, whatever the mocap offers (a sensor-data reader
             # matches both); raw, its stamp and pose read from the bytes.
             self.create_subscription(PoseStamped, "tip_pose", self._on_pose, POSE_QOS, raw=True)
+        if self.recorder:
+            self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        #: The recorder's last status that was not OK ("": none): why it went, if it did.
+        self._recorder_said = ""
         self.enable_client = self.create_client(SetBool, "enable")
         self.slots: PeriodicSchedule | None = None
         self.finished = self.campaign.finished
@@ -476,14 +482,31 @@ class Collector(Node):
             watch_pose=self.watch_pose,
         )
         if self._unrecorded:
+            said = f" (its last status: {self._recorder_said})" if self._recorder_said else ""
             problems.append(
                 Problem(
                     "recorder_lost",
-                    f"recorder {self.recorder!r} not recording {', '.join(self._unrecorded)}",
+                    f"recorder {self.recorder!r} not recording {', '.join(self._unrecorded)}"
+                    + said,
                     self._recorded_ns,
                 )
             )
         return problems
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """Keep what the recorder last said, so a lost recorder's report says why.
+
+        The word of a recorder that went stays until one records every campaign topic
+        again: a new recorder's first OK is not the old one's reason.
+        """
+        for status in msg.status:
+            if self.recorder not in (status.name, status.name.rsplit("/", 1)[-1]):
+                continue
+            if status.level != OK:
+                level = _LEVEL_NAMES.get(status.level, repr(status.level))
+                self._recorder_said = f"{level} {status.message}"
+            elif not self._unrecorded:
+                self._recorder_said = ""
 
     def _watch_recorder(self, now: int, wall: float) -> None:
         """Look (a few times a second) whether the recorder still records every topic."""

@@ -37,6 +37,7 @@ from softarm_bag import (
     ARM_CONFIG_KEY,
     LOST_MESSAGES_KEY,
     METADATA_FILE,
+    RECORDING_END_KEY,
     BagError,
     BagMetadata,
     RawMessage,
@@ -273,6 +274,11 @@ class Dataset:
                 f"{reference.samples} samples"
             )
         lines.extend(self.invalid_summary())
+        for episode in self.provenance.get("episodes", []):
+            if episode.get("recording_end"):
+                lines.append(
+                    f"{episode['bag']}: the recorder ended it: {episode['recording_end']}"
+                )
         return "\n".join(lines)
 
     @property
@@ -526,6 +532,7 @@ def _episode(
             "messages": {"command": n, "state": len(state_ns), "pose": pose_count},
             "period_s": period_s,
             "lost_messages": lost,
+            "recording_end": metadata.custom_data.get(RECORDING_END_KEY, ""),
             "base_orientation": reference,
         },
         arm_config=arm,
