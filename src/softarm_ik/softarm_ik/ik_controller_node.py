@@ -141,6 +141,15 @@ class IkController(Node):
             lo=0,
             hi=50,
         )
+        reference_bias_gain = declare(
+            self,
+            "reference_bias_gain",
+            1.0,
+            "closed loop: share of the model-error estimate G's reference is aimed off the "
+            "target by (1: all of it)",
+            lo=0.0,
+            hi=1.0,
+        )
         move_gain_max = declare(
             self,
             "move_gain_max",
@@ -237,6 +246,7 @@ class IkController(Node):
             polish_iterations=polish_iterations,
             move_gain_max=move_gain_max,
             span_radius_kpa=span_radius_kpa or None,
+            reference_bias_gain=reference_bias_gain,
         )
         plan = Plan.build(
             trajectory,

@@ -151,6 +151,36 @@ def test_closed_loop_solves_from_the_last_command_not_from_g() -> None:
     assert np.allclose(controller.bias_m, -offset, atol=1e-6)
 
 
+class AimRecorder(LinearModel):
+    """G that notes the aim it is asked for."""
+
+    def __init__(self, offset: np.ndarray) -> None:
+        super().__init__(offset)
+        self.aims: list[np.ndarray] = []
+
+    def inverse(self, target_m, pressure_history_kpa, position_history_m) -> np.ndarray:
+        self.aims.append(np.array(target_m))
+        return super().inverse(target_m, pressure_history_kpa, position_history_m)
+
+
+@pytest.mark.parametrize("gain", [0.0, 0.5, 1.0])
+def test_g_is_aimed_off_the_target_by_the_share_of_the_bias(gain: float) -> None:
+    """G's reference aims at target - gain * bias; the solve still lands on the target."""
+    space = workspace()
+    targets = space.map_path(np.array([[0.0, 0.0], [0.2, 0.1]]), fill=0.4)
+    offset = np.array([0.006, 0.0, -0.004])
+    model = AimRecorder(offset)
+    controller = InverseController(model, space, closed_loop=True, reference_bias_gain=gain)
+    first = controller.step(targets[0])
+    second = controller.step(targets[1], plant(first.pressure_kpa))
+    assert np.allclose(model.aims[0], targets[0])  # open loop: no bias yet
+    assert np.allclose(controller.bias_m, -offset, atol=1e-6)
+    assert np.allclose(model.aims[-1], targets[1] + gain * offset)
+    assert np.linalg.norm(plant(second.pressure_kpa) - targets[1]) < 1e-3
+    with pytest.raises(ConfigError, match="reference_bias_gain"):
+        InverseController(model, space, reference_bias_gain=1.5)
+
+
 class WrongInverse(LinearModel):
     """G off by 40 kPa on alternate channels: a pull toward it moves the tip."""
 
@@ -208,7 +238,10 @@ def test_the_pull_toward_g_stays_in_the_span_the_models_were_trained_on() -> Non
     targets = space.map_path(np.column_stack([np.cos(angles), np.sin(angles)]), fill=0.5)
     errors, outside = {}, {}
     for span in (None, SPAN):
-        controller = InverseController(OffSpanInverse(span), space, closed_loop=True)
+        # G aimed off by the whole bias, where this G drags the commands furthest.
+        controller = InverseController(
+            OffSpanInverse(span), space, closed_loop=True, reference_bias_gain=1.0
+        )
         errors[span is None], measured, gaps = [], None, []
         for target in targets:
             step = controller.step(target, measured)

@@ -19,11 +19,14 @@ the redundant pressures stay where F was fitted. A few more iterations without t
 pull then close what it left of the gap to the aim. Without a fresh measurement the
 step falls back to open loop.
 
-Two guards, off by default (``docs/decisions/closed-loop.md`` has their measurements):
+Three guards, off by default (``docs/decisions/closed-loop.md`` has their measurements):
 ``move_gain_max`` above 1 lets the aim be scaled down by how much further the arm has
-been moving than F predicted (``softarm_ik.control.move_gain``), and
+been moving than F predicted (``softarm_ik.control.move_gain``);
 ``span_radius_kpa`` keeps every iterate within that distance of the training commands'
-span, where F's extrapolation is trusted.
+span, where F's extrapolation is trusted; ``reference_bias_gain`` below 1 aims G's
+reference at ``target - reference_bias_gain * bias``: on an arm unlike the one trained
+on the bias is tens of mm, and G sent all of it answers toward the edge of what it
+learnt.
 
 Safety: every command is clipped to ``[0, max_pressure_kpa]``; a non-finite output of
 either model holds the last safe command and says so.
@@ -44,6 +47,9 @@ from softarm_ik.control.trajectories import Workspace
 #: The polish iterations stop once F puts the tip this close to the aim (m): the
 #: mocap's noise is a fifth of it.
 POLISH_TOLERANCE_M = 1e-3
+#: The share of the bias G's reference is aimed off the target by: all of it (0.5 is
+#: better on the long arm, worse on the packaged one: ``docs/decisions/closed-loop.md``).
+REFERENCE_BIAS_GAIN = 1.0
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,7 @@ class InverseController:
         polish_iterations: int = 5,
         move_gain_max: float = 1.0,
         span_radius_kpa: float | None = None,
+        reference_bias_gain: float = REFERENCE_BIAS_GAIN,
     ) -> None:
         if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
             raise ConfigError(
@@ -94,6 +101,8 @@ class InverseController:
             raise ConfigError(f"null_space_gain must be in [0, 1], got {null_space_gain}")
         if span_radius_kpa is not None and not span_radius_kpa > 0.0:
             raise ConfigError(f"span_radius_kpa must be positive or None, got {span_radius_kpa}")
+        if not 0.0 <= reference_bias_gain <= 1.0:
+            raise ConfigError(f"reference_bias_gain must be in [0, 1], got {reference_bias_gain}")
         self.model = model
         self.workspace = workspace
         self.max_pressure_kpa = float(max_pressure_kpa)
@@ -105,6 +114,7 @@ class InverseController:
         self.polish_iterations = polish_iterations
         self.move_gain = MoveGain(move_gain_max)
         self.span_radius_kpa = span_radius_kpa
+        self.reference_bias_gain = reference_bias_gain
         self.reset()
 
     def reset(self, pressure_kpa: np.ndarray | None = None) -> None:
@@ -142,7 +152,10 @@ class InverseController:
                 held = self.session.predict(self.last_command_kpa)
                 self._update_move_gain(measured)
                 self._bias += self.bias_gain * (measured - held - self._bias)
-            command = self.session.command(target - self._bias if use_measurement else target)
+            if use_measurement:
+                command = self.session.command(target - self.reference_bias_gain * self._bias)
+            else:
+                command = self.session.command(target)
             if use_measurement:
                 # The gap F has to close, shortened by how much further the arm has moved.
                 aim = held + (target - self._bias - held) / self.move_gain.value
