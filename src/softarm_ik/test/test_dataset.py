@@ -99,6 +99,18 @@ def _header(store, ns: int):
     )
 
 
+def _valve_state(store, ns: int, commanded: np.ndarray, measured: np.ndarray):
+    """An enabled, OK ``ValveState`` stamped ``ns``."""
+    return store.types["softarm_msgs/msg/ValveState"](
+        header=_header(store, ns),
+        commanded_kpa=commanded,
+        measured_kpa=measured,
+        enabled=True,
+        status=0,
+        detail="ok",
+    )
+
+
 def synthetic_bag(path, frames: int = 6, arm: dict | None = None, pose_type: str | None = None):
     """Commands every 3 s; valve states and poses at 1 s steps; frame 2 has no pose."""
     from softarm_bag import BagWriter, TopicInfo
@@ -134,15 +146,7 @@ def synthetic_bag(path, frames: int = 6, arm: dict | None = None, pose_type: str
         for j in (1, 2, 3):  # stamped tk+1s, tk+2s, tk+3s (the last exactly at frame end)
             s = tk + j * 1_000_000_000
             meas = cmd + j * 0.25
-            state = t["softarm_msgs/msg/ValveState"](
-                header=_header(store, s),
-                commanded_kpa=cmd,
-                measured_kpa=meas,
-                enabled=True,
-                status=0,
-                detail="ok",
-            )
-            put("valve_state", state, "softarm_msgs/msg/ValveState", s)
+            put("valve_state", _valve_state(store, s, cmd, meas), "softarm_msgs/msg/ValveState", s)
             if k == 2:
                 continue  # a mocap dropout for the whole frame
             pos = np.array([0.001 * k, -0.002 * j, 0.3 + 0.0001 * k])
@@ -306,15 +310,7 @@ def test_from_bags_streams_poses_in_batches_to_the_alignment_rule(tmp_path, monk
         )
         for j in range(1, 31):
             s = tk + j * 100_000_000
-            state = t["softarm_msgs/msg/ValveState"](
-                header=_header(store, s),
-                commanded_kpa=cmd,
-                measured_kpa=cmd,
-                enabled=True,
-                status=0,
-                detail="ok",
-            )
-            put("valve_state", state, "softarm_msgs/msg/ValveState", s)
+            put("valve_state", _valve_state(store, s, cmd, cmd), "softarm_msgs/msg/ValveState", s)
         # Stamps drawn around the frame's end, some before its start, some repeated.
         stamps = tk + rng.integers(-3, 31, size=12) * 100_000_000
         if k % 5 == 1:
