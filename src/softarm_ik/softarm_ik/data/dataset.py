@@ -66,7 +66,14 @@ from softarm_ik.data.checks import (
     check_values,
     custom_json,
 )
-from softarm_ik.data.validity import REASONS, EndPose, FrameRules, ValveStates, judge
+from softarm_ik.data.validity import (
+    REASONS,
+    EndPose,
+    FrameRules,
+    ValveStates,
+    in_stamp_order,
+    judge,
+)
 from softarm_sim import SimulatorConfig
 
 #: The alignment rule, recorded in every dataset's provenance.
@@ -723,7 +730,7 @@ class _LastRows:
         """Add rows read after every row added before."""
         if not len(stamps_ns):
             return
-        order = np.argsort(stamps_ns, kind="stable")
+        order = in_stamp_order(stamps_ns)
         stamps, values = stamps_ns[order], values[order]
         last = np.searchsorted(stamps, self._ends, side="right") - 1
         ends = np.flatnonzero(last >= 0)
@@ -790,7 +797,7 @@ def last_in_frames(
     out = np.full((len(start_ns), values.shape[1]), np.nan)
     if len(stamps_ns) == 0:
         return out
-    order = np.argsort(stamps_ns, kind="stable")
+    order = in_stamp_order(np.asarray(stamps_ns))
     stamps, values = np.asarray(stamps_ns)[order], values[order]
     last = np.searchsorted(stamps, end_ns, side="right") - 1
     hit = (last >= 0) & (stamps[np.maximum(last, 0)] > start_ns)

@@ -126,14 +126,26 @@ class ValveStates:
         measured_kpa: np.ndarray,
     ) -> ValveStates:
         """Build from one array per field, one row per message, in any order."""
-        order = np.argsort(stamp_ns, kind="stable")
+        stamps = np.asarray(stamp_ns, dtype=np.int64)
+        order = in_stamp_order(stamps)
         return cls(
-            stamp_ns=np.asarray(stamp_ns, dtype=np.int64)[order],
+            stamp_ns=stamps[order],
             enabled=np.asarray(enabled, dtype=bool)[order],
             status=np.asarray(status, dtype=np.int64)[order],
             commanded_kpa=np.asarray(commanded_kpa, dtype=float).reshape(-1, N_CHANNELS)[order],
             measured_kpa=np.asarray(measured_kpa, dtype=float).reshape(-1, N_CHANNELS)[order],
         )
+
+
+def in_stamp_order(stamps_ns: np.ndarray) -> np.ndarray | slice:
+    """The index that sorts ``stamps_ns`` stably: all of it, as it is, when it is sorted.
+
+    Messages mostly come in stamp order, and a slice indexes without copying: a bag of
+    hours holds millions of them.
+    """
+    if (np.diff(stamps_ns) >= 0).all():
+        return slice(None)
+    return np.argsort(stamps_ns, kind="stable")
 
 
 @dataclass(frozen=True)
