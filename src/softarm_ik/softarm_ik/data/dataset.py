@@ -496,8 +496,7 @@ def _episode(
         state[:, N_CHANNELS:],
     )
     measured = last_in_frames(state_ns, state[:, N_CHANNELS:], command_ns, end_ns)
-    end_stamp, shared, pose = poses.of_frames(end_ns)
-    pose[end_stamp <= command_ns] = np.nan
+    end_stamp, shared, pose = poses.of_frames(command_ns, end_ns)
     end_poses = [
         None if shared[k] == 0 else EndPose(int(end_stamp[k]), int(shared[k])) for k in range(n)
     ]
@@ -705,7 +704,7 @@ def _end_poses(bag: Path, topic: str, end_ns: np.ndarray) -> tuple[_LastRows, in
 class _LastRows:
     """For each frame end, the row stamped last at or before it, fed a batch at a time.
 
-    ``last_in_frames`` with its tie rule (of rows sharing a stamp, the one read last),
+    The alignment rule (``last_in_frames``; of rows sharing a stamp, the one read last)
     without holding every row: per distinct end it keeps the latest stamp so far, how
     many rows carry it, and that row.
     """
@@ -745,10 +744,18 @@ class _LastRows:
         self._stamp[ends[take]] = found[take]
         self._values[ends[take]] = values[last[take]]
 
-    def of_frames(self, end_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per frame: the stamp, how many rows share it (0: no row at all) and the row."""
+    def of_frames(
+        self, start_ns: np.ndarray, end_ns: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per frame: the last stamp at or before its end, its share count, and its row.
+
+        The count is how many rows carry that stamp (0: no row at all); the row is NaN
+        unless the stamp lies in the frame's ``(start, end]``.
+        """
         at = np.searchsorted(self._ends, end_ns)
-        return self._stamp[at], self._shared[at], self._values[at]
+        rows = self._values[at]
+        rows[self._stamp[at] <= start_ns] = np.nan
+        return self._stamp[at], self._shared[at], rows
 
 
 class _Rows:
@@ -794,15 +801,9 @@ def last_in_frames(
     The alignment rule of datasets, and of tracking scores: what was measured at the end
     of the period a command had. ``values`` is (rows, width); stamps need no order.
     """
-    out = np.full((len(start_ns), values.shape[1]), np.nan)
-    if len(stamps_ns) == 0:
-        return out
-    order = in_stamp_order(np.asarray(stamps_ns))
-    stamps, values = np.asarray(stamps_ns)[order], values[order]
-    last = np.searchsorted(stamps, end_ns, side="right") - 1
-    hit = (last >= 0) & (stamps[np.maximum(last, 0)] > start_ns)
-    out[hit] = values[last[hit]]
-    return out
+    last = _LastRows(np.asarray(end_ns), values.shape[1])
+    last.add(np.asarray(stamps_ns, dtype=np.int64), np.asarray(values, dtype=float))
+    return last.of_frames(np.asarray(start_ns), np.asarray(end_ns))[2]
 
 
 @command_main("softarm_dataset")
