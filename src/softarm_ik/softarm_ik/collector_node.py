@@ -500,7 +500,7 @@ class Collector(Node):
         again: a new recorder's first OK is not the old one's reason.
         """
         for status in msg.status:
-            if self.recorder not in (status.name, status.name.rsplit("/", 1)[-1]):
+            if not self._is_recorder(status.name):  # the node's fully qualified name
                 continue
             if status.level != OK:
                 level = _LEVEL_NAMES.get(status.level, repr(status.level))
@@ -807,10 +807,13 @@ class Collector(Node):
     def _recorded(self, topic: str) -> bool:
         name = self.resolve_topic_name(topic)
         for info in self.get_subscriptions_info_by_topic(name):
-            full = info.node_namespace.rstrip("/") + "/" + info.node_name
-            if self.recorder in (info.node_name, full):
+            if self._is_recorder(info.node_namespace.rstrip("/") + "/" + info.node_name):
                 return True
         return False
+
+    def _is_recorder(self, full_name: str) -> bool:
+        """Whether the node ``full_name`` is the recorder (``recorder``: a name or a full one)."""
+        return self.recorder in (full_name, full_name.rsplit("/", 1)[-1])
 
 
 def _wall_clock() -> str:
