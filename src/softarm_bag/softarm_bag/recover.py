@@ -379,10 +379,7 @@ def _replace(tmp: Path, path: Path) -> None:
 
 
 def _rewrite(file: _File, target: Path, metadata: BagMetadata) -> None:
-    """Write ``file``'s messages, schemas and channels into a complete file ``target``.
-
-    The messages are read from ``file`` again as they are written, one chunk at a time.
-    """
+    """Write ``file``'s messages, schemas and channels into a complete file ``target``."""
     scan = file.scan
     try:
         with target.open("wb") as stream:
@@ -398,9 +395,8 @@ def _rewrite(file: _File, target: Path, metadata: BagMetadata) -> None:
                 )
                 for cid, c in scan.channels.items()
             }
-            for channel_id, sequence, log_time, publish_time, data in McapScan(
-                file.path
-            ).messages():
+            messages = McapScan(file.path).messages()  # read again, a chunk at a time
+            for channel_id, sequence, log_time, publish_time, data in messages:
                 writer.add_message(channel_ids[channel_id], log_time, data, publish_time, sequence)
             records: dict[str, Any] = dict(scan.metadata)
             records["rosbag2"] = {"serialized_metadata": metadata.to_yaml()}
