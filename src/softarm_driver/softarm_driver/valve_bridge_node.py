@@ -126,7 +126,7 @@ class ValveBridge(Node):
         self._period_s = link.period_s
         self._where = link.where()
         valves = ModbusValves(link, registers)
-        self._link = ValveLink(valves, safety.max_pressure_kpa, effector)
+        self._link = ValveLink(valves, safety.max_pressure_kpa, effector, watch_caller=True)
         self._core = BridgeCore(
             SafetyMachine(safety, enabled=False),
             self._link,

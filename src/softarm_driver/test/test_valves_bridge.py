@@ -6,6 +6,7 @@ import logging
 import math
 import time
 from contextlib import contextmanager
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from hypothesis import strategies as st
 from harness import wait_until
 from softarm_driver.valves.bridge import BridgeConfig, BridgeCore
 from softarm_driver.valves.effector import EffectorConfig
-from softarm_driver.valves.link import LinkConfig, ModbusValves, ValveLink
+from softarm_driver.valves.link import LinkConfig, ModbusValves, Readback, ValveLink
 from softarm_driver.valves.registers import EffectorOutput, RegisterMap
 from softarm_driver.valves.safety import SafetyConfig, SafetyMachine, Status
 from softarm_sim.valve_board import ValveBoard
@@ -41,6 +42,7 @@ class Core:
         simulated: bool = False,
         safety: SafetyConfig | None = None,
         effector: EffectorConfig | None = None,
+        watch_caller: bool = False,
         **bridge: object,
     ) -> None:
         self.steady = Clock(100.0)
@@ -51,7 +53,10 @@ class Core:
         )
         safety = safety or SafetyConfig(slew_rate_kpa_per_s=100.0, command_timeout_s=1.0)
         self.link = ValveLink(
-            ModbusValves(config, board.register_map), safety.max_pressure_kpa, effector
+            ModbusValves(config, board.register_map),
+            safety.max_pressure_kpa,
+            effector,
+            watch_caller=watch_caller,
         ).start()
         self.core = BridgeCore(
             SafetyMachine(safety),
@@ -214,6 +219,43 @@ def test_sensors_far_from_the_setpoint_for_longer_than_the_valves_need_is_a_faul
     assert time.monotonic() - start > 0.8
     assert "sensors disagree with its setpoints: measured s1_a=20.0 kPa" in c.core.output.detail
     assert "against s1_a=100.0 kPa written" in c.core.output.detail
+
+
+def test_a_slow_board_does_not_switch_the_pressure_checks_off(board, rig) -> None:
+    """A reading older than a few periods, from a link that is not stuck, is still judged."""
+    c = rig(safety=SafetyConfig(slew_rate_kpa_per_s=1e6, command_timeout_s=60.0))
+    c.connect()
+    period = c.link.period_s
+    assert 6 * period < c.link.stale_after_s  # slow, but within what a cycle may take
+    real = c.link.readback
+
+    def slow_reading() -> Readback:
+        reading = real()
+        measured = np.full(6, 600.0)
+        return replace(reading, measured_kpa=measured, monotonic_s=time.monotonic() - 6 * period)
+
+    c.link.readback = slow_reading
+    out = c.core.tick()
+    assert out.status is Status.DEVICE_ERROR, out.detail
+    assert "board reports overpressure: s1_a=600.0 kPa" in out.detail
+
+
+def test_a_bridge_that_stops_deciding_is_vented_by_its_link_and_says_why(board, rig) -> None:
+    c = rig(
+        safety=SafetyConfig(slew_rate_kpa_per_s=1e6, command_timeout_s=60.0), watch_caller=True
+    )
+    c.connect()
+    c.core.command([80.0] * 6, stamp_s=c.node.t)
+    c.advance(0.1)
+    c.core.tick()
+    wait_until(lambda: board.setpoint_counts() == [8000] * 6 and board.enabled())
+    # No tick for longer than the link allows (an executor stalled): the link vents alone.
+    wait_until(lambda: not board.enabled(), timeout=5.0, what="vented by the link")
+    assert board.setpoint_counts() == [0] * 6
+    out = c.core.tick()
+    assert out.status is Status.DEVICE_ERROR and "no decision from the bridge" in out.detail
+    assert "DEVICE_ERROR (vented): modbus tcp" in c.log(logging.ERROR)
+    assert not board.enabled()
 
 
 class _Dies(ModbusValves):

@@ -283,6 +283,76 @@ def test_a_stuck_worker_is_seen_and_the_board_vented_through_a_connection_of_its
         link.stop_and_vent()
 
 
+class _WedgesOnSetpoints(ModbusValves):
+    """A setpoint write that waits while ``block`` is set; records every coil write after."""
+
+    def __init__(self, config: LinkConfig) -> None:
+        super().__init__(config, MAP)
+        self.block = threading.Event()
+        self.release = threading.Event()
+        self.coil_writes: list[bool] | None = None
+
+    def write_setpoints(self, counts: list[int]) -> None:
+        if self.block.is_set():
+            self.block.clear()
+            self.release.wait(30)
+        super().write_setpoints(counts)
+
+    def write_enable(self, enabled: bool) -> None:
+        if self.coil_writes is not None:
+            self.coil_writes.append(enabled)
+        super().write_enable(enabled)
+
+
+def test_a_cycle_under_way_when_a_fault_comes_never_sets_the_coil_again(
+    board: ValveBoard,
+) -> None:
+    config = LinkConfig(port=board.port, io_timeout_s=0.05, period_s=0.02)
+    valves = _WedgesOnSetpoints(config)
+    link = ValveLink(valves, limit_kpa=250.0).start()
+    try:
+        wait_until(lambda: link.connected)
+        assert link.submit(np.array([30.0] * 6), True, 0)
+        wait_until(board.enabled)
+        valves.block.set()
+        assert link.submit(np.array([40.0] * 6), True, 0)  # this cycle wedges
+        wait_until(lambda: link.last_cycle_age_s() > link.stale_after_s, what="stale")
+        link.declare_fault("stuck")
+        assert link.emergency_vent() and not board.enabled()
+        valves.coil_writes = []
+        valves.release.set()  # the wedged cycle resumes after the vent
+        wait_until(lambda: link.connected, what="reconnected after the void cycle")
+        wait_until(lambda: board.setpoint_counts() == [0] * 6, what="vent written")
+        assert True not in valves.coil_writes, valves.coil_writes
+        assert not board.enabled()
+        assert link.readback() is not None and not link.readback().board_enabled
+    finally:
+        valves.release.set()
+        link.stop_and_vent()
+
+
+def test_a_caller_that_stops_deciding_is_vented_by_the_link(board: ValveBoard) -> None:
+    config = LinkConfig(port=board.port, io_timeout_s=0.05, period_s=0.02)
+    link = ValveLink(ModbusValves(config, MAP), 250.0, watch_caller=True).start()
+    try:
+        wait_until(lambda: link.connected)
+        start = time.monotonic()
+        assert link.submit(np.array([30.0] * 6), True, 0)
+        wait_until(board.enabled)
+        # Nothing is submitted again: the caller's loop has stalled.
+        wait_until(lambda: not board.enabled(), timeout=5.0, what="vented by the link")
+        assert time.monotonic() - start > link.stale_after_s
+        assert board.setpoint_counts() == [0] * 6
+        assert link.fault_generation == 1 and link.connected
+        assert "no decision from the bridge for" in link.last_error
+        assert not link.submit(np.array([30.0] * 6), True, 0)  # decided before the vent
+        # A caller that decides again, having seen the fault, drives the valves again.
+        assert link.submit(np.array([30.0] * 6), True, 1)
+        wait_until(board.enabled)
+    finally:
+        link.stop_and_vent()
+
+
 def test_rtu_over_a_null_modem_behaves_as_tcp() -> None:
     """Setpoints scaled and limited, faults, reconnection and vent, over a real serial line."""
     with NullModem() as modem:

@@ -12,7 +12,8 @@ with injected clocks:
   node's clock is rejected and counted, and does not feed the watchdog, so a
   replayed recording cannot drive the valves;
 - a link worker that died or stopped completing cycles is a device fault:
-  vented through a connection of its own, restarted;
+  vented through a connection of its own (a dead one restarted); the link in turn
+  vents on its own when the bridge stops deciding (``watch_caller``);
 - the board is believed only while it agrees: a measured pressure above
   ``max_pressure_kpa + pressure_tolerance_kpa``, or further than
   ``pressure_tolerance_kpa`` from what was written for longer than
@@ -40,7 +41,8 @@ from softarm_driver.valves.effector import EffectorConfig, EffectorRules, Effect
 from softarm_driver.valves.link import Readback, ValveLink
 from softarm_driver.valves.safety import SafetyMachine, SafetyOutput, Status
 
-#: A reading older than this many link periods is not believed (nor shown).
+#: A reading older than this many link periods is not believed (nor shown), unless the
+#: link may take longer for a cycle without being stuck (``ValveLink.stale_after_s``).
 STALE_PERIODS = 5
 
 #: Log callback: (``logging`` level, message).
@@ -235,7 +237,8 @@ class BridgeCore:
     def fresh_readback(self) -> Readback | None:
         """The link's latest reading if it is recent enough to believe, else None."""
         readback = self.link.readback()
-        bound = STALE_PERIODS * self.link.period_s
+        # A slow board (a long cycle, not a stuck one) must not switch the checks off.
+        bound = max(STALE_PERIODS * self.link.period_s, self.link.stale_after_s)
         if readback is None or time.monotonic() - readback.monotonic_s >= bound:
             return None
         return readback

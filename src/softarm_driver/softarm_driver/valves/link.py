@@ -12,7 +12,14 @@ exception in the worker (logged with its traceback through ``last_traceback``),
 it vents what it will write, closes the connection and reconnects with
 exponential backoff. After a fault it keeps writing vent until the caller
 submits an output that has seen the fault (``fault_generation``), so an output
-computed before the fault can never be applied after reconnection.
+computed before the fault can never be applied after reconnection; nor can a
+cycle that was under way when the fault came: it stops before its next write
+(a request already sent may still land; a cleared coil keeps the valves shut).
+
+With ``watch_caller``, the link also watches its caller: when an enabled output
+has not been submitted again for ``stale_after_s`` (the caller's decision loop
+stalled, while this thread still runs), it vents on its own and records a
+fault, as the caller does for a stuck link.
 
 With an end effector (``EffectorConfig``), each cycle also writes its output when it
 changes and reads it back; ``Readback`` carries what was written and what was read,
@@ -23,8 +30,9 @@ writes the output off (and the vent is confirmed only when it reads back off),
 
 The caller watches the worker with ``alive`` and ``last_cycle_age_s``: a
 worker that died or stopped cycling is a fault the caller declares
-(``declare_fault``), vents through a connection of its own
-(``emergency_vent``) and recovers from (``restart``).
+(``declare_fault``) and vents through a connection of its own
+(``emergency_vent``). A dead worker is replaced (``restart``); a stuck one
+reconnects by itself when its request returns.
 """
 
 from __future__ import annotations
@@ -52,6 +60,10 @@ TRANSPORTS = ("tcp", "rtu")
 
 class DeviceError(SoftarmError):
     """A request to the valve board failed: timeout, exception response or lost link."""
+
+
+class _SupersededError(Exception):
+    """A fault came while the worker's cycle was under way: its output is void."""
 
 
 def quiet_pymodbus() -> None:
@@ -294,7 +306,12 @@ class ValveLink:
     """Keeps a board at the latest submitted output from a worker thread."""
 
     def __init__(
-        self, valves: ModbusValves, limit_kpa: float, effector: EffectorConfig | None = None
+        self,
+        valves: ModbusValves,
+        limit_kpa: float,
+        effector: EffectorConfig | None = None,
+        *,
+        watch_caller: bool = False,
     ) -> None:
         self._valves = valves
         self._config = valves.config
@@ -317,6 +334,10 @@ class ValveLink:
         self._readback: Readback | None = None
         self._coil: bool | None = None
         self._last_cycle_s: float | None = None
+        self._watch_caller = watch_caller
+        self._last_submit_s = time.monotonic()
+        #: The fault generation of the output the worker's cycle is writing.
+        self._cycle_generation = 0
         self.cycles = 0
         self.reconnects = 0
         self.restarts = 0
@@ -400,6 +421,7 @@ class ValveLink:
             if fault_generation != self._fault_generation:
                 return False
             self._output = output
+            self._last_submit_s = time.monotonic()
             self._pending = True
             self._cond.notify_all()
         return True
@@ -507,7 +529,9 @@ class ValveLink:
                     self._cond.wait_for(lambda: self._pending or self._stop, self._config.period_s)
                     if self._stop:
                         return
+                    self._check_caller()
                     output, self._pending = self._output, False
+                    self._cycle_generation = self._fault_generation
                 self._cycle(output)
             except Exception as error:  # any failure here is a device fault
                 self._fault(
@@ -529,6 +553,7 @@ class ValveLink:
             self._coil = None
             self._effector_value = None
             output = self._output
+            self._cycle_generation = self._fault_generation
         self._cycle(output)
         with self._cond:
             if self._connected:
@@ -543,9 +568,13 @@ class ValveLink:
         except (DeviceError, CommandRejectedError) as error:
             self._fault(str(error))
             return
+        except _SupersededError:
+            return  # the fault vents from the next cycle on
         now = time.monotonic()
         effector_written = None if self._effector is None else output.effector_on
         with self._cond:
+            if self._cycle_generation != self._fault_generation:
+                return  # a reading of a void cycle: neither fresh nor a connection
             self.cycles += 1
             self._last_cycle_s = now
             self._readback = Readback(
@@ -574,8 +603,10 @@ class ValveLink:
             return measured, board_enabled, np.zeros(N_CHANNELS)
         counts = self._map.kpa_to_counts(output.setpoint_kpa, self._limit_kpa)
         counts = self._map.check_counts(counts, self._limit_kpa)
+        self._still_current()
         self._valves.write_setpoints(counts)
         if self._coil is not True:
+            self._still_current()
             self._valves.write_enable(True)
             self._coil = True
         measured = self._map.counts_to_kpa(self._valves.read_measured())
@@ -588,9 +619,31 @@ class ValveLink:
         if effector is None:
             return None
         if self._effector_value != on:
+            if on:
+                self._still_current()
             self._valves.write_effector(effector.output, on)
             self._effector_value = on
         return self._valves.read_effector(effector.output)
+
+    def _still_current(self) -> None:
+        """Raise ``_SupersededError`` if a fault came since the cycle's output was taken."""
+        with self._cond:
+            if self._cycle_generation != self._fault_generation:
+                raise _SupersededError
+
+    def _check_caller(self) -> None:
+        """With ``watch_caller``: vent when an enabled output is not renewed (hold ``_cond``)."""
+        if not (self._watch_caller and self._output.enabled):
+            return
+        silent_s = time.monotonic() - self._last_submit_s
+        if silent_s <= self.stale_after_s:
+            return
+        self._fault_generation += 1
+        self._last_error = (
+            f"{self._config.where()}: no decision from the bridge for {silent_s:.2f} s "
+            f"(bound {self.stale_after_s:.2f} s): the link vented on its own"
+        )
+        self._output = self._vent_output()
 
     def _fault(self, message: str, trace: str = "") -> None:
         try:
