@@ -109,20 +109,20 @@ def test_a_stale_pose_makes_the_step_open_loop_and_says_so_once() -> None:
     fresh = step_at(loop, T0 + 3 * S)
     assert fresh.measured_m is not None and fresh.notices == []
     assert fresh.health.level == Level.OK and fresh.health.message == "tracking"
-    # No pose since: 3 s old is still fresh, 6 s old is stale.
-    assert step_after_wait(loop, clock, T0 + 6 * S).measured_m is not None
-    stale = step_after_wait(loop, clock, T0 + 9 * S)
+    # No pose since: the one stamped when step 1 went out cannot show what step 1 did,
+    # though it arrived only 3 s ago.
+    stale = step_after_wait(loop, clock, T0 + 6 * S)
     assert stale.measured_m is None and controller.calls[-1][1] is None
-    assert [n.severity for n in stale.notices] == ["warning"]
-    assert stale.notices[0].text == (
-        "no tip_pose in the last 4.5 s: closed loop falls back to open loop"
-    )
+    assert [(n.severity, n.text) for n in stale.notices] == [
+        ("warning", "no tip_pose since step 1 went out: closed loop falls back to open loop")
+    ]
     assert stale.health.level == Level.WARN
     assert stale.health.message == "mocap stale: open loop"
     assert "last_error_mm" not in stale.health.values
-    still = step_after_wait(loop, clock, T0 + 12 * S)
-    assert still.measured_m is None and still.notices == []  # said once
-    assert still.health.level == Level.WARN
+    for due_s in (9, 12):
+        still = step_after_wait(loop, clock, T0 + due_s * S)
+        assert still.measured_m is None and still.notices == []  # said once
+        assert still.health.level == Level.WARN
     # The mocap comes back: said once, closed loop again.
     loop.on_pose(np.array([0.0, 0.0, 0.3]), T0 + 15 * S, T0 + 15 * S)
     back = step_at(loop, T0 + 15 * S)
@@ -131,6 +131,18 @@ def test_a_stale_pose_makes_the_step_open_loop_and_says_so_once() -> None:
         ("info", "tip_pose is back: closed loop again")
     ]
     assert back.health.level == Level.OK
+
+
+def test_a_pose_that_arrived_too_long_ago_is_stale_though_taken_after_the_last_step() -> None:
+    clock = FakeClock()
+    loop, controller = loop_of(3, closed_loop=True, stale_s=1.0, clock=clock)
+    step_at(loop, T0)
+    loop.on_pose(np.array([0.0, 0.0, 0.3]), T0 + S, T0 + S)
+    stale = step_after_wait(loop, clock, T0 + 3 * S)
+    assert stale.measured_m is None and controller.calls[-1][1] is None
+    assert [(n.severity, n.text) for n in stale.notices] == [
+        ("warning", "no tip_pose in the last 1.0 s: closed loop falls back to open loop")
+    ]
 
 
 def test_open_loop_never_reports_mocap_freshness() -> None:
@@ -171,6 +183,14 @@ def test_the_wait_is_bounded_then_the_older_pose_is_used() -> None:
     clock.now_s = POSE_WAIT_S
     outcome = step_at(loop, T0 + 3 * S)  # gave up waiting: the last pose it has
     assert outcome.measured_m is older and controller.calls[-1][1] is older
+    assert [(n.severity, n.text) for n in outcome.notices] == [
+        (
+            "warning",
+            f"step 1: no tip_pose stamped at the end of the period within {POSE_WAIT_S} s: "
+            "using the one stamped 1.000 s before it",
+        )
+    ]
+    assert outcome.health.values["late_poses"] == 1
     # The next step waits afresh, for its own bound.
     assert loop.tick(T0 + 6 * S) is None
     assert loop.pose_wait.waiting

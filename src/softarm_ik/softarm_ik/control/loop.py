@@ -7,12 +7,15 @@ the ``Plan`` (what each step aims at), the latest measured tip pose and the
 if so, runs it and returns everything the node publishes and logs.
 
 Pose freshness: a tip pose received more than ``stale_s`` ago (on the node's clock)
-is stale; the step then runs open loop, and in closed loop the loss and the return of
-the mocap are each said once. Pose waiting (closed loop): the pose that ends a period
-and the clock tick that makes the next step due travel on different topics, so a due
-step is held until a pose stamped at or after its due time arrives, for at most
+is stale, and in closed loop so is one stamped no later than the previous step went
+out (it cannot show what that command did, and the bias would be judged against the
+wrong command); the step then runs open loop, and the loss and the return of the mocap
+are each said once. Pose waiting (closed loop): the pose that ends a period and the
+clock tick that makes the next step due travel on different topics, so a due step is
+held until a pose stamped at or after its due time arrives, for at most
 ``POSE_WAIT_S`` of wall time (in lock-step the clock holds still meanwhile). Then the
-step uses the tip where the period ended, every run alike.
+step uses the tip where the period ended, every run alike; a wait that runs out is
+said (WARN) and counted (``late_poses``), and the step uses the latest pose.
 """
 
 from __future__ import annotations
@@ -125,7 +128,9 @@ class ControlLoop:
         #: The mocap-stale warning is out (closed loop runs open loop until a fresh pose).
         self.stale = False
         self.done = False
-        self.counts = {"projected": 0, "model_errors": 0, "closed_loop_steps": 0}
+        self.counts = {"projected": 0, "model_errors": 0, "closed_loop_steps": 0, "late_poses": 0}
+        #: When the last step went out (node clock, ns).
+        self._sent_ns: int | None = None
 
     @property
     def started(self) -> bool:
@@ -174,11 +179,35 @@ class ControlLoop:
     def _measured(self, step: int, now_ns: int) -> tuple[np.ndarray | None, list[Notice]]:
         """The fresh tip position or None, and what to say when freshness changed."""
         fresh = self.pose.fresh(now_ns, self.stale_s)
-        notices = []
         # Before the first period has passed there is nothing to measure yet.
-        if self.controller.closed_loop and step > 0 and fresh == self.stale:
+        if not (self.controller.closed_loop and step > 0):
+            return (self.pose.position_m if fresh else None), []
+        notices = []
+        before_last_step = (
+            fresh and self._sent_ns is not None and (self.pose.stamp_ns <= self._sent_ns)
+        )
+        fresh = fresh and not before_last_step
+        if fresh and self.pose.stamp_ns < self.schedule.due_ns(step):
+            self.counts["late_poses"] += 1
+            early_s = (self.schedule.due_ns(step) - self.pose.stamp_ns) / 1e9
+            notices.append(
+                Notice(
+                    "warning",
+                    f"step {step}: no tip_pose stamped at the end of the period within "
+                    f"{self.pose_wait.limit_s} s: using the one stamped {early_s:.3f} s before it",
+                )
+            )
+        if fresh == self.stale:
             if fresh:
                 notices.append(Notice("info", "tip_pose is back: closed loop again"))
+            elif before_last_step:
+                notices.append(
+                    Notice(
+                        "warning",
+                        f"no tip_pose since step {step - 1} went out: closed loop falls back "
+                        "to open loop",
+                    )
+                )
             else:
                 notices.append(
                     Notice(
@@ -209,6 +238,7 @@ class ControlLoop:
             notices.append(Notice("error", f"step {step}: {control.error}"))
         health = self._health(step, control, measured)
         self.schedule.advance()
+        self._sent_ns = now_ns
         return StepOutcome(step, label, target, measured, control, health, notices)
 
     def _health(self, step: int, control: ControlStep, measured: np.ndarray | None) -> Health:
