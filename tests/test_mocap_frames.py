@@ -168,6 +168,11 @@ def test_server_stamps_keep_their_spacing_through_a_stall() -> None:
         last = offset.stamp(i * 10 * ms, base + 5_000 * ms + i * 10 * ms + 2 * ms)
     assert last == base + 5_000 * ms + 3399 * 10 * ms + 2 * ms
     assert offset.restarts == 1 and "stayed 5.000 s later" in offset.last_restart
+    # Then back by 3 s: the stamps follow at once, and the restart says so.
+    arrival = base + 2_000 * ms + 3400 * 10 * ms + 2 * ms
+    assert offset.stamp(3400 * 10 * ms, arrival) == arrival
+    assert offset.restarts == 2
+    assert "3.000 s earlier than the least delay allows" in offset.last_restart
 
 
 def test_body_tracker_drops_counts_and_goes_stale() -> None:

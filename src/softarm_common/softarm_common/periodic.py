@@ -9,13 +9,57 @@ is due until it is marked sent, so a tick that comes late by several periods
 catches up one step per tick instead of skipping steps or sending one twice.
 A finite schedule is finished once the period of its last step has passed too (its
 result has been measured). ``start_step`` resumes an interrupted run at step ``k``.
+
+``ClockWatch`` tells a step of the clock from time passing. On a real arm the node's
+clock is the system clock, which NTP or an operator may step during a run: a schedule
+anchored on it would send a burst of steps after a step forward, or fall silent after
+a step back, until ``shift`` moves it by the step.
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+
 from softarm_common.errors import ConfigError
 
 NS_PER_S = 1_000_000_000
+
+#: A clock that gains or loses more than this on the steady clock between two looks
+#: has stepped (ns).
+CLOCK_STEP_TOLERANCE_NS = NS_PER_S // 2
+
+
+class ClockWatch:
+    """How far a wall clock stepped between two looks, judged against the steady clock.
+
+    Only for a clock that should run at the steady clock's rate: simulated time runs at
+    its own (lock-step, faster than real time), so nodes under ``use_sim_time`` do
+    without it.
+    """
+
+    def __init__(
+        self,
+        tolerance_ns: int = CLOCK_STEP_TOLERANCE_NS,
+        steady_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        self.tolerance_ns = tolerance_ns
+        self._steady_ns = steady_ns
+        self._last: tuple[int, int] | None = None
+        #: Steps seen so far.
+        self.steps = 0
+
+    def step_ns(self, now_ns: int) -> int:
+        """How far the clock stepped since the last look (0 if it kept time)."""
+        steady = self._steady_ns()
+        last, self._last = self._last, (now_ns, steady)
+        if last is None:
+            return 0
+        step = (now_ns - last[0]) - (steady - last[1])
+        if abs(step) <= self.tolerance_ns:
+            return 0
+        self.steps += 1
+        return step
 
 
 class PeriodicSchedule:
@@ -66,6 +110,11 @@ class PeriodicSchedule:
         if self.first_ns is not None:
             raise RuntimeError(f"the schedule already started at {self.first_ns} ns")
         self.first_ns = int(now_ns)
+
+    def shift(self, delta_ns: int) -> None:
+        """Move every due time by ``delta_ns`` (the clock stepped by that much)."""
+        if self.first_ns is not None:
+            self.first_ns += int(delta_ns)
 
     def due_ns(self, step: int) -> int:
         """When ``step`` is (or was) due on the clock."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from softarm_common.errors import ConfigError
-from softarm_common.periodic import PeriodicSchedule
+from softarm_common.periodic import ClockWatch, PeriodicSchedule
 
 S = 1_000_000_000
 
@@ -113,3 +113,34 @@ def test_misuse_is_refused_with_a_reason() -> None:
     schedule.start(5)
     with pytest.raises(RuntimeError, match="already started"):
         schedule.start(6)
+
+
+def test_a_clock_step_is_told_from_time_passing_and_the_schedule_moves_with_it() -> None:
+    steady = [0]
+    watch = ClockWatch(tolerance_ns=S // 2, steady_ns=lambda: steady[0])
+    wall = [1_700_000_000 * S]
+
+    def look(steady_s: float, wall_s: float) -> int:
+        steady[0] += round(steady_s * S)
+        wall[0] += round(wall_s * S)
+        return watch.step_ns(wall[0])
+
+    schedule = PeriodicSchedule(3 * S)
+    schedule.start(wall[0])
+    start = wall[0]
+    assert look(0, 0) == 0  # the first look has nothing to compare with
+    assert look(2.0, 2.0) == 0  # time passes on both clocks
+    assert look(0.1, 0.4) == 0  # NTP slewing, or a late look: within the tolerance
+    schedule.advance()  # step 0 went out
+    # NTP steps the wall clock 60 s forward between two looks 50 ms apart.
+    step = look(0.05, 60.05)
+    assert step == 60 * S and watch.steps == 1
+    schedule.shift(step)
+    # Step 1 stays one period after step 0 on the new clock: no burst of steps.
+    assert schedule.due(wall[0]) is None
+    assert schedule.due_ns(1) == start + 63 * S
+    # A step back as far: step 1 is not put off by a minute either.
+    back = look(0.05, -59.95)
+    assert back == -60 * S and watch.steps == 2
+    schedule.shift(back)
+    assert schedule.due_ns(1) == start + 3 * S

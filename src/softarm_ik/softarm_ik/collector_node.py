@@ -45,7 +45,7 @@ from std_srvs.srv import SetBool
 from softarm_common.arm import arm_label, description_of, load_arm
 from softarm_common.cdr import CdrError, header_and_doubles, valve_state
 from softarm_common.cli import EXIT_ERROR, EXIT_INTERRUPTED
-from softarm_common.periodic import PeriodicSchedule
+from softarm_common.periodic import ClockWatch, PeriodicSchedule
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
 from softarm_common.ros.diagnostics import ERROR, OK, STALE, WARN
 from softarm_common.ros.gate import SETTLE_S
@@ -274,6 +274,9 @@ class Collector(Node):
         )
         self.evidence = Evidence()
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        # The system clock can be stepped under a real-arm campaign; simulated time has its
+        # own rate.
+        self._clock_watch = None if self.sim_time else ClockWatch()
         self.publisher = self.create_publisher(PressureCommand, "pressure_command", COMMAND_QOS)
         self.report_pub = self.create_publisher(String, "campaign_report", _REPORT_QOS)
         self.diagnostics = Diagnostics(self)
@@ -371,6 +374,17 @@ class Collector(Node):
         wall = time.monotonic()
         if now != self._clock_seen[0]:
             self._clock_seen = (now, wall)
+        step = 0 if self._clock_watch is None else self._clock_watch.step_ns(now)
+        if step and self.slots is not None:
+            self._stop(
+                f"the system clock stepped {step / _NS:+.3f} s at arm time {now / _NS:.3f} s: "
+                "the stamps in the bag no longer follow one time line, so no frame around "
+                "the step can be judged; resume into a new bag (and let NTP slew, not step, "
+                "during a campaign)",
+                now,
+                wall,
+            )
+            return
         if self.slots is None:
             if self.sim_time and now == 0:
                 return

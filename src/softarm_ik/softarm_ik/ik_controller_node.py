@@ -32,6 +32,7 @@ from softarm_common.cdr import CdrError, header_and_doubles
 from softarm_common.cli import EXIT_INTERRUPTED
 from softarm_common.errors import ConfigError
 from softarm_common.health import Health, Level
+from softarm_common.periodic import ClockWatch
 from softarm_common.ros import (
     COMMAND_QOS,
     POSE_QOS,
@@ -283,6 +284,9 @@ class IkController(Node):
         self.vent_client = self.create_client(Trigger, "vent")
         self.exit_code = 0
         self.venting = False
+        # The system clock can be stepped under a real-arm run; simulated time has its own rate.
+        simulated = bool(self.get_parameter("use_sim_time").value)
+        self.clock_watch = None if simulated else ClockWatch()
         self.malformed_poses = 0
         if self.posture is not None:
             self.create_subscription(
@@ -470,6 +474,13 @@ class IkController(Node):
         if self.loop.done or (self.posture is not None and self.posture.blocked):
             return  # ended, or held for the posture
         now_ns = self.get_clock().now().nanoseconds
+        if self.clock_watch is not None and (step_ns := self.clock_watch.step_ns(now_ns)):
+            self.loop.shift_clock(step_ns)
+            self.get_logger().warning(
+                f"the system clock stepped {step_ns / 1e9:+.3f} s "
+                f"({self.clock_watch.steps} so far): the schedule moved with it, so no step is "
+                "sent early, late or twice"
+            )
         if not self.loop.started:
             if now_ns == 0 or not self.listeners.check():
                 return  # no clock yet, or nobody to command (or to record) yet

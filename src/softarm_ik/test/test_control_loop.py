@@ -256,3 +256,18 @@ def test_health_shows_the_move_gain_when_it_is_on() -> None:
     controller.move_gain.update(np.array([0.01, 0, 0]), np.array([0.02, 0, 0]))
     outcome = step_at(loop, T0)
     assert outcome.health.values["move_gain"] == round(controller.move_gain.value, 3) > 1.0
+
+
+def test_a_step_of_the_clock_moves_the_schedule_and_the_pose_with_it() -> None:
+    loop, controller = loop_of(4, closed_loop=True)
+    step_at(loop, T0)
+    end = np.array([0.0, 0.0, 0.31])
+    loop.on_pose(end, T0 + 3 * S, T0 + 3 * S)
+    loop.shift_clock(60 * S)  # NTP stepped the system clock a minute forward
+    assert loop.tick(T0 + 3 * S + S // 20) is None  # the old due time: nothing yet
+    outcome = step_at(loop, T0 + 63 * S)
+    # The pose that ended the period is still fresh and still ends it, on the new clock.
+    assert outcome.step == 1 and outcome.measured_m is end and outcome.notices == []
+    assert controller.calls[-1][1] is end
+    assert loop.tick(T0 + 63 * S + S // 20) is None  # one step, not a burst
+    assert outcome.health.values["clock_steps"] == 1

@@ -14,7 +14,9 @@ much later than the minimum (``jump_s``) neither moves the estimate nor ages it 
 of the window (nor does the tail of the backlog: the minimum ages out only for a report
 within ``drift_s`` of it); only when reports stay that late for ``persist_s`` of arrival time
 (our clock stepped forward) does the estimate start over. A server clock that steps
-back starts it over at once.
+back starts it over at once, and so does a report more than ``jump_s`` earlier than
+the minimum allows (our clock stepped back, or the server's forward): either way the
+stamps jump, and the restart says why.
 """
 
 from __future__ import annotations
@@ -72,6 +74,12 @@ class ServerClockOffset:
         if samples and server_ns < samples[-1][0]:
             back_s = (samples[-1][0] - server_ns) / 1e9
             self._restart(f"the server's clock went back {back_s:.3f} s")
+        elif samples and samples[0][1] - offset > self._jump_ns:
+            early_s = (samples[0][1] - offset) / 1e9
+            self._restart(
+                f"a report arrived {early_s:.3f} s earlier than the least delay allows "
+                "(our clock stepped back, or the server's forward)"
+            )
         late = bool(samples) and offset - samples[0][1] > self._jump_ns
         if not late:
             self._late_since_ns = None

@@ -128,7 +128,13 @@ class ControlLoop:
         #: The mocap-stale warning is out (closed loop runs open loop until a fresh pose).
         self.stale = False
         self.done = False
-        self.counts = {"projected": 0, "model_errors": 0, "closed_loop_steps": 0, "late_poses": 0}
+        self.counts = {
+            "projected": 0,
+            "model_errors": 0,
+            "closed_loop_steps": 0,
+            "late_poses": 0,
+            "clock_steps": 0,
+        }
         #: When the last step went out (node clock, ns).
         self._sent_ns: int | None = None
 
@@ -148,6 +154,15 @@ class ControlLoop:
         """Keep a measured tip pose; True when a held step waits for it (look again now)."""
         self.pose = TipPose(position_m, received_ns, stamp_ns)
         return self.pose_wait.waiting
+
+    def shift_clock(self, delta_ns: int) -> None:
+        """The node's clock stepped by ``delta_ns``: keep every time on the new one."""
+        self.counts["clock_steps"] += 1
+        self.schedule.shift(delta_ns)
+        pose = self.pose
+        self.pose = TipPose(pose.position_m, pose.received_ns + delta_ns, pose.stamp_ns + delta_ns)
+        if self._sent_ns is not None:
+            self._sent_ns += delta_ns
 
     def stop(self) -> None:
         """End the run now: no step goes out after this (a task stopped, or the posture)."""
