@@ -38,6 +38,7 @@ from softarm_common.arm import (
 from softarm_common.cli import EXIT_INTERRUPTED
 from softarm_common.errors import ConfigError, SoftarmError
 from softarm_common.launching import find_executable, node_command, write_params_file
+from softarm_common.yamlfile import load_yaml
 from softarm_sim.config import SimulatorConfig
 
 _PR_SET_PDEATHSIG = 1
@@ -276,7 +277,7 @@ def load_config(
     """
     file = config_path(path)
     try:
-        data = yaml.safe_load(file.read_text())
+        data = load_yaml(file.read_text())
     except FileNotFoundError:
         shipped = ", ".join(p.stem for p in sorted(_shipped_configs().glob("*.yaml")))
         raise ConfigError(

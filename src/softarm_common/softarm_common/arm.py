@@ -37,6 +37,7 @@ from ament_index_python.packages import get_package_share_directory
 
 from softarm_common.channels import CHANNEL_NAMES, N_CHANNELS, PRESSURE_CEILING_KPA
 from softarm_common.errors import ConfigError, SoftarmError
+from softarm_common.yamlfile import load_yaml
 
 #: Simulator fields that do not change the simulated arm itself (sensor noise, where
 #: the mocap sees it, numerics): left out of its fingerprint and of arm comparisons.
@@ -142,7 +143,7 @@ def read_yaml_mapping(path: str | Path, what: str) -> dict[str, Any]:
     """A YAML file's top-level mapping; ConfigError naming the file otherwise."""
     source = Path(path)
     try:
-        data = yaml.safe_load(source.read_text())
+        data = load_yaml(source.read_text())
     except OSError as error:
         raise ConfigError(f"{what} {source}: cannot read: {error}") from None
     except yaml.YAMLError as error:

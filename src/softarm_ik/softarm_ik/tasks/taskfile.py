@@ -38,6 +38,7 @@ import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
 from softarm_common.errors import ConfigError
+from softarm_common.yamlfile import load_yaml
 
 #: Effector actions a step may take once its dwell is over.
 ACTIONS = ("grip", "release", "none")
@@ -108,7 +109,7 @@ def load_task(path: str | Path) -> Task:
     if not file.is_file():
         raise ConfigError(f"task file {file} does not exist")
     try:
-        data = yaml.safe_load(file.read_text())
+        data = load_yaml(file.read_text())
     except yaml.YAMLError as error:
         raise ConfigError(f"{file}: not valid YAML: {error}") from None
     return parse_task(data, str(file))
