@@ -2,13 +2,15 @@
 
 Reads the same bringup YAML as the ``bringup`` command (``config:=<file or name>``,
 default ``sim_tracking.yaml``), so both start the same nodes with the same
-parameters. ``ros2 launch`` stops nodes all at once on Ctrl-C; the valve bridge vents
-on its own SIGINT either way. Where the stop order matters (the recorder capturing
-the vent), prefer ``ros2 run softarm_bringup bringup <config>``.
+parameters. A required node's exit (the ``ends_run`` node's included) shuts the launch
+down, as it stops a ``bringup`` set. ``ros2 launch`` stops nodes all at once on Ctrl-C;
+the valve bridge vents on its own SIGINT either way. Where the stop order matters (the
+recorder capturing the vent) or the exit code does, prefer
+``ros2 run softarm_bringup bringup <config>``.
 """
 
 from launch import LaunchContext, LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -28,6 +30,7 @@ def nodes_from_config(context: LaunchContext, *_args: object, **_kwargs: object)
             remappings=list(spec.remappings.items()),
             arguments=spec.arguments,
             output="screen",
+            on_exit=[Shutdown(reason=f"{spec.label} exited")] if spec.required else None,
         )
         for spec in load_config(config)
     ]

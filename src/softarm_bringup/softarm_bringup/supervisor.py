@@ -5,7 +5,10 @@ on PyPI, and with the one ordering the arm needs: nodes stop in the reverse of t
 start order, so command sources (collector, controller) stop first, the valve bridge
 then vents, and the recorder, started first, stops last and so records the vent.
 Each child runs in its own session: a Ctrl-C in the terminal reaches the supervisor
-only, which then stops the children one by one.
+only, which then stops the children one by one (so does SIGTERM, and SIGHUP when the
+terminal or SSH session goes). Every line a node prints goes to its log file; the
+console echo is best effort, so a console that stalls or breaks (XOFF, a stalled SSH
+session, a closed pipe) drops echo lines, never a node's output.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import difflib
 import json
 import math
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -54,15 +58,25 @@ def _die_with_parent() -> None:
 
 
 class NodeFailedError(SoftarmError):
-    """A required node exited on its own with a failure."""
+    """A required node failed: it exited on its own, or did not stop cleanly."""
+
+
+class _InterruptedError(Exception):
+    """A signal asked the set to stop while it was starting."""
+
+
+#: Exit codes of a node that stopped as asked: done, or interrupted before its end.
+CLEAN_STOP_CODES = (0, EXIT_INTERRUPTED)
 
 
 @dataclass
 class NodeSpec:
     """One node to start: what ``ros2 run`` would run, with its ROS arguments.
 
-    ``required``: its failure ends the run. ``ends_run``: its clean exit ends the run
-    (a collector that finished its campaign, a controller that finished its path).
+    ``required``: it must run until the set stops, and stop cleanly: any exit before
+    (unless ``ends_run`` and 0), or an unclean stop, fails the run. ``ends_run``: its
+    clean exit ends the run (a collector that finished its campaign, a controller that
+    finished its path); such a node is always required.
     ``ready``: a text the node logs once it is ready; the next node starts only then
     (a recorder must be subscribed before the collector publishes its first frame).
     """
@@ -145,6 +159,11 @@ def _check_node_values(label: str, values: Mapping[str, Any]) -> None:
     for key in ("package", "executable"):
         if not values[key].strip():
             raise ConfigError(f"node {label}: {key} is empty")
+    if values.get("ends_run") and values.get("required") is False:
+        raise ConfigError(
+            f"node {label}: ends_run is true and required false: a node whose end ends the "
+            "run must be required, or its failure would leave the set running for good"
+        )
     for old, new in values.get("remappings", {}).items():
         if not isinstance(old, str) or not isinstance(new, str) or not old or not new:
             raise ConfigError(
@@ -352,10 +371,51 @@ def load_config(
     return specs
 
 
+class _Console:
+    """Echoes lines from a thread of its own; drops them rather than ever block a node.
+
+    A console that blocks (XOFF, a stalled SSH session) fills the bounded queue and the
+    lines beyond are dropped and counted; one that fails (a closed pipe) ends the echo.
+    Either way every line is still in the node logs.
+    """
+
+    def __init__(self, echo: Callable[[str], None], size: int = 10_000) -> None:
+        self._echo = echo
+        self._lines: queue.Queue[str] = queue.Queue(size)
+        self.dropped = 0
+        self.broken = False
+        threading.Thread(target=self._run, name="console", daemon=True).start()
+
+    def say(self, line: str) -> None:
+        """Echo ``line`` soon, or drop it if the console is behind or gone."""
+        if self.broken:
+            return
+        try:
+            self._lines.put_nowait(line)
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        shown = 0
+        while True:
+            line = self._lines.get()
+            try:
+                if self.dropped > shown:
+                    self._echo(
+                        f"[bringup] {self.dropped - shown} lines not echoed (the console "
+                        "fell behind); every line is in the node logs"
+                    )
+                    shown = self.dropped
+                self._echo(line)
+            except Exception:  # any failure of the console (EIO, EPIPE) ends the echo
+                self.broken = True
+                return
+
+
 class _Child:
     """One running node: its process, and a thread copying its output to log and console."""
 
-    def __init__(self, spec: NodeSpec, log_dir: Path, echo: Callable[[str], None] | None):
+    def __init__(self, spec: NodeSpec, log_dir: Path, echo: _Console | None):
         self.spec = spec
         self.log_path = log_dir / f"{spec.label}.log"
         params = None
@@ -393,12 +453,14 @@ class _Child:
             if not self._ready.is_set() and self.spec.ready in line.decode(errors="replace"):
                 self._ready.set()
             if self._echo is not None:
-                self._echo(f"[{self.spec.label}] {line.decode(errors='replace').rstrip()}")
+                self._echo.say(f"[{self.spec.label}] {line.decode(errors='replace').rstrip()}")
 
-    def wait_ready(self) -> None:
-        """Block until the node said it is ready; raise if it died or took too long."""
+    def wait_ready(self, stop: threading.Event) -> None:
+        """Block until the node said it is ready; raise if it died, took too long or ``stop``."""
         deadline = time.monotonic() + self.spec.ready_timeout_s
         while not self._ready.wait(0.05):
+            if stop.is_set():
+                raise _InterruptedError
             if self.process.poll() is not None:
                 raise NodeFailedError(
                     f"{self.spec.label} exited with code {self.process.returncode} before "
@@ -430,9 +492,12 @@ class Supervisor:
     """Runs a node set until a node ends the run, a required node fails, or a signal.
 
     ``run()`` returns 0 for a clean end (a node marked ``ends_run`` exited 0, or a
-    SIGINT/SIGTERM to a set that has no such node), 130 (``EXIT_INTERRUPTED``) when a
-    signal stopped the set before its ``ends_run`` node was done (its bag is not a whole
-    run), and raises ``NodeFailedError`` when a required node failed.
+    SIGINT/SIGTERM/SIGHUP to a set that has no such node), 130 (``EXIT_INTERRUPTED``)
+    when a signal stopped the set before its ``ends_run`` node was done (its bag is not a
+    whole run), and raises ``NodeFailedError`` when a required node failed: it exited
+    while the set ran (with any code, unless it ends the run and exited 0), or it did not
+    stop cleanly (an exit code other than 0 or 130, or killed). An optional node's exit
+    is said on standard error and the set goes on.
     """
 
     def __init__(
@@ -446,7 +511,7 @@ class Supervisor:
         self.specs = list(specs)
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self._echo = echo
+        self._echo = None if echo is None else _Console(echo)
         self._stop_timeout_s = stop_timeout_s
         self._children: list[_Child] = []
         self._stop = threading.Event()
@@ -461,7 +526,7 @@ class Supervisor:
             for spec in self.specs:
                 child = _Child(spec, self.log_dir, self._echo)
                 self._children.append(child)
-                child.wait_ready()
+                child.wait_ready(self._stop)
         except BaseException:
             self.stop()
             raise
@@ -472,12 +537,11 @@ class Supervisor:
 
     def run(self, *, poll_s: float = 0.1, timeout_s: float | None = None) -> int:
         """Start the set if needed, supervise it, stop it; see the class docstring."""
-        if not self._children:
-            self.start()
+        # Before the start: a signal while the nodes start stops them in order too.
         previous = (
             {
                 sig: signal.signal(sig, lambda *_: self.request_stop())
-                for sig in (signal.SIGINT, signal.SIGTERM)
+                for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
             }
             if threading.current_thread() is threading.main_thread()
             else {}
@@ -485,31 +549,66 @@ class Supervisor:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         failure: str | None = None
         try:
-            while not self._stop.wait(poll_s):
-                if deadline is not None and time.monotonic() > deadline:
-                    failure = f"the run did not finish within {timeout_s} s"
-                    break
-                ended = [c for c in self._children if c.process.poll() is not None]
-                failed = [c for c in ended if c.process.returncode != 0 and c.spec.required]
-                if failed:
-                    child = failed[0]
-                    failure = (
-                        f"{child.spec.label} exited with code {child.process.returncode}; "
-                        f"its log: {child.log_path}"
-                    )
-                    break
-                if any(c.spec.ends_run and c.process.returncode == 0 for c in ended):
-                    break
+            if not self._children:
+                self.start()
+            failure = self._supervise(poll_s, deadline, timeout_s)
+        except _InterruptedError:
+            pass
         finally:
             interrupted = self._stop.is_set()
             self.stop()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+        if failure is None:
+            failure = self._unclean_stop()
         if failure is not None:
             raise NodeFailedError(failure)
         ends_run = {spec.label for spec in self.specs if spec.ends_run}
-        unfinished = any(self.exit_codes.get(label, 0) != 0 for label in ends_run)
+        # Not started (a signal during the start) is not finished either.
+        unfinished = any(self.exit_codes.get(label) != 0 for label in ends_run)
         return EXIT_INTERRUPTED if interrupted and unfinished else 0
+
+    def _supervise(
+        self, poll_s: float, deadline: float | None, timeout_s: float | None
+    ) -> str | None:
+        """Watch the set until it ends, a required node fails or a stop; the failure or None."""
+        said: set[str] = set()
+        while not self._stop.wait(poll_s):
+            if deadline is not None and time.monotonic() > deadline:
+                return f"the run did not finish within {timeout_s} s"
+            ended = [c for c in self._children if c.process.poll() is not None]
+            finished = False
+            for child in ended:
+                code = child.process.returncode
+                if child.spec.ends_run and code == 0:
+                    finished = True
+                elif child.spec.required:
+                    how = "" if code else " while the set ran (a required node runs to the end)"
+                    return (
+                        f"{child.spec.label} exited with code {code}{how}; its log: "
+                        f"{child.log_path}"
+                    )
+                elif child.spec.label not in said:
+                    said.add(child.spec.label)
+                    print_to_stderr(
+                        f"bringup: {child.spec.label} exited with code {code} (not required: "
+                        f"the set goes on); its log: {child.log_path}"
+                    )
+            if finished:
+                return None
+        return None
+
+    def _unclean_stop(self) -> str | None:
+        """The first required node that did not stop cleanly, said as a failure, or None."""
+        for spec in self.specs:
+            code = self.exit_codes.get(spec.label)
+            if spec.required and code is not None and code not in CLEAN_STOP_CODES:
+                how = f"killed by signal {-code}" if code < 0 else f"exited with code {code}"
+                return (
+                    f"{spec.label} did not stop cleanly ({how}); its log: "
+                    f"{self.log_dir / (spec.label + '.log')}"
+                )
+        return None
 
     def stop(self) -> dict[str, int]:
         """Stop every node, newest first; return their exit codes."""

@@ -27,7 +27,8 @@ from softarm_common.launching import find_executable
 from softarm_sim import SimulatorConfig
 
 # A "node" that notes its start and its SIGINT in a shared file, then behaves as told
-# ("long": a run with an end of its own, which a signal interrupts: exit 130).
+# ("long": a run with an end of its own, which a signal interrupts: exit 130;
+# "badstop": exits 2 when stopped; "chatty": 20,000 lines before it is ready).
 NODE = textwrap.dedent(
     """\
     #!{python}
@@ -37,10 +38,13 @@ NODE = textwrap.dedent(
         with open(journal, "a") as f:
             f.write(f"{{name}} {{what}}\\n")
     def on_int(*_):
-        note("stopped"); sys.exit(130 if behaviour == "long" else 0)
+        note("stopped"); sys.exit({{"long": 130, "badstop": 2}}.get(behaviour, 0))
     signal.signal(signal.SIGINT, on_int)
     signal.signal(signal.SIGTERM, on_int)
     note("started")
+    if behaviour == "chatty":
+        for i in range(20000):
+            print(f"line {{i}}")
     print(f"{{name}} running", flush=True)
     if behaviour == "finish":
         time.sleep(0.3); note("finished"); sys.exit(0)
@@ -133,18 +137,90 @@ def test_a_node_that_never_gets_ready_fails_the_start(prefix: Path) -> None:
     assert events(journal)[-2:] == ["bridge stopped", "recorder stopped"]
 
 
-def test_an_optional_node_may_fail(prefix: Path) -> None:
+def test_an_optional_node_may_fail_and_that_is_said(prefix: Path, capsys) -> None:
     journal = prefix / "journal"
     supervisor = Supervisor(
         [
             spec("viewer", journal, "crash", required=False),
+            spec("collector", journal, "long", ends_run=True),
+        ],
+        prefix / "logs",
+        echo=None,
+    )
+    threading.Timer(1.5, supervisor.request_stop).start()
+    assert supervisor.run(timeout_s=30) == 130
+    assert supervisor.exit_codes["viewer"] == 3
+    said = capsys.readouterr().err
+    assert said.count("bringup: viewer exited with code 3 (not required: the set goes on)") == 1
+
+
+def test_a_required_node_that_ends_while_the_set_runs_fails_it(prefix: Path) -> None:
+    journal = prefix / "journal"
+    supervisor = Supervisor(
+        [spec("bridge", journal, "finish"), spec("collector", journal, "long", ends_run=True)],
+        prefix / "logs",
+        echo=None,
+    )
+    with pytest.raises(NodeFailedError, match=r"bridge exited with code 0 while the set ran"):
+        supervisor.run(timeout_s=30)
+    assert events(journal)[-1] == "collector stopped"
+
+
+def test_a_node_that_does_not_stop_cleanly_fails_a_finished_run(prefix: Path) -> None:
+    journal = prefix / "journal"
+    supervisor = Supervisor(
+        [
+            spec("recorder", journal, "badstop"),
             spec("collector", journal, "finish", ends_run=True),
         ],
         prefix / "logs",
         echo=None,
     )
-    assert supervisor.run(timeout_s=30) == 0
-    assert supervisor.exit_codes["viewer"] == 3
+    with pytest.raises(
+        NodeFailedError, match=r"recorder did not stop cleanly \(exited with code 2\)"
+    ):
+        supervisor.run(timeout_s=30)
+    assert supervisor.exit_codes == {"collector": 0, "recorder": 2}
+
+
+def test_a_signal_while_the_set_starts_stops_it_in_order_and_is_an_interruption(
+    prefix: Path,
+) -> None:
+    journal = prefix / "journal"
+    slow = spec("bridge", journal)
+    slow.ready = "never printed"
+    supervisor = Supervisor(
+        [spec("recorder", journal), slow, spec("collector", journal, "long", ends_run=True)],
+        prefix / "logs",
+        echo=None,
+    )
+    threading.Timer(0.5, supervisor.request_stop).start()  # as Ctrl-C does
+    assert supervisor.run(timeout_s=30) == 130  # the collector never started
+    assert events(journal)[-2:] == ["bridge stopped", "recorder stopped"]
+
+
+@pytest.mark.parametrize("console", ["broken", "stalled"])
+def test_a_console_that_breaks_or_stalls_loses_no_line_of_a_node(prefix: Path, console) -> None:
+    journal = prefix / "journal"
+    stalled = threading.Event()
+
+    def echo(line: str) -> None:
+        if console == "broken":
+            raise BrokenPipeError(32, "Broken pipe")
+        stalled.wait(60)  # XOFF: the terminal takes nothing
+
+    supervisor = Supervisor(
+        [spec("chatty", journal, "chatty"), spec("collector", journal, "finish", ends_run=True)],
+        prefix / "logs",
+        echo=echo,
+    )
+    try:
+        assert supervisor.run(timeout_s=30) == 0
+    finally:
+        stalled.set()
+    lines = (prefix / "logs/chatty.log").read_text().splitlines()
+    assert lines[:20000] == [f"line {i}" for i in range(20000)]
+    assert "chatty running" in lines
 
 
 def test_config_files_merge_shared_parameters_and_overrides(tmp_path: Path) -> None:
