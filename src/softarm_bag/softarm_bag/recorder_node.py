@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
@@ -387,7 +388,9 @@ class Recorder(Node):
         if recording.error is not None and not self._failed:
             self._failed = True
             self.exit_code = EXIT_ERROR
-            self.get_logger().error(f"recording stopped: {recording.error}")
+            cause = recording.error.__cause__
+            trace = "" if cause is None else "\n" + "".join(traceback.format_exception(cause))
+            self.get_logger().error(f"recording stopped: {recording.error}{trace}")
         try:
             disk: DiskReport | None = self._check_disk()
         except OSError as error:

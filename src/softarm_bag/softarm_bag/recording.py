@@ -137,7 +137,8 @@ class Recording:
     @property
     def lost(self) -> dict[str, int]:
         """Messages lost per topic (publication sequence gaps)."""
-        return {name: s.losses.lost for name, s in self.stats.items()}
+        # A snapshot: the writer thread reads it while a callback may add a topic.
+        return {name: s.losses.lost for name, s in list(self.stats.items())}
 
     def add_topic(self, topic: TopicInfo) -> None:
         """Start recording ``topic`` (registered in the bag before its first message)."""
@@ -178,6 +179,9 @@ class Recording:
                     self._stop.wait(_IDLE_S)
         except BagError as error:
             self.error = error
+        except Exception as error:  # any other: the thread ends, so the recorder must know
+            self.error = BagError(f"the bag writer failed: {type(error).__name__}: {error}")
+            self.error.__cause__ = error
 
     def _drain(self) -> None:
         queue, writer = self._queue, self.writer

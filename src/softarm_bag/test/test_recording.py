@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import random
+import struct
+import time
+
+import pytest
 
 from softarm_bag.recording import ArrivalOrder, Taken
 
@@ -61,3 +65,26 @@ def test_an_unnamed_bag_takes_the_next_free_name_of_its_second(tmp_path) -> None
     (tmp_path / "softarm_20261224_140220_2").mkdir()
     assert default_bag_name(tmp_path, at) == "softarm_20261224_140220_3"
     assert default_bag_name(tmp_path, at + 1) == "softarm_20261224_140221"
+
+
+def test_any_failure_of_the_writer_thread_stops_the_recording_with_its_reason(tmp_path) -> None:
+    from softarm_bag import BagError, BagWriter, TopicInfo
+    from softarm_bag.recording import Recording
+    from softarm_common.qos import qos_profile
+
+    class Breaks(BagWriter):
+        def write(self, *args, **kwargs) -> None:
+            raise struct.error("'Q' format requires 0 <= number <= 18446744073709551615")
+
+    recording = Recording(Breaks(tmp_path / "bag"), flush_s=0.01)
+    recording.add_topic(TopicInfo("/x", "std_msgs/msg/String", [qos_profile()]))
+    recording.push("/x", b"\x00\x01\x00\x00\x01\x00\x00\x00\x00", 1, 1)
+    deadline = time.monotonic() + 10
+    while recording.error is None:
+        assert time.monotonic() < deadline, "the thread's failure was never seen"
+        time.sleep(0.01)
+    assert isinstance(recording.error, BagError)
+    assert "the bag writer failed: error: 'Q' format requires" in str(recording.error)
+    assert isinstance(recording.error.__cause__, struct.error)
+    with pytest.raises(BagError, match="the bag writer failed"):
+        recording.close()
