@@ -172,8 +172,13 @@ def test_a_vent_during_a_task_releases_then_stops_with_the_reason(
         ],
     }
     standin, node = start_task(launch, tmp_path, model_file, task, watch_valves=True)
-    node.wait_for_log("step 2/2 place")  # gripped and carrying
     probe.wait_for_subscribers(valves)
+    enabled = ValveState(enabled=True, status=ValveState.OK)
+    wait_until(
+        lambda: (valves.publish(enabled), "step 2/2 place" in node.log())[1],
+        timeout=30,
+        what="gripped and carrying",
+    )
     vented = ValveState(enabled=False, status=ValveState.VENTED_WATCHDOG, detail="no command")
     wait_until(lambda: (valves.publish(vented), not node.alive())[1], timeout=20, what="a stop")
     assert node.wait(10) == 1
@@ -183,6 +188,35 @@ def test_a_vent_during_a_task_releases_then_stops_with_the_reason(
     assert reason in node.log()
     report = next((tmp_path / "reports").glob("carry-*.md")).read_text()
     assert reason in report and "1/2 steps completed" in report
+
+
+def test_the_first_target_waits_for_the_valves_to_be_enabled(
+    launch, probe: Probe, tmp_path: Path, model_file: Path
+):
+    (a,) = points(model_file, [(0.4, 0.0)])
+    valves = probe.publisher(ValveState, "/softarm/valve_state", STATE_QOS)
+    targets = probe.subscribe(PointStamped, "/softarm/target", STATE_QOS)
+    task = {"name": "reach", "steps": [{"name": "reach", "target": a, "dwell": 1}]}
+    standin, node = start_task(launch, tmp_path, model_file, task, watch_valves=True)
+    probe.wait_for_subscribers(valves)
+    # Vented, as a real arm is after its bringup until a person enables it: no target,
+    # and no fault either.
+    vented = ValveState(enabled=False, status=ValveState.VENTED_COMMAND, detail="call enable")
+    said = "waiting for the valves before the first target: valves vented (status 2: call enable)"
+    wait_until(
+        lambda: (valves.publish(vented), said in node.log())[1], timeout=20, what="the wait said"
+    )
+    for _ in range(10):
+        valves.publish(vented)
+        time.sleep(0.1)
+    assert targets.messages == [] and node.alive()
+    enabled = ValveState(enabled=True, status=ValveState.OK)
+    wait_until(
+        lambda: (valves.publish(enabled), bool(targets.messages))[1], timeout=20, what="a target"
+    )
+    wait_until(lambda: (valves.publish(enabled), not node.alive())[1], timeout=30, what="done")
+    assert node.wait(10) == 0
+    assert calls(standin.log()) == []  # no stop, no vent
 
 
 def test_ctrl_c_releases_the_grip_stops_the_controller_then_vents(

@@ -7,7 +7,10 @@ service (std_srvs/SetBool, true = grip). Bodies come from ``bodies/<name>`` (wor
 poses, put into ``softarm_base`` with the base body's fresh pose or a fixed
 transform; a pose already in ``softarm_base`` is taken as it is).
 
-A fault (the valves vented, the controller silent or in error, the tip or a body lost
+With ``watch_valves`` the first target waits for a ``valve_state`` that shows the
+valves enabled and OK (on the real arm a person enables them after the bringup), with a
+WARN and on ``/diagnostics`` while it waits. From then on, a fault (the valves vented,
+the controller silent or in error, the tip or a body lost
 too long, the effector refusing) or Ctrl-C stops the task: the effector rule first
 (``on_stop: release`` releases a grip), then the controller stops commanding
 (``ik_controller/stop``), then the valves vent (``vent``); the reason is logged at
@@ -114,8 +117,14 @@ class TaskNode(Node):
         )
         base_body, self.fixed_base = declare_base(self)
         self.watch_valves = declare(
-            self, "watch_valves", True, "stop the task when valve_state says the valves vented"
+            self,
+            "watch_valves",
+            True,
+            "start once valve_state shows the valves enabled; stop the task when they vent",
         )
+        #: Before the start: why the valves are not ready ("" once they are).
+        self.valves_waiting = "no valve_state yet" if self.watch_valves else ""
+        self._valves_said = ""
         report_dir = declare(self, "report_dir", "out/tasks", "folder of the run's report")
         self.exit_when_done = declare(self, "exit_when_done", True, "end the node after the task")
 
@@ -211,9 +220,20 @@ class TaskNode(Node):
         self.after_step()
 
     def on_valves(self, msg: ValveState) -> None:
-        """The valves vented while the task runs: stop (it cannot go on safely)."""
-        running = self.last_state_s is not None and not self.run.finished
-        if self.watch_valves and running and (not msg.enabled or msg.status != ValveState.OK):
+        """Before the start: whether the valves are ready; once running, a vent stops it."""
+        if not self.watch_valves:
+            return
+        ready = msg.enabled and msg.status == ValveState.OK
+        if self.last_state_s is None:
+            self.valves_waiting = (
+                ""
+                if ready
+                else (
+                    f"valves {'enabled' if msg.enabled else 'vented'} "
+                    f"(status {msg.status}: {msg.detail or 'no detail'})"
+                )
+            )
+        elif not self.run.finished and not ready:
             self.fault(f"valves vented (status {msg.status}: {msg.detail or 'no detail'})")
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
@@ -229,6 +249,14 @@ class TaskNode(Node):
         if self.finished:
             return
         if self.last_state_s is None:
+            if self.valves_waiting:
+                if self.valves_waiting != self._valves_said:
+                    self._valves_said = self.valves_waiting
+                    self.get_logger().warning(
+                        f"waiting for the valves before the first target: "
+                        f"{self.valves_waiting}; enable them (softarm valves enable)"
+                    )
+                return
             if self.run.retry_start(self.resolve) and self.listeners.check():
                 self.publish_target()
             return
@@ -308,6 +336,8 @@ class TaskNode(Node):
             level, message = Level.ERROR, f"stopped: {run.stop_request.reason}"
         elif run.phase == "done":
             level, message = Level.OK, "task done"
+        elif self.last_state_s is None and self.valves_waiting:
+            level, message = Level.WARN, f"waiting for the valves: {self.valves_waiting}"
         elif run.step.follow and run.follow.lost:
             level, message = Level.WARN, f"body {run.step.follow} lost: holding the target"
         elif run.phase == "waiting":
