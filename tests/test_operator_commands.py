@@ -100,6 +100,17 @@ def test_valves_refused_absent_and_misused(launch, board: ValveBoard) -> None:
     assert code == 2 and "invalid choice: 'open'" in log
 
 
+def test_an_enable_sent_but_not_answered_says_it_may_still_take_effect(launch) -> None:
+    server = launch.script(NODES / "slow_enable.py", "5", namespace=NS)
+    server.wait_for_log("slow enable ready")
+    code, log = softarm(launch, "valves", "enable", "--timeout", "1")
+    assert code == 2, log
+    assert "request taken: True" in server.log()
+    assert "the request was sent: it may still carry it out" in log
+    assert "the valves may still enable: check with `softarm valves status`" in log
+    assert "no valve bridge answered" not in log
+
+
 def test_service_call_enables_and_vents_the_bridge(launch, board: ValveBoard) -> None:
     start_bridge(launch, board.port)
     code, log = softarm(

@@ -19,7 +19,14 @@ from softarm_tools.yamlfmt import message_to_yaml
 
 
 class ServiceError(SoftarmError):
-    """A service is not there, did not answer, or the call was interrupted."""
+    """A service is not there, did not answer, or the call was interrupted.
+
+    ``sent``: the request had gone out, so the server may still carry it out.
+    """
+
+    def __init__(self, message: str, *, sent: bool = False) -> None:
+        super().__init__(message)
+        self.sent = sent
 
 
 class CallInterruptedError(ServiceError):
@@ -48,10 +55,16 @@ def call(ros: CommandNode, srv_type: type, name: str, request: Any, timeout_s: f
         while not future.done():
             if ros.stop.is_set():
                 raise CallInterruptedError(
-                    f"service {name}: interrupted while waiting for the answer"
+                    f"service {name}: interrupted while waiting for the answer (the request "
+                    "was sent: the server may still carry it out)",
+                    sent=True,
                 )
             if time.monotonic() >= deadline:
-                raise ServiceError(f"service {name}: the server did not answer in {timeout_s:g} s")
+                raise ServiceError(
+                    f"service {name}: the server did not answer in {timeout_s:g} s (the "
+                    "request was sent: it may still carry it out)",
+                    sent=True,
+                )
             ros.spin(0.05)
         response = future.result()
         if response is None:

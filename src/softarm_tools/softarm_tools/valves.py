@@ -20,7 +20,7 @@ from softarm_common.errors import SoftarmError
 from softarm_common.ros import STATE_QOS
 from softarm_common.ros.command import CommandNode
 from softarm_msgs.msg import ValveState
-from softarm_tools.service import CallInterruptedError, call
+from softarm_tools.service import CallInterruptedError, ServiceError, call
 from softarm_tools.valvefmt import format_answer, format_valve_state
 
 #: After the answer, how long to wait for a valve_state that shows the effect.
@@ -104,9 +104,21 @@ def run(
     name = _join(namespace, service)
     try:
         response = call(ros, srv_type, name, request, timeout_s)
-    except CallInterruptedError:
-        raise
-    except SoftarmError as error:
+    except ServiceError as error:
+        if error.sent:
+            # The bridge has the request and may still act on it: say so, and what it shows.
+            latest = states.messages[-1] if states.messages else None
+            shown = "no valve_state seen" if latest is None else format_valve_state(latest)
+            message = (
+                f"{verb}: {error}; the valves may still {verb}: check with "
+                f"`softarm valves status` before you go on. Last valve_state: {shown.strip()}"
+            )
+            kind = CallInterruptedError if isinstance(error, CallInterruptedError) else None
+            if kind is not None:
+                raise kind(message, sent=True) from None
+            raise ValveCommandError(message) from None
+        if isinstance(error, CallInterruptedError):
+            raise
         raise ValveCommandError(
             f"{verb}: no valve bridge answered on {name} ({error}); "
             f"is valve_bridge running in namespace {namespace} (--namespace)?"
