@@ -31,9 +31,10 @@ from std_srvs.srv import SetBool
 from bagrecord import start_recorder
 from harness import Probe, wait_until
 from softarm_bag import read_messages
+from softarm_common.cdr import valve_state
 from softarm_common.ros import COMMAND_QOS, from_stamp
 from softarm_ik.data.campaign import CollectionConfig, Schedule
-from softarm_ik.data.dataset import _header_and_doubles, _valve_flags, from_bags
+from softarm_ik.data.dataset import from_bags
 from softarm_ik.data.validity import FrameRules
 from softarm_msgs.msg import PressureCommand
 
@@ -132,8 +133,11 @@ def check_dataset(data, report, bag) -> None:
     got = data.commanded_kpa[data.valid]
     assert all(int((got == row).all(axis=1).sum()) == 1 for row in expected)
     states = [
-        (_header_and_doubles(m.data, bag, 12)[0], _valve_flags(m.data, bag))
-        for m in read_messages(bag, {f"{NS}/valve_state": "s"}, strict=True)
+        (s.stamp_ns, (s.enabled, s.status))
+        for s in (
+            valve_state(m.data)
+            for m in read_messages(bag, {f"{NS}/valve_state": "s"}, strict=True)
+        )
     ]
     starts = (data.time_s * S).astype(np.int64)
     ends = np.minimum(np.append(starts[1:], starts[-1] + 3 * S), starts + 3 * S)

@@ -11,6 +11,10 @@ says where the rows came from and ``arm_config`` which arm (with its
 the base body (``bodies/arm_base``), ``base_reference`` is the campaign's mean base
 orientation: the forearm posture the model will know (``softarm_ik.control.posture``).
 
+A message too short for its type is dropped, as the collector dropped it during the
+campaign: counted per topic in the provenance (``malformed_messages``) and the summary,
+warned of (``MalformedMessageWarning``), and its frames judged without it.
+
 A file is one ``.npz``: the arrays plus a ``metadata`` entry holding JSON.
 
 ``from_bags`` makes one from recorded bags (one episode per bag) by the rule in
@@ -24,6 +28,7 @@ import argparse
 import json
 import struct
 import time
+import warnings
 import zipfile
 from array import array
 from collections.abc import Sequence
@@ -56,7 +61,7 @@ from softarm_common.cdr import CdrError, header_and_doubles, headers_and_doubles
 from softarm_common.channels import N_CHANNELS
 from softarm_common.cli import command_main
 from softarm_common.errors import ConfigError
-from softarm_ik.control.posture import BaseReference
+from softarm_ik.control.posture import BaseReference, mean_quaternion
 from softarm_ik.data.campaign import simulate_campaign
 from softarm_ik.data.checks import (
     DatasetError,
@@ -83,8 +88,22 @@ ALIGNMENT_RULE = (
     "(t_k, e_k]; tip pose = the last valid tip_pose stamped in (t_k, e_k] (closest to "
     "e_k); no valid tip_pose: valid=False, pose NaN; a frame is valid only if it passes "
     "softarm_ik.data.validity (valves enabled and at the command in [t_k + settle_s, e_k), "
-    "end pose fresh, stamps not collapsed) and the collector did not redo it"
+    "end pose fresh, stamps not collapsed) and the collector did not redo it; a message "
+    "too short for its type is dropped (counted per topic), and the frame after a dropped "
+    "pressure_command is invalid (command_dropped)"
 )
+
+#: Why a row is invalid that only a bag can tell, beside ``validity.REASONS``.
+BAG_REASONS = {
+    "command_dropped": "the pressure_command before it was dropped as malformed: a frame "
+    "of the sequence is missing",
+}
+_DESCRIPTIONS = {**REASONS, **BAG_REASONS}
+
+
+class MalformedMessageWarning(UserWarning):
+    """A bag held messages too short for their type; they were dropped and counted."""
+
 
 FORMAT_VERSION = 1
 
@@ -112,7 +131,8 @@ class Dataset:
     episode: np.ndarray
     provenance: dict[str, Any] = field(default_factory=dict)
     arm_config: dict[str, Any] = field(default_factory=dict)
-    #: Why each row is invalid (a key of ``validity.REASONS``; "" where valid).
+    #: Why each row is invalid (a key of ``validity.REASONS`` or ``BAG_REASONS``; "" where
+    #: valid).
     reason: np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -286,6 +306,8 @@ class Dataset:
                 lines.append(
                     f"{episode['bag']}: the recorder ended it: {episode['recording_end']}"
                 )
+            if episode.get("malformed_messages"):
+                lines.append(f"{episode['bag']}: {_malformed_line(episode['malformed_messages'])}")
         return "\n".join(lines)
 
     @property
@@ -303,7 +325,7 @@ class Dataset:
             times = self.time_s[self.reason == reason]
             lines.append(
                 f"invalid, {reason}: {len(times)} frames, {times.min():.1f} s to "
-                f"{times.max():.1f} s ({REASONS.get(reason, reason)})"
+                f"{times.max():.1f} s ({_DESCRIPTIONS.get(reason, reason)})"
             )
         return lines
 
@@ -382,6 +404,12 @@ def from_bags(
     ``softarm_common.arm.load_arm``) is only checked against it. Raises
     ``DatasetError`` naming the bag and the problem: truncated, not a bag, a topic
     missing or of the wrong type, no arm or another arm.
+
+    A message too short for its type is no evidence, as it was none to the collector: it
+    is dropped, counted per topic in the bag's provenance (``malformed_messages``) and
+    the summary, and warned of (``MalformedMessageWarning``, one per bag). A topic with
+    no usable message left is an error naming the bag, the topic and the first one's
+    log time.
     """
     if not paths:
         raise DatasetError("from_bags needs at least one bag")
@@ -389,6 +417,15 @@ def from_bags(
     topics = {role: f"{namespace.rstrip('/')}/{name}" for role, name in _TOPIC_NAMES.items()}
     rules = rules or FrameRules()
     parts = [_episode(Path(p), i, topics, period_s, rules) for i, p in enumerate(paths)]
+    for part in parts:
+        malformed = part.provenance["malformed_messages"]
+        if malformed:
+            warnings.warn(
+                f"{part.provenance['bag']}: {_malformed_line(malformed)}; the frames were "
+                "judged without them",
+                MalformedMessageWarning,
+                stacklevel=2,
+            )
     _join_runs(parts)
     for part in parts:
         if not part.fingerprint:
@@ -444,16 +481,23 @@ def _episode(
 
     Two passes: the first reads everything but the poses and fixes the frames, the
     second streams the poses into each frame's end pose, so a ten-hour bag's millions
-    of poses are never held at once.
+    of poses are never held at once. The base poses (as many) are summed into their
+    mean orientation a batch at a time in the first pass (``_BaseOrientations``).
+
+    A message too short for its type is dropped and counted (``_Dropped``): a dropped
+    state or pose leaves its frame to be judged without it, and the frame after a
+    dropped command is ``command_dropped`` (a frame of the sequence is missing).
     """
     wanted = {topic: role for role, topic in topics.items() if role != "pose"}
     prefix = topics["command"].rsplit("/", 1)[0] + "/"
     wanted[prefix + REPORT_TOPIC] = "report"
     wanted[prefix + BASE_TOPIC] = "base"
-    base = _Rows(7)
+    base, base_batch = _BaseOrientations(), _Batch(prefix + BASE_TOPIC)
     rows = {"command": _Rows(6), "state": _Rows(12)}
     enabled, status = array("b"), array("q")
     report: dict[str, Any] = {}
+    dropped = _Dropped()
+    after_dropped: set[int] = set()  # rows whose command follows a dropped one
     try:
         for message in read_messages(bag, wanted, strict=True):
             role = wanted[message.topic]
@@ -461,17 +505,25 @@ def _episode(
                 report = _campaign_report(message.data, bag) or report
                 continue
             if role == "base":
-                if message.msgtype == TOPIC_TYPES["pose"]:
-                    base.add(*_header_and_doubles(message.data, bag, base.width))
+                if message.msgtype == TOPIC_TYPES["pose"] and base_batch.add(message):
+                    base.add(base_batch.decode(7, dropped)[1])
                 continue
-            if role == "state":
-                flag = _valve_flags(message.data, bag)
-                enabled.append(flag[0])
-                status.append(flag[1])
             _check_type(message, role, bag)
-            rows[role].add(*_header_and_doubles(message.data, bag, rows[role].width))
+            try:
+                if role == "state":
+                    state = valve_state(message.data)
+                    rows["state"].add(state.stamp_ns, state.commanded_kpa + state.measured_kpa)
+                    enabled.append(state.enabled)
+                    status.append(state.status)
+                else:
+                    rows["command"].add(*header_and_doubles(message.data, rows["command"].width))
+            except CdrError as error:
+                dropped.add(message.topic, message.log_time_ns, error)
+                if role == "command":
+                    after_dropped.add(len(rows["command"]))
+        base.add(base_batch.decode(7, dropped)[1])
         if not rows["command"]:
-            raise _no_messages(bag, "command", topics)
+            raise _no_messages(bag, "command", topics, dropped)
         command_ns = rows["command"].stamps_ns()
         commanded = rows["command"].values()
         n = len(command_ns)
@@ -482,11 +534,11 @@ def _episode(
         period_ns = round(period_s * 1e9)
         end_ns = command_ns + period_ns
         end_ns[:-1] = np.minimum(end_ns[:-1], command_ns[1:])
-        poses, pose_count = _end_poses(bag, topics["pose"], end_ns)
+        poses, pose_count = _end_poses(bag, topics["pose"], end_ns, dropped)
     except BagError as error:
         raise DatasetError(f"{bag}: {error}") from error
     if not pose_count:
-        raise _no_messages(bag, "pose", topics)
+        raise _no_messages(bag, "pose", topics, dropped)
     state_ns, state = rows["state"].stamps_ns(), rows["state"].values()
     states = ValveStates.from_arrays(
         state_ns,
@@ -510,13 +562,14 @@ def _episode(
         period_ns=period_ns,
         report=report,
     )
+    follows = np.zeros(n, dtype=bool)
+    follows[[k for k in after_dropped if k < n]] = True
+    reason = np.where(follows & (reason == ""), "command_dropped", reason)
     valid = reason == ""
     metadata = BagMetadata.read(bag) if (bag / METADATA_FILE).is_file() else BagMetadata()
     arm = _bag_arm(bag, custom_json(metadata.custom_data, ARM_CONFIG_KEY, str(bag)))
     lost = custom_json(metadata.custom_data, LOST_MESSAGES_KEY, str(bag))
-    base_poses = base.values()
-    orientations = base_poses[_valid_poses(base_poses), 3:]
-    reference = BaseReference.from_samples(orientations).to_meta() if len(orientations) else None
+    reference = base.reference()
     return Dataset(
         time_s=command_ns / 1e9,
         commanded_kpa=commanded,
@@ -539,7 +592,8 @@ def _episode(
             "period_s": period_s,
             "lost_messages": lost,
             "recording_end": metadata.custom_data.get(RECORDING_END_KEY, ""),
-            "base_orientation": reference,
+            "base_orientation": None if reference is None else reference.to_meta(),
+            "malformed_messages": dropped.topics,
         },
         arm_config=arm,
     )
@@ -599,15 +653,6 @@ def _by_reason(reason: np.ndarray, command_ns: np.ndarray) -> dict[str, dict[str
     return out
 
 
-def _valve_flags(data: bytes, bag: Path) -> tuple[bool, int]:
-    """``enabled`` and ``status`` of a ``ValveState``."""
-    try:
-        state = valve_state(data)
-    except CdrError as error:
-        raise DatasetError(f"{bag}: {error}") from error
-    return state.enabled, state.status
-
-
 def _failed(report: dict[str, Any]) -> set[int]:
     """The command stamps (ns) of the attempts a campaign report says failed."""
     return {int(f["command_stamp_ns"]) for f in report.get("failed", [])}
@@ -661,44 +706,150 @@ def _campaign_report(data: bytes, bag: Path) -> dict[str, Any]:
     return report if isinstance(report, dict) else {}
 
 
-def _header_and_doubles(data: bytes, bag: Path, count: int) -> tuple[int, tuple[float, ...]]:
-    """Return the header stamp (ns) and the first ``count`` float64 fields after it."""
-    try:
-        return header_and_doubles(data, count)
-    except CdrError as error:
-        raise DatasetError(f"{bag}: {error}") from error
-
-
 def _check_type(message: RawMessage, role: str, bag: Path) -> None:
+    """Raise unless ``message`` is of the type its role's topic must carry."""
     if message.msgtype != TOPIC_TYPES[role]:
         raise DatasetError(
             f"{bag}: topic {message.topic} is {message.msgtype or 'untyped'}, "
-            f"expected {TOPIC_TYPES[role]}"
+            f"expected {TOPIC_TYPES[role]} (its first message at {_log_time(message.log_time_ns)})"
         )
 
 
-def _no_messages(bag: Path, role: str, topics: dict[str, str]) -> DatasetError:
+def _no_messages(
+    bag: Path, role: str, topics: dict[str, str], dropped: _Dropped | None = None
+) -> DatasetError:
+    """The error of a bag with no usable message on a role's topic: all malformed, or none."""
+    topic = topics[role]
+    malformed = dropped.topics.get(topic) if dropped is not None else None
+    if malformed:
+        return DatasetError(
+            f"{bag}: no usable {TOPIC_TYPES[role]} message on {topic}: all "
+            f"{malformed['messages']} are too short for their type, the first at "
+            f"{_log_time(malformed['first_log_time_ns'])} ({malformed['first_error']})"
+        )
     seen = bag_topics(bag)
     return DatasetError(
-        f"{bag}: no {TOPIC_TYPES[role]} messages on {topics[role]}; the bag has "
+        f"{bag}: no {TOPIC_TYPES[role]} messages on {topic}; the bag has "
         + (", ".join(f"{t} ({m})" for t, m in sorted(seen.items())) or "no messages")
     )
 
 
-#: Poses decoded at a time in the second pass over a bag.
+def _log_time(log_time_ns: int) -> str:
+    """A message's log time (the recorder's clock) as a message names it."""
+    return f"log time {log_time_ns / 1e9:.3f} s"
+
+
+class _Dropped:
+    """Messages dropped as too short for their type: per topic, how many and the first.
+
+    ``topics`` is the provenance's ``malformed_messages``: ``{topic: {"messages": n,
+    "first_log_time_ns": t, "first_error": text}}`` (the first by log time).
+    """
+
+    def __init__(self) -> None:
+        self.topics: dict[str, dict[str, Any]] = {}
+
+    def add(self, topic: str, log_time_ns: int, error: CdrError) -> None:
+        """Count one dropped message of ``topic``."""
+        entry = self.topics.setdefault(
+            topic, {"messages": 0, "first_log_time_ns": int(log_time_ns), "first_error": ""}
+        )
+        entry["messages"] += 1
+        if log_time_ns <= entry["first_log_time_ns"]:
+            entry["first_log_time_ns"] = int(log_time_ns)
+            entry["first_error"] = str(error)
+
+
+def _malformed_line(malformed: dict[str, dict[str, Any]]) -> str:
+    """One line of what a bag's ``malformed_messages`` says: per topic, how many and when."""
+    return "dropped messages too short for their type: " + ", ".join(
+        f"{topic} {entry['messages']} (the first at {_log_time(entry['first_log_time_ns'])})"
+        for topic, entry in sorted(malformed.items())
+    )
+
+
+#: Messages (poses) decoded at a time: in the second pass over a bag, and the base poses.
 _POSE_BATCH = 1 << 16
 
 
-def _end_poses(bag: Path, topic: str, end_ns: np.ndarray) -> tuple[_LastRows, int]:
-    """Each frame end's last valid pose, from the poses on ``topic``; and how many there were."""
-    last, batch, count = _LastRows(end_ns, 7), [], 0
+class _Batch:
+    """Messages of one topic gathered to be decoded at once: their bytes and log times."""
+
+    def __init__(self, topic: str) -> None:
+        self.topic = topic
+        self._data: list[bytes] = []
+        self._log_ns = array("q")
+
+    def add(self, message: RawMessage) -> bool:
+        """Add ``message``; return whether the batch is full (time to ``decode``)."""
+        self._data.append(message.data)
+        self._log_ns.append(message.log_time_ns)
+        return len(self._data) >= _POSE_BATCH
+
+    def decode(self, count: int, dropped: _Dropped) -> tuple[np.ndarray, np.ndarray]:
+        """Stamps (n,) and the first ``count`` float64s (n, count) of the batch; empty it.
+
+        A message too short for its type is left out and counted in ``dropped``.
+        """
+        data, log_ns = self._data, self._log_ns
+        self._data, self._log_ns = [], array("q")
+        try:
+            return headers_and_doubles(data, count)
+        except CdrError:
+            pass  # one or more malformed: read them one at a time to find which
+        stamps, values = np.empty(len(data), dtype=np.int64), np.empty((len(data), count))
+        usable = np.ones(len(data), dtype=bool)
+        for i, message in enumerate(data):
+            try:
+                stamps[i], values[i] = header_and_doubles(message, count)
+            except CdrError as error:
+                usable[i] = False
+                dropped.add(self.topic, log_ns[i], error)
+        return stamps[usable], values[usable]
+
+
+class _BaseOrientations:
+    """The base body's mean orientation, summed a batch of poses at a time.
+
+    ``mean_quaternion`` needs only the 4x4 ``sum q q^T`` of the unit quaternions, and
+    ``BaseReference`` their count: held as those, the real arm's 14 million base poses
+    (360 Hz for ten hours, some 0.9 GB as rows) take a few hundred bytes.
+    """
+
+    def __init__(self) -> None:
+        self.scatter = np.zeros((4, 4))
+        self.samples = 0
+
+    def add(self, poses: np.ndarray) -> None:
+        """Add the usable rows (``_valid_poses``) of ``poses`` (rows, 7: xyz, then xyzw)."""
+        q = poses[_valid_poses(poses), 3:]
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
+        self.scatter += q.T @ q
+        self.samples += len(q)
+
+    def reference(self) -> BaseReference | None:
+        """``BaseReference.from_samples`` of every usable pose added; None if there was none."""
+        if not self.samples:
+            return None
+        # The scatter's eigenvectors weighted by their eigenvalues have the same scatter, so
+        # mean_quaternion of them is the mean of every sample, by its rule (kept in one place).
+        weights, vectors = np.linalg.eigh(self.scatter)
+        return BaseReference(tuple(mean_quaternion(vectors.T, weights).tolist()), self.samples)
+
+
+def _end_poses(
+    bag: Path, topic: str, end_ns: np.ndarray, dropped: _Dropped
+) -> tuple[_LastRows, int]:
+    """Each frame end's last valid pose, from the poses on ``topic``; and how many there were.
+
+    Poses too short for their type are counted in ``dropped``, not in the count.
+    """
+    last, batch, count = _LastRows(end_ns, 7), _Batch(topic), 0
     for message in read_messages(bag, [topic], strict=True):
         _check_type(message, "pose", bag)
-        batch.append(message.data)
-        if len(batch) == _POSE_BATCH:
-            count += last.add_valid_poses(bag, batch)
-            batch = []
-    return last, count + last.add_valid_poses(bag, batch)
+        if batch.add(message):
+            count += last.add_valid_poses(*batch.decode(7, dropped))
+    return last, count + last.add_valid_poses(*batch.decode(7, dropped))
 
 
 class _LastRows:
@@ -715,15 +866,11 @@ class _LastRows:
         self._shared = np.zeros(len(self._ends), dtype=np.int64)
         self._values = np.full((len(self._ends), width), np.nan)
 
-    def add_valid_poses(self, bag: Path, poses: list[bytes]) -> int:
-        """Add the usable ones of ``poses`` (``PoseStamped`` bytes); return how many there were."""
-        try:
-            stamps, values = headers_and_doubles(poses, 7)
-        except CdrError as error:
-            raise DatasetError(f"{bag}: {error}") from error
+    def add_valid_poses(self, stamps_ns: np.ndarray, values: np.ndarray) -> int:
+        """Add the usable ones (``_valid_poses``) of poses (n, 7); return how many there were."""
         usable = _valid_poses(values)
-        self.add(stamps[usable], values[usable])
-        return len(poses)
+        self.add(stamps_ns[usable], values[usable])
+        return len(stamps_ns)
 
     def add(self, stamps_ns: np.ndarray, values: np.ndarray) -> None:
         """Add rows read after every row added before."""
@@ -761,8 +908,8 @@ class _LastRows:
 class _Rows:
     """Stamped rows of ``width`` doubles, kept as flat machine arrays while a bag is read.
 
-    A ten-hour campaign at 360 Hz is some 14 million poses: as Python tuples that is
-    about 0.6 KB each, here 64 bytes.
+    A ten-hour campaign holds some 2 million valve states (50 Hz): as Python tuples that
+    is about half a kilobyte each, here 104 bytes.
     """
 
     def __init__(self, width: int) -> None:
