@@ -90,8 +90,19 @@ def _spans(path: Path, stream: BinaryIO, summary: Summary) -> dict[str, tuple[in
                 merge_spans(spans, summary.channels[cid].topic, _index_times(stream, offset))
     else:
         scan = McapScan(path)
+        # The summary repeats the channels: a damaged chunk that held their records
+        # leaves their messages nameable.
+        named = {cid: channel.topic for cid, channel in summary.channels.items()}
         for channel_id, _seq, log_time, _publish, _data in scan.messages():
-            merge_spans(spans, scan.channels[channel_id].topic, [log_time])
+            topic = named.get(channel_id)
+            if topic is None and channel_id in scan.channels:
+                topic = named[channel_id] = scan.channels[channel_id].topic
+            if topic is None:
+                raise BagError(
+                    f"{path}: a message on channel {channel_id}, which has no record (it was "
+                    "likely in a damaged chunk): run bag_recover on the bag"
+                )
+            merge_spans(spans, topic, [log_time])
     return spans
 
 

@@ -5,8 +5,10 @@
 It reads files that a crash truncated: the whole chunks are read and a
 ``TruncatedBagWarning`` names the file and where it ends (``strict=True`` makes
 that a ``TruncatedBagError`` instead). A chunk that fails its CRC is skipped with a
-``DamagedBagWarning`` naming it (``strict=True``: a ``DamagedBagError``). A bag
-directory is exactly the files its ``metadata.yaml`` lists (``bag_files``).
+``DamagedBagWarning`` naming it (``strict=True``: a ``DamagedBagError``), and so are
+the bytes ``McapScan`` skips at a corrupted record header of a file whose summary
+says where to go on. A bag directory is exactly the files its ``metadata.yaml``
+lists (``bag_files``).
 """
 
 from __future__ import annotations
@@ -88,7 +90,11 @@ def read_messages(
         for channel_id, _seq, log_time, publish_time, data in scan.messages():
             channel = scan.channels.get(channel_id)
             if channel is None:
-                raise BagError(f"{path}: a message on channel {channel_id}, which has no record")
+                raise BagError(
+                    f"{path}: a message on channel {channel_id}, which has no record (it was "
+                    "likely in a damaged chunk): run bag_recover on the bag to keep every "
+                    "message it can name"
+                )
             schema = scan.schemas.get(channel.schema_id)
             yield RawMessage(
                 channel.topic, schema.name if schema else "", log_time, publish_time, data

@@ -4,7 +4,11 @@ A kill -9 or a power loss leaves the last ``.mcap`` file without its summary and
 footer; a flipped bit on disk leaves a chunk that fails its CRC. ``recover``
 rewrites every such file from its readable chunks (schemas, channels and messages,
 bytes and times unchanged) into a complete file with indexes and a summary: a
-damaged chunk is skipped and counted, every chunk after it kept. ``metadata.yaml``
+damaged chunk is skipped and counted, every chunk after it kept (past a corrupted
+record header too, when the file's summary says where the next chunk starts; without
+one, the report says the rest of the file was unreadable). Messages whose channel
+record was in a damaged chunk cannot be named: they are left out and counted. What
+is lost is counted against the file's summary whenever it has one. ``metadata.yaml``
 is rebuilt from what the files hold, keeping the ``custom_data`` and QoS that were
 recorded (from ``metadata.yaml``, or else from the files' own metadata records).
 
@@ -25,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,10 +63,17 @@ class RecoveryReport:
     output: Path | None = None
     rewritten: dict[str, str] = field(default_factory=dict)
     damaged: dict[str, list[DamagedChunk]] = field(default_factory=dict)
-    #: Messages known lost: in damaged chunks, or missing against a file's summary.
+    #: Messages known lost: in damaged chunks, on unnamed channels, or missing against
+    #: a file's summary.
     lost_messages: int = 0
     #: Damaged chunks whose message count is unknown.
     lost_unknown: int = 0
+    #: Files whose unreadable rest held an unknown number of messages (no summary says).
+    lost_unread: int = 0
+    #: Files whose rest could not be read: name -> (first byte unread, file size).
+    unreadable: dict[str, tuple[int, int]] = field(default_factory=dict)
+    #: Messages left out per file: their channel record was in a damaged chunk.
+    unnamed: dict[str, int] = field(default_factory=dict)
     #: Files holding nothing, left out of the bag: name -> what became of them.
     set_aside: dict[str, str] = field(default_factory=dict)
     #: Originals kept beside their replacements.
@@ -81,15 +93,23 @@ class RecoveryReport:
         lines += [f"  rewrote {name}: it was {why}" for name, why in self.rewritten.items()]
         for name, chunks in self.damaged.items():
             lines += [f"  skipped in {name}: {chunk.describe()}" for chunk in chunks]
-        if self.lost_messages or self.lost_unknown:
-            lines.append(
-                f"  lost: {self.lost_messages} messages"
-                + (
-                    f" and {self.lost_unknown} chunk(s) of unknown content"
-                    if self.lost_unknown
-                    else ""
-                )
-            )
+        lines += [
+            f"  unreadable in {name}: the rest of the file, bytes {start} to {size} "
+            f"({size - start} bytes), could not be read"
+            for name, (start, size) in self.unreadable.items()
+        ]
+        lines += [
+            f"  left out of {name}: {count} messages on channels whose records were in a "
+            "damaged chunk (they cannot be named)"
+            for name, count in self.unnamed.items()
+        ]
+        lost = [f"{self.lost_messages} messages"] if self.lost_messages else []
+        if self.lost_unknown:
+            lost.append(f"{self.lost_unknown} chunk(s) of unknown content")
+        if self.lost_unread:
+            lost.append(f"whatever the unreadable rest of {self.lost_unread} file(s) held")
+        if lost:
+            lines.append("  lost: " + " and ".join(lost))
         lines += [f"  {name}: {what}" for name, what in self.set_aside.items()]
         lines += [f"  kept the original {path.name} beside it" for path in self.backups]
         lines += [f"  {note}" for note in self.notes]
@@ -112,6 +132,12 @@ class _File:
     counts: dict[int, int]
     #: keep (complete, undamaged), rewrite, or empty (nothing in it to read).
     action: str
+    #: Why it is rewritten.
+    why: str = ""
+    #: Readable messages on channels without a channel record: left out.
+    unnamed: int = 0
+    #: Messages its summary counts (None: it has no readable summary).
+    summary: int | None = None
 
 
 def recover(
@@ -201,20 +227,47 @@ def _file_index(path: Path) -> tuple[int, str]:
 
 
 def _scan(path: Path) -> _File:
-    """Scan one file; refuse (``BagError``) one that holds something other than MCAP."""
+    """Scan one file; refuse (``BagError``) one that holds something other than MCAP.
+
+    Messages on a channel that has no channel record by the end of the scan (it was
+    in a damaged chunk) are counted apart: they cannot be written to a named topic.
+    """
     scan = McapScan(path)
-    info, counts = FileInfo(path.name), dict[int, int]()
+    # Per channel id: count, first and last log time.
+    spans: dict[int, list[int]] = {}
     for channel_id, _seq, log_time, _pub, _data in scan.messages():
-        info.add(log_time)
-        counts[channel_id] = counts.get(channel_id, 0) + 1
+        span = spans.get(channel_id)
+        if span is None:
+            spans[channel_id] = [1, log_time, log_time]
+        else:
+            span[0] += 1
+            span[1], span[2] = min(span[1], log_time), max(span[2], log_time)
+    named = {cid: span for cid, span in spans.items() if cid in scan.channels}
+    info = FileInfo(path.name)
+    if named:
+        info.start_ns = min(span[1] for span in named.values())
+        info.end_ns = max(span[2] for span in named.values())
+        info.message_count = sum(span[0] for span in named.values())
+    counts = {cid: span[0] for cid, span in named.items()}
+    unnamed = sum(span[0] for cid, span in spans.items() if cid not in named)
     if scan.not_mcap:
         with path.open("rb") as stream:
             head = stream.read(len(MAGIC))
         if MAGIC.startswith(head):  # empty, or killed before its magic was out
             return _File(path, scan, info, counts, "empty")
         raise BagError(f"{path}: {scan.problem}: cannot recover it; nothing changed")
-    action = "keep" if scan.complete and not scan.damaged else "rewrite"
-    return _File(path, scan, info, counts, action)
+    summary = _summary_count(path)
+    why = ""
+    if not scan.complete:
+        why = scan.problem
+    elif scan.damaged:
+        why = f"{len(scan.damaged)} damaged chunk(s)"
+    elif unnamed:
+        why = f"{unnamed} messages on channels without a channel record"
+    elif summary is not None and summary > info.message_count:
+        why = f"short of messages: its summary counts {summary}, {info.message_count} readable"
+    action = "rewrite" if why else "keep"
+    return _File(path, scan, info, counts, action, why, unnamed, summary)
 
 
 def _recorded(
@@ -252,7 +305,7 @@ def _rebuild(
     metadata = BagMetadata(custom_data=custom_data)
     for file in files:
         scan = file.scan
-        for channel_id, count in file.counts.items():
+        for channel_id, count in file.counts.items():  # named channels only (``_scan``)
             topic = scan.channels[channel_id].topic
             metadata.counts[topic] = metadata.counts.get(topic, 0) + count
         metadata.files.append(file.info)
@@ -274,23 +327,32 @@ def _rebuild(
 
 
 def _account(file: _File, report: RecoveryReport) -> None:
-    """Add what ``file`` lost to ``report``."""
-    name = file.path.name
+    """Add what ``file`` lost to ``report``.
+
+    Against the file's summary when it has one (the shortfall of what was kept is
+    exact, whatever was skipped); else what the damaged chunks and unnamed channels
+    held, and the unreadable rest of the file, whose content is unknown.
+    """
+    name, scan = file.path.name, file.scan
     if file.action == "empty":
         return
     if file.action == "rewrite":
-        scan = file.scan
-        why = scan.problem if not scan.complete else f"{len(scan.damaged)} damaged chunk(s)"
-        report.rewritten[name] = why
-    if file.scan.damaged:
-        report.damaged[name] = list(file.scan.damaged)
-        summary = _summary_count(file.path) if file.scan.complete else None
-        if summary is not None:
-            report.lost_messages += max(0, summary - file.info.message_count)
-        else:
-            counts = [chunk.messages for chunk in file.scan.damaged]
-            report.lost_messages += sum(c for c in counts if c is not None)
-            report.lost_unknown += sum(c is None for c in counts)
+        report.rewritten[name] = file.why
+    if scan.damaged:
+        report.damaged[name] = list(scan.damaged)
+    if file.unnamed:
+        report.unnamed[name] = file.unnamed
+    unread = scan.unread_from is not None and not scan.complete
+    if unread:
+        report.unreadable[name] = (scan.unread_from or 0, scan.size)
+    counts = [chunk.messages for chunk in scan.damaged]
+    known = sum(c for c in counts if c is not None) + file.unnamed
+    if file.summary is not None:
+        report.lost_messages += max(file.summary - file.info.message_count, known)
+    else:
+        report.lost_messages += known
+        report.lost_unknown += sum(c is None for c in counts)
+        report.lost_unread += unread
 
 
 def _summary_count(path: Path) -> int | None:
@@ -298,7 +360,7 @@ def _summary_count(path: Path) -> int | None:
     try:
         with path.open("rb") as stream:
             summary = SeekingReader(stream, validate_crcs=False).get_summary()
-    except (McapError, OSError, ValueError, KeyError, EOFError):
+    except (McapError, OSError, ValueError, KeyError, EOFError, IndexError, struct.error):
         return None
     if summary is None or summary.statistics is None:
         return None
@@ -397,7 +459,9 @@ def _rewrite(file: _File, target: Path, metadata: BagMetadata) -> None:
             }
             messages = McapScan(file.path).messages()  # read again, a chunk at a time
             for channel_id, sequence, log_time, publish_time, data in messages:
-                writer.add_message(channel_ids[channel_id], log_time, data, publish_time, sequence)
+                target_id = channel_ids.get(channel_id)
+                if target_id is not None:  # else unnamed: left out, counted (``_scan``)
+                    writer.add_message(target_id, log_time, data, publish_time, sequence)
             records: dict[str, Any] = dict(scan.metadata)
             records["rosbag2"] = {"serialized_metadata": metadata.to_yaml()}
             for name, values in records.items():
