@@ -8,6 +8,7 @@ times, each topic with chosen offered QoS.
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -171,3 +172,17 @@ def campaign_bag(
         writer.write(f"{CAMPAIGN_NS}/{topic}", wire(data), ns, ns)
     writer.close()
     return path
+
+
+def chunk_offsets(file: Path) -> list[tuple[int, int]]:
+    """(offset, length) of every chunk record of ``file``'s data section."""
+    data = file.read_bytes()
+    pos, found = 8, []
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode == 0x06:
+            found.append((pos, length))
+        if opcode in (0x02, 0x0F):  # the footer, the data end
+            break
+        pos += 9 + length
+    return found

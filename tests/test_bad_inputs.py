@@ -13,7 +13,6 @@ import json
 import os
 import shutil
 import signal
-import struct
 import subprocess
 import time
 from collections.abc import Callable
@@ -25,6 +24,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 
+from bagmaker import chunk_offsets
 from campaignbag import campaign_bag
 from harness import Probe, diag_values, executable, mocap_node_on
 from softarm_bag import BagMetadata, BagWriter, McapScan, TopicInfo, read_messages
@@ -97,20 +97,6 @@ def chunked_bag(path: Path, chunks: int = 10, per_chunk: int = 100) -> list[byte
             writer.flush()
     writer.close()
     return data
-
-
-def chunk_offsets(file: Path) -> list[tuple[int, int]]:
-    """(offset, length) of every chunk record of ``file``."""
-    data = file.read_bytes()
-    pos, found = 8, []
-    while pos + 9 <= len(data):
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        if opcode == 0x06:
-            found.append((pos, length))
-        if opcode == 0x02:
-            break
-        pos += 9 + length
-    return found
 
 
 def flip_bit_in_chunk(file: Path, index: int) -> None:

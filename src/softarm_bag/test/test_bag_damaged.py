@@ -7,13 +7,13 @@ make the messages after it crash recovery.
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 import pytest
 from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 
+from bagmaker import chunk_offsets
 from softarm_bag import (
     BagError,
     BagWriter,
@@ -46,20 +46,6 @@ def chunked_bag(path: Path, chunks: int = 10, per_chunk: int = 100) -> list[byte
             writer.flush()
     writer.close()
     return [payload(i) for i in range(chunks * per_chunk)]
-
-
-def chunk_offsets(file: Path) -> list[tuple[int, int]]:
-    """(offset, length) of every chunk record of ``file``'s data section."""
-    data = file.read_bytes()
-    pos, found = 8, []
-    while pos + 9 <= len(data):
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        if opcode == 0x06:
-            found.append((pos, length))
-        if opcode in (0x02, 0x0F):  # the footer, the data end
-            break
-        pos += 9 + length
-    return found
 
 
 def corrupt(file: Path, offset: int, mask: int) -> None:
