@@ -18,7 +18,7 @@ from pathlib import Path
 
 import yaml
 
-from softarm_bringup.supervisor import Supervisor, load_config, print_to_stderr
+from softarm_bringup.supervisor import Supervisor, load_config, print_to_stderr, say_safely
 from softarm_common.cli import command_main
 from softarm_common.errors import SoftarmError
 
@@ -73,9 +73,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     log_dir = args.log_dir or Path("log") / time.strftime("bringup-%Y%m%d-%H%M%S")
     specs = load_config(args.config, parse_overrides(args.overrides), arm=args.arm)
     supervisor = Supervisor(specs, log_dir, echo=None if args.quiet else print_to_stderr)
-    print(f"bringup: {len(specs)} nodes from {args.config}, logs in {log_dir}", flush=True)
+    say_safely(f"bringup: {len(specs)} nodes from {args.config}, logs in {log_dir}")
     code = supervisor.run()
-    print(f"bringup: stopped; exit codes {supervisor.exit_codes}", flush=True)
+    say_safely(f"bringup: stopped; exit codes {supervisor.exit_codes}")
     return code
 
 

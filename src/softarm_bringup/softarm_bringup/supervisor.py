@@ -13,6 +13,7 @@ session, a closed pipe) drops echo lines, never a node's output.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import difflib
 import json
@@ -395,6 +396,12 @@ class _Console:
         except queue.Full:
             self.dropped += 1
 
+    def flush(self, timeout_s: float = 2.0) -> None:
+        """Wait, at most ``timeout_s``, until every line said so far is echoed (or dropped)."""
+        deadline = time.monotonic() + timeout_s
+        while self._lines.unfinished_tasks and not self.broken and time.monotonic() < deadline:
+            time.sleep(0.01)
+
     def _run(self) -> None:
         shown = 0
         while True:
@@ -410,6 +417,8 @@ class _Console:
             except Exception:  # any failure of the console (EIO, EPIPE) ends the echo
                 self.broken = True
                 return
+            finally:
+                self._lines.task_done()
 
 
 class _Child:
@@ -512,6 +521,9 @@ class Supervisor:
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self._echo = None if echo is None else _Console(echo)
+        #: The supervisor's own lines: never written from the supervising thread, which a
+        #: stalled console would stop.
+        self._notes = _Console(print_to_stderr)
         self._stop_timeout_s = stop_timeout_s
         self._children: list[_Child] = []
         self._stop = threading.Event()
@@ -524,6 +536,8 @@ class Supervisor:
         """
         try:
             for spec in self.specs:
+                if self._stop.is_set():
+                    raise _InterruptedError  # a command source must not start after it
                 child = _Child(spec, self.log_dir, self._echo)
                 self._children.append(child)
                 child.wait_ready(self._stop)
@@ -559,6 +573,10 @@ class Supervisor:
             self.stop()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+            # What the nodes said while stopping reaches the console before the result.
+            for console in (self._echo, self._notes):
+                if console is not None:
+                    console.flush()
         if failure is None:
             failure = self._unclean_stop()
         if failure is not None:
@@ -590,7 +608,7 @@ class Supervisor:
                     )
                 elif child.spec.label not in said:
                     said.add(child.spec.label)
-                    print_to_stderr(
+                    self._notes.say(
                         f"bringup: {child.spec.label} exited with code {code} (not required: "
                         f"the set goes on); its log: {child.log_path}"
                     )
@@ -621,3 +639,12 @@ class Supervisor:
 def print_to_stderr(line: str) -> None:
     """Echo a child's line on standard error (keeps standard output for results)."""
     print(line, file=sys.stderr, flush=True)
+
+
+def say_safely(line: str) -> None:
+    """Print a line of the command's own on standard output; a console gone is no error.
+
+    The run's exit code must not be lost to a closed pipe or a hung-up terminal.
+    """
+    with contextlib.suppress(OSError):
+        print(line, flush=True)

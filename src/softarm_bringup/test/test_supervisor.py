@@ -223,6 +223,21 @@ def test_a_console_that_breaks_or_stalls_loses_no_line_of_a_node(prefix: Path, c
     assert "chatty running" in lines
 
 
+def test_a_healthy_console_gets_every_line_before_the_run_returns(prefix: Path) -> None:
+    journal = prefix / "journal"
+    shown: list[str] = []
+    supervisor = Supervisor(
+        [spec("chatty", journal, "chatty"), spec("collector", journal, "finish", ends_run=True)],
+        prefix / "logs",
+        echo=shown.append,
+    )
+    assert supervisor.run(timeout_s=30) == 0
+    assert shown.count("[chatty] chatty running") == 1
+    assert [line for line in shown if line.startswith("[chatty] line ")] == [
+        f"[chatty] line {i}" for i in range(20000)
+    ]
+
+
 def test_config_files_merge_shared_parameters_and_overrides(tmp_path: Path) -> None:
     config = tmp_path / "set.yaml"
     config.write_text(

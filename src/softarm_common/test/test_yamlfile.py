@@ -40,3 +40,15 @@ def test_a_user_file_with_a_repeated_key_is_a_config_error_naming_it(tmp_path) -
         ConfigError, match=r"(?s)arm .*arm.yaml: not valid YAML: .*'name' is given twice"
     ):
         read_yaml_mapping(path, "arm")
+
+
+def test_merge_keys_load_and_override_as_in_safe_load() -> None:
+    text = "base: &b {a: 1, c: 2}\nx:\n  <<: *b\n  a: 3\n"
+    assert (
+        load_yaml(text)
+        == yaml.safe_load(text)
+        == {
+            "base": {"a": 1, "c": 2},
+            "x": {"a": 3, "c": 2},
+        }
+    )

@@ -423,6 +423,8 @@ class IkController(Node):
     def on_pose(self, data: bytes) -> None:
         """Keep the latest measured tip position (a command may be waiting for it)."""
         received_ns = self.get_clock().now().nanoseconds
+        # Before the pose is kept: the one kept so far arrived before a step, this one after.
+        self.watch_clock(received_ns)
         pose = self.read_pose(data, "tip_pose")
         if pose is not None and self.loop.on_pose(np.array(pose[1][:3]), received_ns, pose[0]):
             self.tick()
@@ -474,13 +476,7 @@ class IkController(Node):
         if self.loop.done or (self.posture is not None and self.posture.blocked):
             return  # ended, or held for the posture
         now_ns = self.get_clock().now().nanoseconds
-        if self.clock_watch is not None and (step_ns := self.clock_watch.step_ns(now_ns)):
-            self.loop.shift_clock(step_ns)
-            self.get_logger().warning(
-                f"the system clock stepped {step_ns / 1e9:+.3f} s "
-                f"({self.clock_watch.steps} so far): the schedule moved with it, so no step is "
-                "sent early, late or twice"
-            )
+        self.watch_clock(now_ns)
         if not self.loop.started:
             if now_ns == 0 or not self.listeners.check():
                 return  # no clock yet, or nobody to command (or to record) yet
@@ -493,6 +489,16 @@ class IkController(Node):
             self.finished = self.exit_when_done
         elif outcome is not None:
             self.publish_step(outcome)
+
+    def watch_clock(self, now_ns: int) -> None:
+        """On the system clock: move the run's times with a step of it, and say so."""
+        if self.clock_watch is None or not (step_ns := self.clock_watch.step_ns(now_ns)):
+            return
+        self.loop.shift_clock(step_ns)
+        self.get_logger().warning(
+            f"the system clock stepped {step_ns / 1e9:+.3f} s ({self.clock_watch.steps} so "
+            "far): the schedule moved with it, so no step is sent early, late or twice"
+        )
 
     def publish_step(self, outcome: StepOutcome) -> None:
         """Publish one step's command and state, log what it says, report its health."""
