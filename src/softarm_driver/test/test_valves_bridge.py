@@ -250,8 +250,12 @@ def test_a_bridge_that_stops_deciding_is_vented_by_its_link_and_says_why(board, 
     c.core.tick()
     wait_until(lambda: board.setpoint_counts() == [8000] * 6 and board.enabled())
     # No tick for longer than the link allows (an executor stalled): the link vents alone.
-    wait_until(lambda: not board.enabled(), timeout=5.0, what="vented by the link")
-    assert board.setpoint_counts() == [0] * 6
+    # The vent clears the coil first, then zeroes the setpoints.
+    wait_until(
+        lambda: not board.enabled() and board.setpoint_counts() == [0] * 6,
+        timeout=5.0,
+        what="vented by the link",
+    )
     out = c.core.tick()
     assert out.status is Status.DEVICE_ERROR and "no decision from the bridge" in out.detail
     assert "DEVICE_ERROR (vented): modbus tcp" in c.log(logging.ERROR)

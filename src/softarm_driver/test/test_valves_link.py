@@ -340,9 +340,13 @@ def test_a_caller_that_stops_deciding_is_vented_by_the_link(board: ValveBoard) -
         assert link.submit(np.array([30.0] * 6), True, 0)
         wait_until(board.enabled)
         # Nothing is submitted again: the caller's loop has stalled.
-        wait_until(lambda: not board.enabled(), timeout=5.0, what="vented by the link")
+        # The vent clears the coil first, then zeroes the setpoints.
+        wait_until(
+            lambda: not board.enabled() and board.setpoint_counts() == [0] * 6,
+            timeout=5.0,
+            what="vented by the link",
+        )
         assert time.monotonic() - start > link.stale_after_s
-        assert board.setpoint_counts() == [0] * 6
         assert link.fault_generation == 1 and link.connected
         assert "no decision from the bridge for" in link.last_error
         assert not link.submit(np.array([30.0] * 6), True, 0)  # decided before the vent
