@@ -190,32 +190,35 @@ def test_a_vent_during_a_task_releases_then_stops_with_the_reason(
     assert reason in report and "1/2 steps completed" in report
 
 
-def test_the_first_target_waits_for_the_valves_to_be_enabled(
+def test_vented_valves_hold_the_task_until_they_are_enabled(
     launch, probe: Probe, tmp_path: Path, model_file: Path
 ):
     (a,) = points(model_file, [(0.4, 0.0)])
     valves = probe.publisher(ValveState, "/softarm/valve_state", STATE_QOS)
-    targets = probe.subscribe(PointStamped, "/softarm/target", STATE_QOS)
-    task = {"name": "reach", "steps": [{"name": "reach", "target": a, "dwell": 1}]}
-    standin, node = start_task(launch, tmp_path, model_file, task, watch_valves=True)
-    probe.wait_for_subscribers(valves)
-    # Vented, as a real arm is after its bringup until a person enables it: no target,
-    # and no fault either.
-    vented = ValveState(enabled=False, status=ValveState.VENTED_COMMAND, detail="call enable")
-    said = "waiting for the valves before the first target: valves vented (status 2: call enable)"
-    wait_until(
-        lambda: (valves.publish(vented), said in node.log())[1], timeout=20, what="the wait said"
-    )
-    for _ in range(10):
-        valves.publish(vented)
-        time.sleep(0.1)
-    assert targets.messages == [] and node.alive()
-    enabled = ValveState(enabled=True, status=ValveState.OK)
-    wait_until(
-        lambda: (valves.publish(enabled), bool(targets.messages))[1], timeout=20, what="a target"
-    )
-    wait_until(lambda: (valves.publish(enabled), not node.alive())[1], timeout=30, what="done")
-    assert node.wait(10) == 0
+    # Vented, as a real arm's bridge is from its start until a person enables it.
+    state = [ValveState(enabled=False, status=ValveState.VENTED_COMMAND, detail="call enable")]
+    done = threading.Event()
+
+    def bridge() -> None:  # a valve_state every 50 ms, as the bridge sends at 20 Hz
+        while not done.wait(0.05):
+            valves.publish(state[0])
+
+    threading.Thread(target=bridge, daemon=True).start()
+    # 30 periods of the stand-in's 0.1 s: 3 s if they counted while vented.
+    task = {"name": "reach", "steps": [{"name": "reach", "target": a, "dwell": 30}]}
+    try:
+        standin, node = start_task(launch, tmp_path, model_file, task, watch_valves=True)
+        said = (
+            "waiting for the valves before the task goes on: valves vented (status 2: call enable)"
+        )
+        wait_until(lambda: said in node.log(), timeout=20, what="the hold said")
+        time.sleep(4.0)  # periods arrive all along: none may count
+        assert node.alive() and "task reach done" not in node.log()
+        state[0] = ValveState(enabled=True, status=ValveState.OK)
+        assert node.wait(30) == 0
+    finally:
+        done.set()
+    assert "task reach done" in node.log()
     assert calls(standin.log()) == []  # no stop, no vent
 
 

@@ -7,9 +7,11 @@ service (std_srvs/SetBool, true = grip). Bodies come from ``bodies/<name>`` (wor
 poses, put into ``softarm_base`` with the base body's fresh pose or a fixed
 transform; a pose already in ``softarm_base`` is taken as it is).
 
-With ``watch_valves`` the first target waits for a ``valve_state`` that shows the
-valves enabled and OK (on the real arm a person enables them after the bringup), with a
-WARN and on ``/diagnostics`` while it waits. From then on, a fault (the valves vented,
+With ``watch_valves``, until a ``valve_state`` has shown the valves enabled and OK, one
+that shows them vented holds the task where it is (on the real arm a person enables them
+after the bringup), with a WARN and on ``/diagnostics``; in lock-step simulation the
+first state comes only with the first command, which the first target brings. Once they
+were enabled, a fault (the valves vented,
 the controller silent or in error, the tip or a body lost
 too long, the effector refusing) or Ctrl-C stops the task: the effector rule first
 (``on_stop: release`` releases a grip), then the controller stops commanding
@@ -122,8 +124,9 @@ class TaskNode(Node):
             True,
             "start once valve_state shows the valves enabled; stop the task when they vent",
         )
-        #: Before the start: why the valves are not ready ("" once they are).
-        self.valves_waiting = "no valve_state yet" if self.watch_valves else ""
+        #: Until the valves were first enabled: why the task holds ("": it does not).
+        self.valves_waiting = ""
+        self.valves_enabled_once = not self.watch_valves
         self._valves_said = ""
         report_dir = declare(self, "report_dir", "out/tasks", "folder of the run's report")
         self.exit_when_done = declare(self, "exit_when_done", True, "end the node after the task")
@@ -214,27 +217,40 @@ class TaskNode(Node):
     def on_state(self, msg: ControllerState) -> None:
         """One controller period: step the machine, publish its target."""
         self.last_state_s = time.monotonic()
+        if self.holding_for_valves():
+            return  # no period counts toward a step while the valves are vented
         target = np.array([msg.target.x, msg.target.y, msg.target.z])
         measured = np.array([msg.measured.x, msg.measured.y, msg.measured.z])
         self.say(self.run.on_state(target, measured, self.resolve))
         self.after_step()
 
     def on_valves(self, msg: ValveState) -> None:
-        """Before the start: whether the valves are ready; once running, a vent stops it."""
+        """Until the valves were first enabled, hold the task; after, a vent stops it."""
         if not self.watch_valves:
             return
         ready = msg.enabled and msg.status == ValveState.OK
-        if self.last_state_s is None:
+        if ready:
+            self.valves_enabled_once, self.valves_waiting = True, ""
+        elif not self.valves_enabled_once:
+            state = "enabled" if msg.enabled else "vented"
             self.valves_waiting = (
-                ""
-                if ready
-                else (
-                    f"valves {'enabled' if msg.enabled else 'vented'} "
-                    f"(status {msg.status}: {msg.detail or 'no detail'})"
-                )
+                f"valves {state} (status {msg.status}: {msg.detail or 'no detail'})"
             )
-        elif not self.run.finished and not ready:
+        elif self.last_state_s is not None and not self.run.finished:
             self.fault(f"valves vented (status {msg.status}: {msg.detail or 'no detail'})")
+
+    def holding_for_valves(self) -> bool:
+        """Whether the valves, not yet enabled, hold the task (said once per reason)."""
+        if not self.valves_waiting:
+            return False
+        if self.valves_waiting != self._valves_said:
+            self._valves_said = self.valves_waiting
+            self.get_logger().warning(
+                f"waiting for the valves before the task goes on: {self.valves_waiting}; "
+                "enable them (softarm valves enable)"
+            )
+            self.publish_health()
+        return True
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         """The controller reports an error (a model failure): stop."""
@@ -249,13 +265,7 @@ class TaskNode(Node):
         if self.finished:
             return
         if self.last_state_s is None:
-            if self.valves_waiting:
-                if self.valves_waiting != self._valves_said:
-                    self._valves_said = self.valves_waiting
-                    self.get_logger().warning(
-                        f"waiting for the valves before the first target: "
-                        f"{self.valves_waiting}; enable them (softarm valves enable)"
-                    )
+            if self.holding_for_valves():
                 return
             if self.run.retry_start(self.resolve) and self.listeners.check():
                 self.publish_target()
@@ -336,7 +346,7 @@ class TaskNode(Node):
             level, message = Level.ERROR, f"stopped: {run.stop_request.reason}"
         elif run.phase == "done":
             level, message = Level.OK, "task done"
-        elif self.last_state_s is None and self.valves_waiting:
+        elif self.valves_waiting:
             level, message = Level.WARN, f"waiting for the valves: {self.valves_waiting}"
         elif run.step.follow and run.follow.lost:
             level, message = Level.WARN, f"body {run.step.follow} lost: holding the target"
