@@ -113,9 +113,8 @@ def run(
                 f"{verb}: {error}; the valves may still {verb}: check with "
                 f"`softarm valves status` before you go on. Last valve_state: {shown.strip()}"
             )
-            kind = CallInterruptedError if isinstance(error, CallInterruptedError) else None
-            if kind is not None:
-                raise kind(message, sent=True) from None
+            if isinstance(error, CallInterruptedError):
+                raise CallInterruptedError(message, sent=True) from None
             raise ValveCommandError(message) from None
         if isinstance(error, CallInterruptedError):
             raise

@@ -215,22 +215,13 @@ class ControlLoop:
         if fresh == self.stale:
             if fresh:
                 notices.append(Notice("info", "tip_pose is back: closed loop again"))
-            elif before_last_step:
-                notices.append(
-                    Notice(
-                        "warning",
-                        f"no tip_pose since step {step - 1} went out: closed loop falls back "
-                        "to open loop",
-                    )
-                )
             else:
-                notices.append(
-                    Notice(
-                        "warning",
-                        f"no tip_pose in the last {self.stale_s} s: closed loop falls back to "
-                        "open loop",
-                    )
+                why = (
+                    f"no tip_pose since step {step - 1} went out"
+                    if before_last_step
+                    else f"no tip_pose in the last {self.stale_s} s"
                 )
+                notices.append(Notice("warning", f"{why}: closed loop falls back to open loop"))
             self.stale = not fresh
         return (self.pose.position_m if fresh else None), notices
 
