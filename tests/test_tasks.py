@@ -220,6 +220,8 @@ def test_vented_valves_hold_the_task_until_they_are_enabled(
         done.set()
     assert "task reach done" in node.log()
     assert calls(standin.log()) == []  # no stop, no vent
+    report = next((tmp_path / "reports").glob("reach-*.md")).read_text()
+    assert "waiting for the valves before the task goes on" in report
 
 
 def test_ctrl_c_releases_the_grip_stops_the_controller_then_vents(

@@ -245,11 +245,16 @@ class TaskNode(Node):
             return False
         if self.valves_waiting != self._valves_said:
             self._valves_said = self.valves_waiting
-            self.get_logger().warning(
-                f"waiting for the valves before the task goes on: {self.valves_waiting}; "
-                "enable them (softarm valves enable)"
+            # A warning like the machine's: logged, and in the report's notes.
+            self.say(
+                [
+                    Notice(
+                        "warning",
+                        f"waiting for the valves before the task goes on: "
+                        f"{self.valves_waiting}; enable them (softarm valves enable)",
+                    )
+                ]
             )
-            self.publish_health()
         return True
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
