@@ -48,6 +48,29 @@ def start_task(launch, tmp_path: Path, model_file: Path, task: dict, **params):
     return standin, node
 
 
+class Bridge:
+    """A stand-in valve bridge's ``valve_state``: ``state`` every 50 ms, as the bridge at 20 Hz.
+
+    Started before the task node, so the task's first valve_state is this one.
+    """
+
+    def __init__(self, probe: Probe, state: ValveState) -> None:
+        self.state = state
+        self._publisher = probe.publisher(ValveState, "/softarm/valve_state", STATE_QOS)
+        self._done = threading.Event()
+        threading.Thread(target=self._run, daemon=True).start()
+
+    def _run(self) -> None:
+        while not self._done.wait(0.05):
+            self._publisher.publish(self.state)
+
+    def stop(self) -> None:
+        self._done.set()
+
+
+ENABLED = ValveState(enabled=True, status=ValveState.OK)
+
+
 def calls(log: str) -> list[str]:
     return [line.split("call: ")[1].strip() for line in log.splitlines() if "call: " in line]
 
@@ -162,7 +185,7 @@ def test_a_vent_during_a_task_releases_then_stops_with_the_reason(
     launch, probe: Probe, tmp_path: Path, model_file: Path
 ):
     a, b = points(model_file, [(0.4, 0.0), (-0.4, 0.2)])
-    valves = probe.publisher(ValveState, "/softarm/valve_state", STATE_QOS)
+    bridge = Bridge(probe, ENABLED)
     task = {
         "name": "carry",
         "on_stop": "release",
@@ -171,17 +194,16 @@ def test_a_vent_during_a_task_releases_then_stops_with_the_reason(
             {"name": "place", "target": b, "dwell": 1000, "action": "release"},
         ],
     }
-    standin, node = start_task(launch, tmp_path, model_file, task, watch_valves=True)
-    probe.wait_for_subscribers(valves)
-    enabled = ValveState(enabled=True, status=ValveState.OK)
-    wait_until(
-        lambda: (valves.publish(enabled), "step 2/2 place" in node.log())[1],
-        timeout=30,
-        what="gripped and carrying",
-    )
-    vented = ValveState(enabled=False, status=ValveState.VENTED_WATCHDOG, detail="no command")
-    wait_until(lambda: (valves.publish(vented), not node.alive())[1], timeout=20, what="a stop")
-    assert node.wait(10) == 1
+    try:
+        standin, node = start_task(launch, tmp_path, model_file, task, watch_valves=True)
+        node.wait_for_log("valve_state: the valves are enabled")
+        node.wait_for_log("step 2/2 place")  # gripped and carrying
+        bridge.state = ValveState(
+            enabled=False, status=ValveState.VENTED_WATCHDOG, detail="no command"
+        )
+        assert node.wait(20) == 1
+    finally:
+        bridge.stop()
     # The effector rule first (release), then the controller stops, then the vent.
     assert calls(standin.log()) == ["grip", "release", "stop", "vent"]
     reason = "valves vented (status"
@@ -194,16 +216,10 @@ def test_vented_valves_hold_the_task_until_they_are_enabled(
     launch, probe: Probe, tmp_path: Path, model_file: Path
 ):
     (a,) = points(model_file, [(0.4, 0.0)])
-    valves = probe.publisher(ValveState, "/softarm/valve_state", STATE_QOS)
     # Vented, as a real arm's bridge is from its start until a person enables it.
-    state = [ValveState(enabled=False, status=ValveState.VENTED_COMMAND, detail="call enable")]
-    done = threading.Event()
-
-    def bridge() -> None:  # a valve_state every 50 ms, as the bridge sends at 20 Hz
-        while not done.wait(0.05):
-            valves.publish(state[0])
-
-    threading.Thread(target=bridge, daemon=True).start()
+    bridge = Bridge(
+        probe, ValveState(enabled=False, status=ValveState.VENTED_COMMAND, detail="call enable")
+    )
     # 30 periods of the stand-in's 0.1 s: 3 s if they counted while vented.
     task = {"name": "reach", "steps": [{"name": "reach", "target": a, "dwell": 30}]}
     try:
@@ -214,10 +230,10 @@ def test_vented_valves_hold_the_task_until_they_are_enabled(
         wait_until(lambda: said in node.log(), timeout=20, what="the hold said")
         time.sleep(4.0)  # periods arrive all along: none may count
         assert node.alive() and "task reach done" not in node.log()
-        state[0] = ValveState(enabled=True, status=ValveState.OK)
+        bridge.state = ENABLED
         assert node.wait(30) == 0
     finally:
-        done.set()
+        bridge.stop()
     assert "task reach done" in node.log()
     assert calls(standin.log()) == []  # no stop, no vent
     report = next((tmp_path / "reports").glob("reach-*.md")).read_text()

@@ -230,6 +230,8 @@ class TaskNode(Node):
             return
         ready = msg.enabled and msg.status == ValveState.OK
         if ready:
+            if not self.valves_enabled_once:
+                self.get_logger().info("valve_state: the valves are enabled")
             self.valves_enabled_once, self.valves_waiting = True, ""
         elif not self.valves_enabled_once:
             state = "enabled" if msg.enabled else "vented"
