@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import replace
@@ -16,9 +17,15 @@ from hypothesis import strategies as st
 from harness import wait_until
 from softarm_driver.valves.bridge import BridgeConfig, BridgeCore
 from softarm_driver.valves.effector import EffectorConfig
-from softarm_driver.valves.link import LinkConfig, ModbusValves, Readback, ValveLink
+from softarm_driver.valves.link import (
+    MAX_BLOCKED_WORKERS,
+    LinkConfig,
+    ModbusValves,
+    Readback,
+    ValveLink,
+)
 from softarm_driver.valves.registers import EffectorOutput, RegisterMap
-from softarm_driver.valves.safety import SafetyConfig, SafetyMachine, Status
+from softarm_driver.valves.safety import SafetyConfig, SafetyMachine, SafetyOutput, Status
 from softarm_sim.valve_board import ValveBoard
 
 
@@ -294,6 +301,136 @@ def test_a_dead_link_thread_is_a_device_fault_vented_and_restarted(board, rig) -
     c.advance(0.1)
     c.core.tick()
     wait_until(lambda: board.setpoint_counts() == [1000] * 6 and board.enabled())
+
+
+class _Wedge:
+    """Once armed, the next measured-pressure read on any connection waits for ``release``.
+
+    A wedged driver, as no request timeout covers; ``wedged`` counts the requests caught.
+    """
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.armed = threading.Event()
+        self.released = threading.Event()
+        self.wedged = 0
+        read_measured = ModbusValves.read_measured
+
+        def wedges(valves: ModbusValves) -> list[int]:
+            if self.armed.is_set():
+                self.armed.clear()
+                self.wedged += 1
+                self.released.wait(30)
+            return read_measured(valves)
+
+        monkeypatch.setattr(ModbusValves, "read_measured", wedges)
+
+    def catch_one(self) -> None:
+        """Wedge the link's next cycle and wait until it is caught."""
+        wedged = self.wedged
+        self.armed.set()
+        wait_until(lambda: self.wedged > wedged, what="the link's request wedged")
+
+    def release(self) -> None:
+        self.armed.clear()
+        self.released.set()
+
+
+def stuck_rig(rig, board: ValveBoard) -> Core:
+    """A connected core whose link has a short stale bound."""
+    c = rig(safety=SafetyConfig(slew_rate_kpa_per_s=1e6, command_timeout_s=60.0))
+    c.link.stop_and_vent()
+    config = replace(c.link._config, io_timeout_s=0.05)
+    c.link = c.core.link = ValveLink(ModbusValves(config, board.register_map), 250.0).start()
+    c.connect()
+    return c
+
+
+def tick_until_stuck(c: Core) -> SafetyOutput:
+    """Tick (without moving the bridge's clocks) until the bridge sees the link stuck again."""
+
+    def seen() -> int:
+        return sum("DEVICE_ERROR: test board: link stuck" in text for _, text in c.lines)
+
+    before = seen()
+
+    def ticked_and_seen() -> bool:
+        c.core.tick()
+        return seen() > before
+
+    wait_until(ticked_and_seen, what="stuck link seen")
+    return c.core.output
+
+
+def test_a_stuck_link_worker_is_vented_replaced_and_counted(board, rig, monkeypatch) -> None:
+    wedge = _Wedge(monkeypatch)
+    c = stuck_rig(rig, board)
+    try:
+        c.core.command([80.0] * 6, stamp_s=c.node.t)
+        c.advance(0.1)
+        c.core.tick()
+        wait_until(lambda: board.setpoint_counts() == [8000] * 6 and board.enabled())
+        stuck = c.link._worker.thread
+        wedge.catch_one()
+        out = tick_until_stuck(c)
+        assert out.status is Status.DEVICE_ERROR and not out.enabled
+        assert "replaced by a new worker on a new connection" in out.detail
+        assert "DEVICE_ERROR: test board: link stuck" in c.log(logging.ERROR)
+        assert "emergency vent of test board confirmed" in c.log()
+        assert not board.enabled() and board.setpoint_counts() == [0] * 6
+        counters = c.core.counters()
+        assert counters["link_replacements"] == 1 and counters["link_blocked_workers"] == 1
+        assert counters["link_alive"] and counters["link_restarts"] == 0
+        assert stuck.is_alive() and c.link._worker.thread is not stuck
+        # The bridge drives the valves again through the new worker, once enabled.
+        wait_until(lambda: c.link.connected, what="the new worker connected")
+        assert c.core.enable()[0]
+        c.core.command([10.0] * 6, stamp_s=c.node.t)
+        c.advance(0.1)
+        c.core.tick()
+        wait_until(lambda: board.setpoint_counts() == [1000] * 6 and board.enabled())
+        wedge.release()
+        wait_until(lambda: not stuck.is_alive(), what="the stuck thread ended")
+        assert c.core.counters()["link_blocked_workers"] == 0
+        assert c.core.tick().status is Status.OK
+        assert board.setpoint_counts() == [1000] * 6 and board.enabled()
+    finally:
+        wedge.release()
+
+
+def test_past_the_bound_a_stuck_worker_is_not_replaced_and_the_bridge_says_so(
+    board, rig, monkeypatch
+) -> None:
+    wedge = _Wedge(monkeypatch)
+    c = stuck_rig(rig, board)
+    try:
+        for n in range(1, MAX_BLOCKED_WORKERS + 1):
+            wait_until(lambda: c.link.connected, what=f"worker {n} connected")
+            wedge.catch_one()
+            assert "replaced by a new worker" in tick_until_stuck(c).detail
+            assert c.core.counters()["link_replacements"] == n
+        wait_until(lambda: c.link.connected, what="the last worker connected")
+        wedge.catch_one()
+        out = tick_until_stuck(c)
+        assert out.status is Status.DEVICE_ERROR and not out.enabled
+        assert (
+            f"not replaced: {MAX_BLOCKED_WORKERS} workers replaced before are still blocked "
+            f"(at most {MAX_BLOCKED_WORKERS}), so the valves stay vented" in out.detail
+        )
+        assert "link stuck: no complete write/read cycle for" in c.log(logging.ERROR)
+        assert out.detail in c.log(logging.ERROR)  # the DEVICE_ERROR line says why
+        counters = c.core.counters()
+        assert counters["link_replacements"] == MAX_BLOCKED_WORKERS
+        assert counters["link_blocked_workers"] == MAX_BLOCKED_WORKERS
+        assert not board.enabled() and board.setpoint_counts() == [0] * 6
+        ok, why = c.core.enable()
+        assert not ok and "not connected" in why
+        # Once the requests return, the replaced workers end and the link recovers.
+        wedge.release()
+        wait_until(lambda: c.core.counters()["link_blocked_workers"] == 0)
+        wait_until(lambda: c.link.connected, what="reconnected")
+        assert c.core.enable()[0]
+    finally:
+        wedge.release()
 
 
 # ----- the end effector on the board's digital output

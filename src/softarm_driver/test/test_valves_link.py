@@ -11,7 +11,13 @@ from pymodbus.constants import ExcCodes
 
 from harness import wait_until
 from softarm_common.errors import ConfigError
-from softarm_driver.valves.link import DeviceError, LinkConfig, ModbusValves, ValveLink
+from softarm_driver.valves.link import (
+    MAX_BLOCKED_WORKERS,
+    DeviceError,
+    LinkConfig,
+    ModbusValves,
+    ValveLink,
+)
 from softarm_driver.valves.registers import RegisterMap
 from softarm_sim.valve_board import NullModem, ValveBoard
 
@@ -281,6 +287,136 @@ def test_a_stuck_worker_is_seen_and_the_board_vented_through_a_connection_of_its
     finally:
         valves.release.set()
         link.stop_and_vent()
+
+
+class _WedgedThenWatched(ModbusValves):
+    """Once ``wedge`` is set, a request wedged until released; records what it does after.
+
+    With ``fail``, the released request fails (a half-open socket finally reset).
+    """
+
+    def __init__(self, config: LinkConfig, fail: bool) -> None:
+        super().__init__(config, MAP)
+        self.fail = fail
+        self.wedge = threading.Event()
+        self.wedged = threading.Event()
+        self.release = threading.Event()
+        self.after_release: list[str] = []
+        self.closed_after_release = threading.Event()
+
+    def read_measured(self) -> list[int]:
+        if self.wedge.is_set() and not self.wedged.is_set():
+            self.wedged.set()
+            self.release.wait(30)
+            if self.fail:
+                raise DeviceError("injected: connection reset by peer")
+        return super().read_measured()
+
+    def _call(self, what: str, request, *args, **kwargs):
+        if self.release.is_set():
+            self.after_release.append(what)
+        return super()._call(what, request, *args, **kwargs)
+
+    def close(self) -> None:
+        if self.release.is_set():
+            self.closed_after_release.set()
+        super().close()
+
+
+@pytest.mark.parametrize("fail", [False, True], ids=["answered", "failed"])
+def test_a_wedged_worker_is_replaced_and_when_its_request_returns_it_does_nothing(
+    board: ValveBoard, fail: bool
+) -> None:
+    config = LinkConfig(port=board.port, io_timeout_s=0.05, period_s=0.02)
+    valves = _WedgedThenWatched(config, fail)
+    link = ValveLink(valves, limit_kpa=250.0).start()
+    try:
+        wait_until(lambda: link.connected)
+        stuck = link._worker.thread
+        assert link.submit(np.array([30.0] * 6), True, 0)
+        wait_until(lambda: board.enabled() and board.setpoint_counts() == [3000] * 6)
+        valves.wedge.set()
+        wait_until(valves.wedged.is_set, what="wedged")
+        wait_until(lambda: link.last_cycle_age_s() > link.stale_after_s, what="stale")
+        assert link.connected and link.alive
+        link.declare_fault("stuck")
+        assert link.emergency_vent()
+        assert link.replace()
+        assert link.replacements == 1 and link.blocked_workers == 1
+        assert link.alive and link._worker.valves is not valves
+        wait_until(lambda: link.connected, what="the new worker connected")
+        assert not board.enabled() and board.setpoint_counts() == [0] * 6  # vented until
+        generation = link.fault_generation
+        assert link.submit(np.array([50.0] * 6), True, generation)
+        wait_until(lambda: board.enabled() and board.setpoint_counts() == [5000] * 6)
+        assert stuck.is_alive(), "the old thread is still wedged"
+        cycles = link.cycles
+        valves.release.set()
+        wait_until(lambda: not stuck.is_alive(), what="the old thread ended")
+        assert link.blocked_workers == 0
+        # Nothing after the request it was wedged in: no write, not even a vent.
+        assert valves.after_release == ([] if fail else ["reading measured pressures"])
+        assert valves.closed_after_release.is_set()
+        assert link.fault_generation == generation and link.connected
+        assert link.last_error == "stuck" and link.last_traceback == ""
+        wait_until(lambda: link.cycles > cycles + 2, what="the new worker still cycles")
+        assert board.enabled() and board.setpoint_counts() == [5000] * 6
+        assert link.readback().board_enabled
+        np.testing.assert_allclose(link.readback().written_kpa, [50.0] * 6)
+    finally:
+        valves.release.set()
+        assert link.stop_and_vent()
+    assert not board.enabled() and board.setpoint_counts() == [0] * 6
+
+
+def test_replacements_stop_while_too_many_replaced_workers_are_still_blocked(
+    board: ValveBoard, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    release = threading.Event()
+    wedged: list[str] = []
+    read_measured = ModbusValves.read_measured
+
+    def wedges_every_connection(valves: ModbusValves) -> list[int]:
+        if wedge.is_set():
+            wedged.append(threading.current_thread().name)
+            release.wait(30)
+        return read_measured(valves)
+
+    wedge = threading.Event()
+    monkeypatch.setattr(ModbusValves, "read_measured", wedges_every_connection)
+    config = LinkConfig(port=board.port, io_timeout_s=0.05, period_s=0.02)
+    link = ValveLink(ModbusValves(config, MAP), limit_kpa=250.0).start()
+    try:
+        wait_until(lambda: link.connected)
+        assert link.submit(np.array([30.0] * 6), True, 0)
+        wait_until(board.enabled)
+        wedge.set()
+        wait_until(lambda: len(wedged) == 1, what="the first worker wedged")
+        for n in range(1, MAX_BLOCKED_WORKERS + 1):
+            link.declare_fault(f"stuck {n}")
+            assert link.emergency_vent()
+            assert link.replace()
+            # Each new worker wedges in the first cycle of its new connection.
+            wait_until(lambda n=n: len(wedged) == n + 1, what=f"replacement {n} wedged")
+        assert link.blocked_workers == MAX_BLOCKED_WORKERS
+        link.declare_fault("stuck again")
+        assert link.emergency_vent()
+        current = link._worker
+        assert not link.replace(), "a fifth wedged connection must not be opened"
+        assert link._worker is current and link.alive
+        assert link.replacements == MAX_BLOCKED_WORKERS
+        assert len(set(wedged)) == MAX_BLOCKED_WORKERS + 1
+        assert not link.connected and not board.enabled() and board.setpoint_counts() == [0] * 6
+        # When the requests return, the replaced workers end and the current one carries on.
+        wedge.clear()
+        release.set()
+        wait_until(lambda: link.blocked_workers == 0, what="the replaced workers ended")
+        wait_until(lambda: link.connected, what="the current worker reconnected")
+        assert link.submit(np.array([20.0] * 6), True, link.fault_generation)
+        wait_until(lambda: board.enabled() and board.setpoint_counts() == [2000] * 6)
+    finally:
+        release.set()
+        assert link.stop_and_vent()
 
 
 class _WedgesOnSetpoints(ModbusValves):

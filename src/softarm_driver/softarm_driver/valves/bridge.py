@@ -12,8 +12,11 @@ with injected clocks:
   node's clock is rejected and counted, and does not feed the watchdog, so a
   replayed recording cannot drive the valves;
 - a link worker that died or stopped completing cycles is a device fault:
-  vented through a connection of its own (a dead one restarted); the link in turn
-  vents on its own when the bridge stops deciding (``watch_caller``);
+  vented through a connection of its own, then a dead one is restarted and a
+  stuck one replaced by a new worker on a new connection (refused, and said so,
+  while ``MAX_BLOCKED_WORKERS`` replaced ones are still blocked: the valves then
+  stay vented); the link in turn vents on its own when the bridge stops deciding
+  (``watch_caller``);
 - the board is believed only while it agrees: a measured pressure above
   ``max_pressure_kpa + pressure_tolerance_kpa``, or further than
   ``pressure_tolerance_kpa`` from what was written for longer than
@@ -38,7 +41,7 @@ import numpy as np
 from softarm_common.channels import CHANNEL_NAMES
 from softarm_common.errors import ConfigError
 from softarm_driver.valves.effector import EffectorConfig, EffectorRules, EffectorStatus
-from softarm_driver.valves.link import Readback, ValveLink
+from softarm_driver.valves.link import MAX_BLOCKED_WORKERS, Readback, ValveLink
 from softarm_driver.valves.safety import SafetyMachine, SafetyOutput, Status
 
 #: A reading older than this many link periods is not believed (nor shown), unless the
@@ -250,6 +253,8 @@ class BridgeCore:
             "link_alive": self.link.alive,
             "last_cycle_age_s": "none" if age is None else f"{age:.3f}",
             "link_restarts": self.link.restarts,
+            "link_replacements": self.link.replacements,
+            "link_blocked_workers": self.link.blocked_workers,
             "unstamped": self.unstamped,
             "clock_started": self.clock_started(),
             "last_stamp_rejection": self.last_stamp_rejection,
@@ -287,13 +292,25 @@ class BridgeCore:
         else:
             age = link.last_cycle_age_s()
             if link.connected and age is not None and age > link.stale_after_s:
+                blocked = link.blocked_workers
+                replaceable = blocked < MAX_BLOCKED_WORKERS
+                if replaceable:
+                    outcome = "replaced by a new worker on a new connection"
+                else:
+                    outcome = (
+                        f"not replaced: {blocked} workers replaced before are still blocked "
+                        f"(at most {MAX_BLOCKED_WORKERS}), so the valves stay vented until "
+                        "its request returns or the bridge restarts"
+                    )
                 message = (
                     f"{self.where}: link stuck: no complete write/read cycle for {age:.2f} s "
-                    f"(bound {link.stale_after_s:.2f} s)"
+                    f"(bound {link.stale_after_s:.2f} s); {outcome}"
                 )
                 link.declare_fault(message)
                 self._log(logging.ERROR, f"DEVICE_ERROR: {message}")
                 self._emergency_vent()
+                if replaceable:
+                    link.replace()
         generation, drops = link.fault_generation, link.board_drops
         connected = link.connected
         if drops != self._seen_drops:

@@ -31,8 +31,14 @@ writes the output off (and the vent is confirmed only when it reads back off),
 The caller watches the worker with ``alive`` and ``last_cycle_age_s``: a
 worker that died or stopped cycling is a fault the caller declares
 (``declare_fault``) and vents through a connection of its own
-(``emergency_vent``). A dead worker is replaced (``restart``); a stuck one
-reconnects by itself when its request returns.
+(``emergency_vent``). A dead worker is restarted on its client (``restart``). A
+stuck one is replaced (``replace``) by a new worker on a new client, since its
+request may never return (a wedged driver, a half-open socket no timeout covers);
+the stuck thread, if its request does return, makes no further request, changes
+nothing the link shares, closes its own client and ends. At most
+``MAX_BLOCKED_WORKERS`` replaced workers may be blocked at once (each holds a
+connection): past that, ``replace`` refuses and the link stays vented with its
+stuck worker, which carries on if its request returns.
 """
 
 from __future__ import annotations
@@ -43,7 +49,7 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from pymodbus.client import ModbusSerialClient, ModbusTcpClient
@@ -57,13 +63,15 @@ from softarm_driver.valves.registers import EffectorOutput, RegisterMap
 
 TRANSPORTS = ("tcp", "rtu")
 
+_T = TypeVar("_T")
+
 
 class DeviceError(SoftarmError):
     """A request to the valve board failed: timeout, exception response or lost link."""
 
 
 class _SupersededError(Exception):
-    """A fault came while the worker's cycle was under way: its output is void."""
+    """The worker's cycle is void: a fault came since its output was taken, or it was replaced."""
 
 
 def quiet_pymodbus() -> None:
@@ -300,6 +308,28 @@ class _Output:
 REQUESTS_PER_CYCLE = 5
 #: Requests an end effector adds to a cycle (its output written, and read back).
 EFFECTOR_REQUESTS = 2
+#: Most replaced workers that may still be blocked in a request at once; each holds a
+#: connection, and a board or driver that wedges every connection would pile them up.
+MAX_BLOCKED_WORKERS = 3
+
+
+class _Worker:
+    """One worker thread and what only it touches: its client, its caches, its cycle.
+
+    The link's current worker is the only one that may make a request or change
+    what the link shares; a replaced one checks that (``ValveLink._still_current``)
+    before each request and under ``_cond`` before each change, so it can never
+    clobber its successor's state.
+    """
+
+    def __init__(self, valves: ModbusValves, run: Callable[[_Worker], None], name: str) -> None:
+        self.valves = valves
+        #: The enable coil and the effector output as this worker last wrote them.
+        self.coil: bool | None = None
+        self.effector_value: bool | None = None
+        #: The fault generation of the output this worker's cycle is writing.
+        self.cycle_generation = 0
+        self.thread = threading.Thread(target=run, args=(self,), name=name, daemon=True)
 
 
 class ValveLink:
@@ -313,7 +343,6 @@ class ValveLink:
         *,
         watch_caller: bool = False,
     ) -> None:
-        self._valves = valves
         self._config = valves.config
         self._map = valves.map
         self._limit_kpa = limit_kpa
@@ -322,25 +351,25 @@ class ValveLink:
             self._map.check_effector(self._effector.output)
         self._cond = threading.Condition()
         self._output = _Output(np.zeros(N_CHANNELS), False)
-        self._effector_value: bool | None = None
         self._pending = False
         self._stop = False
-        self._thread: threading.Thread | None = None
+        self._workers_made = 0
+        self._worker = self._new_worker(valves)
+        #: Replaced workers whose thread has not ended (blocked in a request, or ending).
+        self._replaced: list[_Worker] = []
         self._connected = False
         self._fault_generation = 0
         self._board_drops = 0
         self._last_error = ""
         self._last_traceback = ""
         self._readback: Readback | None = None
-        self._coil: bool | None = None
         self._last_cycle_s: float | None = None
         self._watch_caller = watch_caller
         self._last_submit_s = time.monotonic()
-        #: The fault generation of the output the worker's cycle is writing.
-        self._cycle_generation = 0
         self.cycles = 0
         self.reconnects = 0
         self.restarts = 0
+        self.replacements = 0
 
     # ----- caller side (any thread)
     @property
@@ -351,9 +380,14 @@ class ValveLink:
 
     @property
     def alive(self) -> bool:
-        """True while the worker thread runs (False before ``start`` and after it died)."""
-        thread = self._thread
-        return thread is not None and thread.is_alive()
+        """True while the current worker thread runs (False before ``start`` and after it died)."""
+        return self._worker.thread.is_alive()
+
+    @property
+    def blocked_workers(self) -> int:
+        """Replaced workers whose thread has not ended yet (each may hold a connection)."""
+        with self._cond:
+            return len(self._replaced)
 
     @property
     def period_s(self) -> float:
@@ -434,26 +468,52 @@ class ValveLink:
             self._last_error = message
             self._output = self._vent_output()
             self._pending = True
-            self._coil = None
-            self._effector_value = None
+            self._worker.coil = None
+            self._worker.effector_value = None
             self._readback = None
             self._cond.notify_all()
 
     def start(self) -> ValveLink:
         """Start the worker thread."""
-        self._thread = threading.Thread(target=self._run, name="valve-link", daemon=True)
-        self._thread.start()
+        self._worker.thread.start()
         return self
 
     def restart(self) -> bool:
-        """Start a new worker if the last one died; True if one was started."""
+        """Start a new worker if the last one died; True if one was started.
+
+        The new worker takes over the dead one's client: nothing else uses it.
+        """
         with self._cond:
-            if self._stop:
+            if self._stop or self.alive:
                 return False
-        if self.alive:
-            return False
-        self._valves.close()
-        self.restarts += 1
+            self.restarts += 1
+            self._worker = self._new_worker(self._worker.valves)
+            self._cond.notify_all()
+        self.start()
+        return True
+
+    def replace(self) -> bool:
+        """Replace a stuck worker by a new one on a new client; True if one was started.
+
+        Call it after ``declare_fault`` (and ``emergency_vent``): the new worker
+        connects and vents until an output with the new fault generation is
+        submitted. The stuck worker's client is never used again; if its request
+        returns, the thread makes no further request, changes nothing the link
+        shares, closes that client and ends. That request, already sent, may still
+        land late: the new worker writes the setpoints over it every cycle and reads
+        the coil back (a coil it did not write is a board drop or a vent not
+        confirmed: both vent). Refused while stopping, when the worker is not
+        running (``restart`` a dead one), and while ``MAX_BLOCKED_WORKERS`` replaced
+        workers are still blocked: the link then stays as it is, vented by the
+        fault, with its stuck worker.
+        """
+        with self._cond:
+            if self._stop or not self.alive or len(self._replaced) >= MAX_BLOCKED_WORKERS:
+                return False
+            self._replaced.append(self._worker)
+            self.replacements += 1
+            self._worker = self._new_worker(ModbusValves(self._config, self._map))
+            self._cond.notify_all()
         self.start()
         return True
 
@@ -481,19 +541,21 @@ class ValveLink:
             self._stop = True
             self._output = self._vent_output()
             self._cond.notify_all()
-        if self._thread is not None:
-            self._thread.join(self._config.io_timeout_s * 8 + self._config.period_s + 1.0)
+            worker = self._worker
+        if worker.thread.ident is not None:
+            worker.thread.join(self._config.io_timeout_s * 8 + self._config.period_s + 1.0)
         if self.alive:  # stuck in a request: its connection cannot be trusted
             return self.emergency_vent()
+        valves = worker.valves
         try:
-            self._valves.connect()
-            self._valves.vent_and_verify(self._released())
+            valves.connect()
+            valves.vent_and_verify(self._released())
         except DeviceError as error:
             with self._cond:
                 self._last_error = str(error)
             return False
         finally:
-            self._valves.close()
+            valves.close()
         return True
 
     def _released(self) -> EffectorOutput | None:
@@ -509,71 +571,96 @@ class ValveLink:
         return _Output(np.zeros(N_CHANNELS), False, hold and self._output.effector_on)
 
     # ----- worker
-    def _run(self) -> None:
+    def _new_worker(self, valves: ModbusValves) -> _Worker:
+        """A worker on ``valves``, not started; its thread's name numbers it for logs."""
+        self._workers_made += 1
+        return _Worker(valves, self._run, f"valve-link-{self._workers_made}")
+
+    def _runs(self, worker: _Worker) -> bool:
+        """True while ``worker`` should go on: not stopping, and not replaced (hold ``_cond``)."""
+        return not self._stop and worker is self._worker
+
+    def _run(self, worker: _Worker) -> None:
+        """The worker thread: serve until stopped or replaced, then close its client."""
+        try:
+            self._serve(worker)
+        finally:
+            worker.valves.close()
+            with self._cond:
+                if worker in self._replaced:
+                    self._replaced.remove(worker)
+
+    def _serve(self, worker: _Worker) -> None:
         backoff = self._config.reconnect_backoff_min_s
         while True:
             try:
                 with self._cond:
-                    if self._stop:
+                    if not self._runs(worker):
                         return
                     connected = self._connected
                 if not connected:
-                    if self._reconnect():
+                    if self._reconnect(worker):
                         backoff = self._config.reconnect_backoff_min_s
                     else:
                         with self._cond:
-                            self._cond.wait_for(lambda: self._stop, timeout=backoff)
+                            self._cond.wait_for(lambda: not self._runs(worker), timeout=backoff)
                         backoff = min(backoff * 2, self._config.reconnect_backoff_max_s)
                     continue
                 with self._cond:
-                    self._cond.wait_for(lambda: self._pending or self._stop, self._config.period_s)
-                    if self._stop:
+                    self._cond.wait_for(
+                        lambda: self._pending or not self._runs(worker), self._config.period_s
+                    )
+                    if not self._runs(worker):
                         return
                     self._check_caller()
                     output, self._pending = self._output, False
-                    self._cycle_generation = self._fault_generation
-                self._cycle(output)
+                    worker.cycle_generation = self._fault_generation
+                self._cycle(worker, output)
             except Exception as error:  # any failure here is a device fault
                 self._fault(
+                    worker,
                     f"{self._config.where()}: link thread: {type(error).__name__}: {error}",
                     traceback.format_exc(),
                 )
                 with self._cond:
-                    self._cond.wait_for(lambda: self._stop, timeout=backoff)
+                    self._cond.wait_for(lambda: not self._runs(worker), timeout=backoff)
                 backoff = min(backoff * 2, self._config.reconnect_backoff_max_s)
 
-    def _reconnect(self) -> bool:
+    def _reconnect(self, worker: _Worker) -> bool:
         try:
-            self._valves.connect()
+            worker.valves.connect()
         except DeviceError as error:
             with self._cond:
-                self._last_error = str(error)
+                if worker is self._worker:
+                    self._last_error = str(error)
             return False
         with self._cond:
-            self._coil = None
-            self._effector_value = None
+            worker.coil = None
+            worker.effector_value = None
             output = self._output
-            self._cycle_generation = self._fault_generation
-        self._cycle(output)
+            worker.cycle_generation = self._fault_generation
+        self._cycle(worker, output)
         with self._cond:
+            if worker is not self._worker:
+                return False
             if self._connected:
                 self.reconnects += 1
             return self._connected
 
-    def _cycle(self, output: _Output) -> None:
+    def _cycle(self, worker: _Worker, output: _Output) -> None:
         """One write of ``output`` and one read back; a failure is a fault."""
         try:
-            measured, board_enabled, written = self._exchange(output)
-            effector_raw = self._exchange_effector(output.effector_on)
+            measured, board_enabled, written = self._exchange(worker, output)
+            effector_raw = self._exchange_effector(worker, output.effector_on)
         except (DeviceError, CommandRejectedError) as error:
-            self._fault(str(error))
+            self._fault(worker, str(error))
             return
         except _SupersededError:
-            return  # the fault vents from the next cycle on
+            return  # the fault vents from the next cycle on; a replaced worker ends
         now = time.monotonic()
         effector_written = None if self._effector is None else output.effector_on
         with self._cond:
-            if self._cycle_generation != self._fault_generation:
+            if worker is not self._worker or worker.cycle_generation != self._fault_generation:
                 return  # a reading of a void cycle: neither fresh nor a connection
             self.cycles += 1
             self._last_cycle_s = now
@@ -587,48 +674,60 @@ class ValveLink:
                 self._fault_generation += 1
                 self._last_error = f"{self._config.where()}: the board cleared its enable coil"
                 self._output = self._vent_output()
-                self._coil = False
+                worker.coil = False
             self._connected = True
 
-    def _exchange(self, output: _Output) -> tuple[np.ndarray, bool, np.ndarray]:
+    def _exchange(self, worker: _Worker, output: _Output) -> tuple[np.ndarray, bool, np.ndarray]:
         """Write ``output``, read back; return measured kPa, the coil, what was written (kPa)."""
+        valves = worker.valves
         if not output.enabled:
-            if self._coil is not False:
-                self._valves.write_enable(False)
-                self._coil = False
-            self._valves.write_setpoints([0] * N_CHANNELS)
-            measured = self._map.counts_to_kpa(self._valves.read_measured())
-            board_enabled = self._valves.read_enable()
-            self._valves.check_vented(board_enabled, self._valves.read_setpoints())
+            if worker.coil is not False:
+                self._ask(worker, valves.write_enable, False)
+                worker.coil = False
+            self._ask(worker, valves.write_setpoints, [0] * N_CHANNELS)
+            measured = self._map.counts_to_kpa(self._ask(worker, valves.read_measured))
+            board_enabled = self._ask(worker, valves.read_enable)
+            valves.check_vented(board_enabled, self._ask(worker, valves.read_setpoints))
             return measured, board_enabled, np.zeros(N_CHANNELS)
         counts = self._map.kpa_to_counts(output.setpoint_kpa, self._limit_kpa)
         counts = self._map.check_counts(counts, self._limit_kpa)
-        self._still_current()
-        self._valves.write_setpoints(counts)
-        if self._coil is not True:
-            self._still_current()
-            self._valves.write_enable(True)
-            self._coil = True
-        measured = self._map.counts_to_kpa(self._valves.read_measured())
-        board_enabled = self._valves.read_enable()
+        self._ask(worker, valves.write_setpoints, counts, energizes=True)
+        if worker.coil is not True:
+            self._ask(worker, valves.write_enable, True, energizes=True)
+            worker.coil = True
+        measured = self._map.counts_to_kpa(self._ask(worker, valves.read_measured))
+        board_enabled = self._ask(worker, valves.read_enable)
         return measured, board_enabled, self._map.board_kpa(counts)
 
-    def _exchange_effector(self, on: bool) -> int | None:
+    def _exchange_effector(self, worker: _Worker, on: bool) -> int | None:
         """Write the effector's output if it changed, read it back; None without one."""
         effector = self._effector
         if effector is None:
             return None
-        if self._effector_value != on:
-            if on:
-                self._still_current()
-            self._valves.write_effector(effector.output, on)
-            self._effector_value = on
-        return self._valves.read_effector(effector.output)
+        valves = worker.valves
+        if worker.effector_value != on:
+            self._ask(worker, valves.write_effector, effector.output, on, energizes=on)
+            worker.effector_value = on
+        return self._ask(worker, valves.read_effector, effector.output)
 
-    def _still_current(self) -> None:
-        """Raise ``_SupersededError`` if a fault came since the cycle's output was taken."""
+    def _ask(
+        self, worker: _Worker, request: Callable[..., _T], *args: Any, energizes: bool = False
+    ) -> _T:
+        """Make ``request`` on the worker's client, if it may still (``_still_current``)."""
+        self._still_current(worker, energizes)
+        return request(*args)
+
+    def _still_current(self, worker: _Worker, energizes: bool) -> None:
+        """Raise ``_SupersededError`` if ``worker`` may not make its next request.
+
+        A replaced worker may make none: its successor owns the board. The current
+        one may always vent and read, but may not set a setpoint, the coil or the
+        effector on once a fault has come since its cycle's output was taken.
+        """
         with self._cond:
-            if self._cycle_generation != self._fault_generation:
+            if worker is not self._worker or (
+                energizes and worker.cycle_generation != self._fault_generation
+            ):
                 raise _SupersededError
 
     def _check_caller(self) -> None:
@@ -645,17 +744,19 @@ class ValveLink:
         )
         self._output = self._vent_output()
 
-    def _fault(self, message: str, trace: str = "") -> None:
+    def _fault(self, worker: _Worker, message: str, trace: str = "") -> None:
+        """Close the worker's client; record the fault and vent, unless it was replaced."""
         try:
-            self._valves.close()
+            worker.valves.close()
         finally:
             with self._cond:
-                self._connected = False
-                self._fault_generation += 1
-                self._last_error = message
-                self._last_traceback = trace
-                self._output = self._vent_output()
-                self._pending = False
-                self._coil = None
-                self._effector_value = None
-                self._readback = None
+                if worker is self._worker:
+                    self._connected = False
+                    self._fault_generation += 1
+                    self._last_error = message
+                    self._last_traceback = trace
+                    self._output = self._vent_output()
+                    self._pending = False
+                    worker.coil = None
+                    worker.effector_value = None
+                    self._readback = None
