@@ -273,27 +273,45 @@ def _scan(path: Path) -> _File:
 def _recorded(
     previous: BagMetadata | None, files: list[_File]
 ) -> tuple[dict[str, str], dict[str, TopicInfo]]:
-    """``custom_data`` and topics as recorded: metadata.yaml, else the files' records."""
+    """``custom_data`` and topics as recorded: metadata.yaml, else the files' records.
+
+    ``custom_data`` is the newest the bag holds. ``metadata.yaml`` is written as each
+    file opens, and the recorder's loss counts go on changing after that, into that
+    file's own records (``CUSTOM_DATA_RECORD``, written again at each flush that
+    changed them): so the last file's records, read in order, are newer.
+    """
     if previous is not None:
-        return dict(previous.custom_data), dict(previous.topics)
-    custom: dict[str, str] = {}
+        custom = dict(previous.custom_data)
+        last = files[-1]
+        if previous.files and last.path.name == previous.files[-1].path:
+            custom.update(_custom_records(last))
+        return custom, dict(previous.topics)
+    custom = {}
     topics: dict[str, TopicInfo] = {}
     for file in files:
-        records = file.scan.metadata
-        if CUSTOM_DATA_RECORD in records and not custom:
-            custom = dict(records[CUSTOM_DATA_RECORD])
-        text = records.get("rosbag2", {}).get("serialized_metadata")
-        embedded = _embedded(text, file.path) if text else None
+        custom.update(_custom_records(file))
+        embedded = _embedded(file)
         if embedded is not None:
-            custom = {**custom, **embedded.custom_data}
             topics.update(embedded.topics)
     return custom, topics
 
 
-def _embedded(text: str, path: Path) -> BagMetadata | None:
-    """The metadata a file's ``rosbag2`` record holds, or None if it does not parse."""
+def _custom_records(file: _File) -> dict[str, str]:
+    """The newest ``custom_data`` ``file`` holds: its last record, or its rosbag2 one."""
+    custom = dict(file.scan.metadata.get(CUSTOM_DATA_RECORD, {}))
+    embedded = _embedded(file)
+    if embedded is not None:
+        custom.update(embedded.custom_data)
+    return custom
+
+
+def _embedded(file: _File) -> BagMetadata | None:
+    """The metadata ``file``'s ``rosbag2`` record holds; None without one or if it is bad."""
+    text = file.scan.metadata.get("rosbag2", {}).get("serialized_metadata")
+    if not text:
+        return None
     try:
-        return BagMetadata.parse(text, path)
+        return BagMetadata.parse(text, file.path)
     except BagError:
         return None
 

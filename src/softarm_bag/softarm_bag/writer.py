@@ -36,9 +36,11 @@ from softarm_common.qos import dump_qos
 
 COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD}
 LIBRARY = "softarm recorder (mcap-python)"
-#: Name of the metadata record each file starts with: ``custom_data`` as the bag opened
+#: Name of the metadata record each file starts with: ``custom_data`` as the file opened
 #: (the arm record), so ``recover`` has it even when a crash took ``metadata.yaml`` and
-#: the file's closing ``rosbag2`` record.
+#: the file's closing ``rosbag2`` record. Each ``flush`` that finds ``custom_data``
+#: changed (the recorder's loss counts) writes it again, so a crash loses no more of it
+#: than of the messages.
 CUSTOM_DATA_RECORD = "softarm_custom_data"
 
 
@@ -62,12 +64,19 @@ class _OpenFile:
         self.channels: dict[str, int] = {}
         self.pending = 0
         self.info = FileInfo(path.name)
+        #: ``custom_data`` as this file's last ``CUSTOM_DATA_RECORD`` holds it.
+        self.recorded: dict[str, str] = {}
         try:
             self.writer.start(profile="ros2", library=LIBRARY)
-            if custom_data:
-                self.writer.add_metadata(CUSTOM_DATA_RECORD, dict(custom_data))
+            self.record(custom_data)
         except OSError as error:
             raise write_error(path, error) from error
+
+    def record(self, custom_data: dict[str, str]) -> None:
+        """Write ``custom_data`` as a ``CUSTOM_DATA_RECORD`` unless the file has it already."""
+        if custom_data and custom_data != self.recorded:
+            self.writer.add_metadata(CUSTOM_DATA_RECORD, dict(custom_data))
+            self.recorded = dict(custom_data)
 
     @property
     def size(self) -> int:
@@ -151,9 +160,13 @@ class BagWriter:
         self.metadata.counts[topic] += 1
 
     def flush(self) -> None:
-        """Close the open chunk and make everything written so far durable (fsync)."""
+        """Close the open chunk and make everything written so far durable (fsync).
+
+        ``custom_data`` changed since the file last recorded it is recorded again.
+        """
         current = self._current()
         try:
+            current.record(self.metadata.custom_data)
             current.writer.flush()
             os.fsync(current.stream.fileno())
         except OSError as error:

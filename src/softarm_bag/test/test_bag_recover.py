@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -13,6 +14,7 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
 from softarm_bag import (
+    LOST_MESSAGES_KEY,
     BagError,
     BagMetadata,
     BagWriter,
@@ -83,6 +85,45 @@ def test_recover_makes_a_complete_bag_that_rosbags_and_mcap_read(tmp_path) -> No
         assert len(list(read_messages(tmp_path / "bag"))) == 120
     # A second run finds nothing to do.
     assert recover(tmp_path / "bag").rewritten == {}
+
+
+def test_recovered_loss_counts_are_the_last_flushed_not_those_of_the_last_split(
+    tmp_path,
+) -> None:
+    """metadata.yaml is written as a file opens; the losses counted after it must survive."""
+    bag = tmp_path / "bag"
+    script = textwrap.dedent(
+        f"""
+        import os
+        from softarm_bag import LOST_MESSAGES_KEY, BagWriter, TopicInfo
+        from softarm_common.qos import qos_profile
+        writer = BagWriter({str(bag)!r}, split_duration_ns=50,
+                           custom_data={{"softarm_arm_config": "{{}}",
+                                         LOST_MESSAGES_KEY: '{{"/x": 0}}'}})
+        writer.add_topic(TopicInfo("/x", {PC!r}, [qos_profile()]))
+        for i in range(100):
+            writer.write("/x", bytes([i]) * 8, 1000 + i, 1000 + i, i)
+            if i == 70:
+                writer.custom_data[LOST_MESSAGES_KEY] = '{{"/x": 3}}'
+                writer.flush()
+            if i == 90:
+                writer.custom_data[LOST_MESSAGES_KEY] = '{{"/x": 5}}'  # never flushed
+        os._exit(0)
+        """
+    )
+    subprocess.run([sys.executable, "-c", script], check=True)
+    assert BagMetadata.read(bag).custom_data[LOST_MESSAGES_KEY] == '{"/x": 0}'  # the split's
+    without_yaml = tmp_path / "without_yaml"
+    recover(bag, output=tmp_path / "copy")
+    recovered = BagMetadata.read(tmp_path / "copy")
+    assert [f.path for f in recovered.files] == ["bag_0.mcap", "bag_1.mcap"]
+    assert recovered.custom_data == {"softarm_arm_config": "{}", LOST_MESSAGES_KEY: '{"/x": 3}'}
+    shutil.copytree(bag, without_yaml)
+    (without_yaml / "metadata.yaml").unlink()
+    for name in ("bag_0.mcap", "bag_1.mcap"):
+        (without_yaml / name).rename(without_yaml / name.replace("bag_", "without_yaml_"))
+    recover(without_yaml)
+    assert BagMetadata.read(without_yaml).custom_data[LOST_MESSAGES_KEY] == '{"/x": 3}'
 
 
 def test_recover_cuts_at_any_byte_and_rebuilds_a_missing_metadata_yaml(tmp_path) -> None:
