@@ -44,7 +44,7 @@ from softarm_common.ros import (
 )
 from softarm_common.ros.gate import SubscriberGate
 from softarm_ik.control import runtime
-from softarm_ik.control.controller import InverseController
+from softarm_ik.control.controller import POLISH_REGRESS_M, InverseController
 from softarm_ik.control.loop import ControlLoop, Finished, StepOutcome
 from softarm_ik.control.plan import Plan
 from softarm_ik.control.posture import PostureMonitor, PostureReading, PostureState
@@ -151,6 +151,15 @@ class IkController(Node):
             lo=0.0,
             hi=1.0,
         )
+        polish_regress_m = declare(
+            self,
+            "polish_regress_m",
+            POLISH_REGRESS_M,
+            "closed loop: a solve whose last polish iterate F puts this much further from the "
+            "aim (m) than the best one before it sends that best one",
+            lo=0.0,
+            hi=1.0,
+        )
         move_gain_max = declare(
             self,
             "move_gain_max",
@@ -248,6 +257,7 @@ class IkController(Node):
             move_gain_max=move_gain_max,
             span_radius_kpa=span_radius_kpa or None,
             reference_bias_gain=reference_bias_gain,
+            polish_regress_m=polish_regress_m,
         )
         plan = Plan.build(
             trajectory,

@@ -199,11 +199,52 @@ def test_polish_closes_the_gap_a_pull_toward_a_wrong_inverse_leaves() -> None:
         controller = InverseController(model, space, closed_loop=True, polish_iterations=polish)
         first = controller.step(targets[0])
         second = controller.step(targets[1], plant(first.pressure_kpa))
+        assert not second.polish_reverted
         gaps[polish] = np.linalg.norm(plant(second.pressure_kpa) - targets[1])
     assert gaps[0] > 3e-3  # the shipped damping and pull alone stop millimetres short
     assert gaps[5] < 1e-3  # POLISH_TOLERANCE_M
     with pytest.raises(ConfigError, match="polish_iterations"):
         InverseController(LinearModel(), space, polish_iterations=-1)
+
+
+class SlopeTurnsAfter(WrongInverse):
+    """F's sensitivity points the wrong way from its ``honest``-th call on.
+
+    As the one-sided slope of F across a kink of its play operators does: each polish
+    step is linearised where the last one ended, and there it leads away from the aim.
+    """
+
+    def __init__(self, offset: np.ndarray, honest: int) -> None:
+        super().__init__(offset)
+        self.honest = honest
+        self.calls = 0
+
+    def jacobian(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        return A if self.calls <= self.honest else -A
+
+
+def test_a_polish_that_f_says_walked_off_sends_the_best_iterate_it_passed() -> None:
+    space = workspace()
+    targets = space.map_path(np.array([[0.0, 0.0], [0.3, -0.2]]), fill=0.4)
+    sent = {}
+    for regress_m in (1.0, 2e-3):
+        model = SlopeTurnsAfter(np.array([0.006, 0.0, -0.004]), honest=6)
+        controller = InverseController(model, space, closed_loop=True, polish_regress_m=regress_m)
+        first = controller.step(targets[0])
+        model.calls = 0  # the second step's solve: five refine iterations, then the polish
+        second = controller.step(targets[1], plant(first.pressure_kpa))
+        sent[regress_m] = second
+    walked_off, kept = sent[1.0], sent[2e-3]
+    # F is right here about the plant's moves: what F says of the result, the arm does.
+    assert not walked_off.polish_reverted
+    assert np.linalg.norm(walked_off.predicted_m - targets[1]) > 5e-3
+    assert kept.polish_reverted
+    # The best iterate: the first polish step, linearised honestly, from 3 mm to about 1.
+    assert np.linalg.norm(kept.predicted_m - targets[1]) < 1.5e-3
+    assert np.linalg.norm(plant(kept.pressure_kpa) - targets[1]) < 1.5e-3
+    with pytest.raises(ConfigError, match="polish_regress_m"):
+        InverseController(LinearModel(), space, polish_regress_m=-1e-3)
 
 
 #: The span a campaign covered: the three directions of the six that move F's tip.

@@ -16,8 +16,9 @@ answer for ``target - bias``, projected onto the span of the pressures the model
 were trained on (``softarm_ik.control.span``), is the reference the iterations are
 drawn to in the pressures that do not move the tip (six channels, three coordinates):
 the redundant pressures stay where F was fitted. A few more iterations without that
-pull then close what it left of the gap to the aim. Without a fresh measurement the
-step falls back to open loop.
+pull then close what it left of the gap to the aim; if F itself puts their last
+iterate well off the best one they passed through, that best one is sent. Without a
+fresh measurement the step falls back to open loop.
 
 Three guards, off by default (``docs/decisions/closed-loop.md`` has their measurements):
 ``move_gain_max`` above 1 lets the aim be scaled down by how much further the arm has
@@ -47,6 +48,10 @@ from softarm_ik.control.trajectories import Workspace
 #: The polish iterations stop once F puts the tip this close to the aim (m): the
 #: mocap's noise is a fifth of it.
 POLISH_TOLERANCE_M = 1e-3
+#: A solve whose last iterate F puts this much further from the aim (m) than the best
+#: iterate the polish passed through sends that best one instead: the polish has
+#: stepped across a kink of F's play operators (``docs/decisions/closed-loop.md``).
+POLISH_REGRESS_M = 2e-3
 #: The share of the bias G's reference is aimed off the target by: all of it (0.5 is
 #: better on the long arm, worse on the packaged one: ``docs/decisions/closed-loop.md``).
 REFERENCE_BIAS_GAIN = 1.0
@@ -62,6 +67,8 @@ class ControlStep:
     closed_loop: bool  #: a measurement corrected this command
     projected: bool  #: the requested target was outside the workspace
     error: str = ""  #: non-empty when the models failed and the last command was held
+    #: The polish ended worse, by F, than an iterate before it, which was sent instead.
+    polish_reverted: bool = False
 
 
 class InverseController:
@@ -86,6 +93,7 @@ class InverseController:
         move_gain_max: float = 1.0,
         span_radius_kpa: float | None = None,
         reference_bias_gain: float = REFERENCE_BIAS_GAIN,
+        polish_regress_m: float = POLISH_REGRESS_M,
     ) -> None:
         if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
             raise ConfigError(
@@ -103,6 +111,8 @@ class InverseController:
             raise ConfigError(f"span_radius_kpa must be positive or None, got {span_radius_kpa}")
         if not 0.0 <= reference_bias_gain <= 1.0:
             raise ConfigError(f"reference_bias_gain must be in [0, 1], got {reference_bias_gain}")
+        if not 0.0 <= polish_regress_m <= 1.0:
+            raise ConfigError(f"polish_regress_m must be in [0, 1] m, got {polish_regress_m}")
         self.model = model
         self.workspace = workspace
         self.max_pressure_kpa = float(max_pressure_kpa)
@@ -115,6 +125,7 @@ class InverseController:
         self.move_gain = MoveGain(move_gain_max)
         self.span_radius_kpa = span_radius_kpa
         self.reference_bias_gain = reference_bias_gain
+        self.polish_regress_m = polish_regress_m
         self.reset()
 
     def reset(self, pressure_kpa: np.ndarray | None = None) -> None:
@@ -156,10 +167,11 @@ class InverseController:
                 command = self.session.command(target - self.reference_bias_gain * self._bias)
             else:
                 command = self.session.command(target)
+            reverted = False
             if use_measurement:
                 # The gap F has to close, shortened by how much further the arm has moved.
                 aim = held + (target - self._bias - held) / self.move_gain.value
-                command = self._solve(aim, reference=self._within_span(command))
+                command, reverted = self._solve(aim, reference=self._within_span(command))
             command = np.clip(command, 0.0, self.max_pressure_kpa)
             predicted = self.session.predict(command)
             failed = not (np.isfinite(command).all() and np.isfinite(predicted).all())
@@ -182,7 +194,9 @@ class InverseController:
         if use_measurement:
             self._last_move = (measured, predicted - held)
             shown = held + self._bias + self.move_gain.value * (predicted - held)
-        return ControlStep(command.copy(), target, shown, use_measurement, not inside)
+        return ControlStep(
+            command.copy(), target, shown, use_measurement, not inside, polish_reverted=reverted
+        )
 
     def _update_move_gain(self, measured_m: np.ndarray) -> None:
         """Compare the last closed-loop step's move as measured with F's prediction of it."""
@@ -197,7 +211,7 @@ class InverseController:
             return pressure_kpa
         return np.clip(span.project(pressure_kpa), 0.0, self.max_pressure_kpa)
 
-    def _solve(self, aim: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    def _solve(self, aim: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, bool]:
         """Damped Gauss-Newton on ``F(history, u) = aim``, from the last command.
 
         The damping matters: F is learned, and where it is flat an undamped step asks
@@ -208,15 +222,27 @@ class InverseController:
         that pull leaks into the directions in which F moves the tip weakly and can
         hold the answer millimetres from the aim, so up to ``polish_iterations`` more,
         without the pull, follow while F's residual exceeds ``POLISH_TOLERANCE_M``.
+        Each polish step is linearised where the last one ended, and across a kink of
+        F's play operators it can land far off: when the last iterate is more than
+        ``polish_regress_m`` further from the aim, by F, than the best one the polish
+        passed through, that best one is the answer. Returns the command and whether it
+        was such a best one.
         """
         command = self.last_command_kpa.copy()
         for _ in range(self.refine_iterations):
             command = self._gauss_newton(command, aim, reference)
+        residual = float(np.linalg.norm(aim - self.session.predict(command)))
+        best, best_residual = command, residual
         for _ in range(self.polish_iterations):
-            if np.linalg.norm(aim - self.session.predict(command)) < POLISH_TOLERANCE_M:
+            if residual < POLISH_TOLERANCE_M:
                 break
             command = self._gauss_newton(command, aim, None)
-        return command
+            residual = float(np.linalg.norm(aim - self.session.predict(command)))
+            if residual < best_residual:
+                best, best_residual = command, residual
+        if residual > best_residual + self.polish_regress_m:
+            return best, True
+        return command, False
 
     def _gauss_newton(
         self, command: np.ndarray, aim: np.ndarray, reference: np.ndarray | None

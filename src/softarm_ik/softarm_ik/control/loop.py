@@ -134,6 +134,7 @@ class ControlLoop:
             "closed_loop_steps": 0,
             "late_poses": 0,
             "clock_steps": 0,
+            "polish_reverted": 0,
         }
         #: When the last step went out (node clock, ns).
         self._sent_ns: int | None = None
@@ -231,6 +232,7 @@ class ControlLoop:
         control = self.controller.step(target, measured)
         self.counts["projected"] += control.projected
         self.counts["closed_loop_steps"] += control.closed_loop
+        self.counts["polish_reverted"] += control.polish_reverted
         if control.projected:
             notices.append(
                 Notice(
