@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosbags.rosbag2 import Reader
 
 from bagrecord import start_recorder
@@ -46,16 +47,33 @@ def test_the_full_13000_frame_campaign(launch, tmp_path) -> None:
 def test_an_interrupted_campaign_exits_130_and_reports_it(launch, probe, tmp_path) -> None:
     """Ctrl-C mid-campaign: exit 130 (not 0, which would pass the bag off as whole)."""
     commands = probe.subscribe(PressureCommand, f"{NS}/pressure_command", COMMAND_QOS)
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics", 100)
     hardware, recorder, collector = start_campaign(launch, tmp_path, 100_000)
     commands.wait_for(count=20, timeout=60)
     assert collector.stop(signal.SIGINT, timeout=20) == 130
-    assert re.search(r"campaign interrupted: resume with start_frame:=\d+", collector.log())
+    said = re.search(r"campaign interrupted: resume with (start_frame:=\d+.*)", collector.log())
+    assert said
+    # Its last status on /diagnostics says so too, sent as it closed.
+    array = diagnostics.wait(lambda a: _interrupted(a) is not None, 10)
+    status = _interrupted(array)
+    assert status.level == DiagnosticStatus.WARN
+    assert re.fullmatch(
+        rf"interrupted: \d+/100000 done; resume with {re.escape(said[1].strip())}", status.message
+    ), status.message
     assert recorder.stop() == 0
     assert hardware.stop() == 0
     reports = list(read_messages(tmp_path / "campaign", {f"{NS}/campaign_report": "r"}))
     report = json.loads(reports[-1].data[8:].rstrip(b"\x00").decode())
     assert report["outcome"] == "interrupted"
     assert 0 < report["frames"]["done"] < report["frames"]["total"] == 100_000
+
+
+def _interrupted(array: DiagnosticArray) -> DiagnosticStatus | None:
+    """The collector's status in ``array`` if it says the campaign was interrupted."""
+    for status in array.status:
+        if status.name == f"{NS}/collector" and status.message.startswith("interrupted"):
+            return status
+    return None
 
 
 def start_campaign(launch, tmp_path, frames: int):

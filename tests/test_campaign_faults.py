@@ -331,10 +331,12 @@ def test_on_fault_stop_ends_the_campaign_with_exit_2_and_how_to_resume(launch, p
     assert collector.wait(30) == 2
     log = collector.log()
     assert "campaign stopped: on_fault is stop: vented_command" in log
-    assert re.search(r"resume with start_frame:=\d+ redo_frames:=\[", log)
+    said = re.search(r"campaign stopped: (.+); resume with start_frame:=\d+ redo_frames:=\[", log)
+    assert said, log
     recorder.stop()
     reports = [
         m.data for m in read_messages(tmp_path / "campaign", {f"{NS}/campaign_report": "r"})
     ]
     report = json.loads(reports[-1][8:].rstrip(b"\x00").decode())
     assert report["outcome"] == "stopped" and report["resume"].startswith("start_frame:=")
+    assert report["stopped_reason"] == said[1]  # the ERROR line's reason

@@ -2,12 +2,28 @@
 
 from __future__ import annotations
 
+import json
+import re
+
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 
 from harness import Probe
 from softarm_common.ros import COMMAND_QOS, from_stamp
 from softarm_ik.data.campaign import CollectionConfig, Schedule
+
+_REPORT_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+
+
+def said(array: DiagnosticArray, prefix: str) -> list[DiagnosticStatus]:
+    """The collector's statuses in ``array`` whose message starts with ``prefix``."""
+    return [
+        s for s in array.status if s.name == "/softarm/collector" and s.message.startswith(prefix)
+    ]
 
 
 def run_collector(launch, probe: Probe, topic: str, **params) -> list:
@@ -89,3 +105,53 @@ def test_a_malformed_valve_state_is_dropped_with_an_error(launch, probe) -> None
         20.0,
     )
     assert collector.alive()
+
+
+def test_a_stop_says_why_in_the_report_and_on_diagnostics_before_exiting(launch, probe) -> None:
+    # No valve_state ever comes (the bridge is silent) and on_fault is stop: the first
+    # fault ends the campaign, under run_node, exit 2.
+    from softarm_msgs.msg import PressureCommand
+
+    received = probe.subscribe(PressureCommand, "/softarm/cmd_d", COMMAND_QOS)
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics", 100)
+    reports = probe.subscribe(String, "/softarm/report_d", _REPORT_QOS)
+    collector = launch.node(
+        "softarm_ik",
+        "collector",
+        namespace="/softarm",
+        remap={
+            "pressure_command": "cmd_d",
+            "valve_state": "state_d",
+            "campaign_report": "report_d",
+        },
+        params={
+            "period_s": 0.1,
+            "n_frames": 1000,
+            "recorder": "",
+            "watch_pose": False,
+            "wait_for_data": False,
+            "state_timeout_s": 0.3,
+            "on_fault": "stop",
+        },
+    )
+    assert collector.wait(30) == 2
+    assert received.messages  # frames went out before the fault
+    log = collector.log()
+    line = re.search(
+        r"campaign stopped: (.+); resume with (start_frame:=\d+ redo_frames:=.*)", log
+    )
+    assert line, log
+    reason, resume = line[1], line[2].strip()
+    assert reason.startswith("on_fault is stop: valve_state_silent (no valve_state"), reason
+    # Its final status reached /diagnostics, though the loop ended with the stop.
+    diagnostics.wait(lambda a: bool(said(a, "stopped: ")), 5)
+    final = [s for a in diagnostics.messages for s in said(a, "stopped: ")]
+    assert [s.level for s in final] == [DiagnosticStatus.ERROR]
+    assert final[0].message == f"stopped: {reason}"
+    # The report says why, beside its outcome and how to resume.
+    report = json.loads(
+        reports.wait(lambda m: json.loads(m.data)["outcome"] != "running", 10).data
+    )
+    assert report["outcome"] == "stopped"
+    assert report["stopped_reason"] == reason
+    assert report["resume"] == resume

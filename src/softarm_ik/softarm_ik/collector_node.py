@@ -21,8 +21,10 @@ redoes the frames that did not happen, from the same schedule. ``on_fault: stop`
 than ``max_pause_s`` paused, or ``max_attempts`` failures of one frame end the campaign
 with exit code 2 and the reason. The campaign report (JSON) goes out on
 ``campaign_report`` (transient local, so the recorder keeps it) at every change and at
-the end, and is logged. Resume an interrupted campaign with ``start_frame`` and
-``redo_frames`` (the report's ``resume``).
+the end, and is logged; a stopped campaign's report says why (``stopped_reason``). The
+end's status goes out on ``/diagnostics`` at once, before the node exits (``stopped:
+<why>`` at ERROR, ``interrupted`` at WARN, ``complete``). Resume an interrupted campaign
+with ``start_frame`` and ``redo_frames`` (the report's ``resume``).
 """
 
 from __future__ import annotations
@@ -298,6 +300,8 @@ class Collector(Node):
         self.slots: PeriodicSchedule | None = None
         self.finished = self.campaign.finished
         self.exit_code = 0
+        #: How the campaign ended (``_end``): complete, stopped, interrupted; "" until then.
+        self._outcome = ""
         self._watch_since_ns = 0
         self._gate_ok_wall: float | None = None
         self._waiting: tuple[str, ...] = ()
@@ -666,7 +670,13 @@ class Collector(Node):
 
     def _end(self, outcome: str, now: int, wall: float) -> None:
         self.finished = True
+        self._outcome = outcome
         report = self._publish_report(outcome, now, wall)
+        # The final status now, as task_node's and ik_controller's stops do: under run_node
+        # the loop ends with the campaign, before the 1-s status timer would say it. It is
+        # sent as it is published (Fast DDS's synchronous mode); waiting for its acks would
+        # not help: a volatile writer's come with the next periodic heartbeat, up to 3 s.
+        self._publish_diagnostics()
         self.report_pub.wait_for_all_acked(Duration(seconds=1.0))
         self.get_logger().info(
             f"campaign report: {outcome}; {report['frames']['done']}/{report['frames']['total']} "
@@ -711,8 +721,13 @@ class Collector(Node):
             "paused": ", ".join(campaign.paused) or "no",
         }
         values.update({f"{topic} malformed": n for topic, n in self.malformed.items()})
+        done = f"{len(campaign.done)}/{campaign.total} done"
         if campaign.stopped is not None:
             level, message = ERROR, f"stopped: {campaign.stopped}"
+        elif self._outcome == "complete":
+            level, message = OK, f"complete: {done}"
+        elif self._outcome == "interrupted":
+            level, message = WARN, f"interrupted: {done}; resume with {campaign.resume_hint()}"
         elif campaign.is_paused:
             errors = any(f.level == "ERROR" for f in campaign.paused.values())
             level = ERROR if errors else WARN
@@ -720,7 +735,7 @@ class Collector(Node):
         elif self.slots is None:
             level, message = OK, "waiting before frame 0 for: " + ", ".join(self._waiting)
         else:
-            level, message = OK, f"running: {len(campaign.done)}/{campaign.total} done"
+            level, message = OK, f"running: {done}"
         self.diagnostics.publish(level, message, values)
 
     def _progress(self, frame: int, *, force: bool = False) -> None:

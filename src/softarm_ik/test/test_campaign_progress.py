@@ -61,6 +61,10 @@ def test_frames_go_pending_settling_done_and_a_failed_one_is_redone_first() -> N
     assert report["failed_by_reason"] == {"valves_not_enabled": 1}
     assert report["failed"][0]["command_stamp_ns"] == P and report["redone_frames"] == 1
     assert report["arm_time_lost_s"] == 3.0
+    assert report["stopped_reason"] == ""
+    campaign.stop("the system clock stepped +30.0 s")
+    stopped = campaign.report("stopped", now_ns=2 * P, wall_s=1.0)
+    assert stopped["stopped_reason"] == "the system clock stepped +30.0 s"
 
 
 def test_evidence_is_awaited_then_judged_on_what_came() -> None:

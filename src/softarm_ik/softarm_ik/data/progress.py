@@ -446,6 +446,8 @@ class Campaign:
         redone = sorted({a.frame for a in failed})
         return {
             "outcome": outcome,
+            # Why a stopped campaign stopped, as its ERROR line says; "" unless stopped.
+            "stopped_reason": self.stopped or "",
             "frames": {
                 "start_frame": self.start_frame,
                 "n_frames": self.n_frames,
