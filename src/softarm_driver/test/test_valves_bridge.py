@@ -295,7 +295,12 @@ def test_a_dead_link_thread_is_a_device_fault_vented_and_restarted(board, rig) -
     assert not board.enabled() and board.setpoint_counts() == [0] * 6  # vented at once
     assert "emergency vent of test board confirmed" in c.log()
     assert c.link.alive and c.link.restarts == 1
-    wait_until(lambda: c.link.connected, what="reconnected")
+    drive_again(c, board)
+
+
+def drive_again(c, board: ValveBoard) -> None:
+    """After a fault: the link connects again, and enabled, a new command reaches the board."""
+    wait_until(lambda: c.link.connected, what="the link connected again")
     assert c.core.enable()[0]
     c.core.command([10.0] * 6, stamp_s=c.node.t)
     c.advance(0.1)
@@ -382,12 +387,7 @@ def test_a_stuck_link_worker_is_vented_replaced_and_counted(board, rig, monkeypa
         assert counters["link_alive"] and counters["link_restarts"] == 0
         assert stuck.is_alive() and c.link._worker.thread is not stuck
         # The bridge drives the valves again through the new worker, once enabled.
-        wait_until(lambda: c.link.connected, what="the new worker connected")
-        assert c.core.enable()[0]
-        c.core.command([10.0] * 6, stamp_s=c.node.t)
-        c.advance(0.1)
-        c.core.tick()
-        wait_until(lambda: board.setpoint_counts() == [1000] * 6 and board.enabled())
+        drive_again(c, board)
         wedge.release()
         wait_until(lambda: not stuck.is_alive(), what="the stuck thread ended")
         assert c.core.counters()["link_blocked_workers"] == 0
