@@ -101,11 +101,13 @@ def test_valves_refused_absent_and_misused(launch, board: ValveBoard) -> None:
 
 
 def test_an_enable_sent_but_not_answered_says_it_may_still_take_effect(launch) -> None:
-    server = launch.script(NODES / "slow_enable.py", "5", namespace=NS)
+    # Three seconds to find the service on a loaded machine, and as long for an answer
+    # that comes only after fifteen.
+    server = launch.script(NODES / "slow_enable.py", "15", namespace=NS)
     server.wait_for_log("slow enable ready")
-    code, log = softarm(launch, "valves", "enable", "--timeout", "1")
+    code, log = softarm(launch, "valves", "enable", "--timeout", "3")
     assert code == 2, log
-    assert "request taken: True" in server.log()
+    server.wait_for_log("request taken: True")
     assert "the request was sent: it may still carry it out" in log
     assert "the valves may still enable: check with `softarm valves status`" in log
     assert "no valve bridge answered" not in log

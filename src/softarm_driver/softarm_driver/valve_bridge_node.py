@@ -20,7 +20,6 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
@@ -35,6 +34,7 @@ from softarm_common.ros import (
     node_log,
     run_node,
     to_stamp,
+    wait_delivered,
 )
 from softarm_driver.valve_params import (
     declare_bridge_config,
@@ -49,7 +49,6 @@ from softarm_driver.valves.safety import SafetyMachine, Status
 from softarm_msgs.msg import EffectorState, PressureCommand, ValveState
 
 _DIAGNOSTICS_PERIOD_S = 1.0
-_FINAL_STATE_WAIT_S = 1.0
 #: ``measured_kpa`` before the board has been read: no reading, NaN.
 _NO_READING = [float("nan")] * N_CHANNELS
 #: Diagnostic level per status, as the integers ``Diagnostics.publish`` takes
@@ -265,9 +264,7 @@ class ValveBridge(Node):
         """Vent (coil off, setpoints zero, read back) and say so, while ROS still works."""
         vented = self._core.shutdown()
         self._publish_state()
-        # Reliable subscribers get the final state before the node goes.
-        self._state_pub.wait_for_all_acked(Duration(seconds=_FINAL_STATE_WAIT_S))
-        self._effector_pub.wait_for_all_acked(Duration(seconds=_FINAL_STATE_WAIT_S))
+        wait_delivered([self._state_pub, self._effector_pub])
         if vented:
             self.get_logger().warning("vented on shutdown: coil off, setpoints zero (read back)")
         else:

@@ -37,7 +37,6 @@ import uuid
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -48,7 +47,15 @@ from softarm_common.arm import arm_label, description_of, load_arm
 from softarm_common.cdr import CdrError, header_and_doubles, valve_state
 from softarm_common.cli import EXIT_ERROR, EXIT_INTERRUPTED
 from softarm_common.periodic import ClockWatch, PeriodicSchedule
-from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, Diagnostics, declare, run_node
+from softarm_common.ros import (
+    COMMAND_QOS,
+    POSE_QOS,
+    STATE_QOS,
+    Diagnostics,
+    declare,
+    run_node,
+    wait_delivered,
+)
 from softarm_common.ros.diagnostics import ERROR, OK, STALE, WARN
 from softarm_common.ros.gate import SETTLE_S
 from softarm_ik.data.campaign import MODES, CollectionConfig, Schedule
@@ -677,7 +684,7 @@ class Collector(Node):
         # sent as it is published (Fast DDS's synchronous mode); waiting for its acks would
         # not help: a volatile writer's come with the next periodic heartbeat, up to 3 s.
         self._publish_diagnostics()
-        self.report_pub.wait_for_all_acked(Duration(seconds=1.0))
+        wait_delivered([self.report_pub])
         self.get_logger().info(
             f"campaign report: {outcome}; {report['frames']['done']}/{report['frames']['total']} "
             f"frames done, {report['attempts']} attempts, {report['redone_frames']} frames "

@@ -64,6 +64,7 @@ from softarm_common.ros import (
     node_log,
     run_node,
     to_stamp,
+    wait_delivered,
 )
 from softarm_driver.valve_bridge_node import effector_msg
 from softarm_driver.valve_params import (
@@ -602,6 +603,7 @@ class TopicsInterface:
         """Vent the simulated valves and say so on ``valve_state``."""
         self._sim.disable("vented on shutdown")
         self.publish_valve(self._sim.valve_sample())
+        wait_delivered([self._state_pub, self._effector_pub])
 
 
 def main(args: list[str] | None = None) -> int:

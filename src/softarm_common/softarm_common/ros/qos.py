@@ -7,9 +7,12 @@ and a discovered publisher's rclpy profile back into one (``offered_qos``).
 
 from __future__ import annotations
 
+import time
+from collections.abc import Iterable
 from typing import Any
 
 from rclpy.duration import Duration
+from rclpy.publisher import Publisher
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -85,3 +88,22 @@ def offered_qos(profile: QoSProfile) -> dict[str, Any]:
         liveliness_lease_ns=ns(profile.liveliness_lease_duration),
         avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions,
     )
+
+
+#: How long a stopping node waits for its last messages to be acknowledged, s.
+FINAL_DELIVERY_S = 1.0
+
+
+def wait_delivered(publishers: Iterable[Publisher], timeout_s: float = FINAL_DELIVERY_S) -> None:
+    """Hold a stopping node until reliable subscribers have its last messages, or timeout_s.
+
+    A node that exits straight after publishing can take a message still on its way
+    with it (its shared-memory segment goes with the process). One deadline covers all
+    the publishers, as a node's last state and report go out together.
+    """
+    deadline = time.monotonic() + timeout_s
+    for publisher in publishers:
+        left_s = deadline - time.monotonic()
+        if left_s <= 0.0:
+            return
+        publisher.wait_for_all_acked(Duration(nanoseconds=int(left_s * 1e9)))
