@@ -680,9 +680,8 @@ class Collector(Node):
         self._outcome = outcome
         report = self._publish_report(outcome, now, wall)
         # The final status now, as task_node's and ik_controller's stops do: under run_node
-        # the loop ends with the campaign, before the 1-s status timer would say it. It is
-        # sent as it is published (Fast DDS's synchronous mode); waiting for its acks would
-        # not help: a volatile writer's come with the next periodic heartbeat, up to 3 s.
+        # the loop ends with the campaign, before the 1-s status timer would say it. The
+        # wait for the report's acks that follows keeps the process up while it goes out.
         self._publish_diagnostics()
         wait_delivered([self.report_pub])
         self.get_logger().info(
