@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 
 from softarm_bag.info import read_info
@@ -45,7 +44,7 @@ from softarm_bag.play.schedule import (
 )
 from softarm_bag.reader import bag_files, check_scan
 from softarm_common.msgtypes import message_class
-from softarm_common.ros import to_stamp
+from softarm_common.ros import to_stamp, wait_delivered
 from softarm_common.ros.command import CommandNode
 from softarm_common.ros.gate import SubscriberGate
 from softarm_common.ros.qos import to_rclpy
@@ -260,11 +259,8 @@ class Player:
 
     def _finish(self) -> None:
         """Give reliable subscribers a moment to acknowledge the last messages."""
-        deadline = time.monotonic() + _ACK_TIMEOUT_S
-        for publisher in [*self._publishers.values(), self._clock_pub]:
-            left = deadline - time.monotonic()
-            if publisher is not None and left > 0:
-                publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        publishers = [*self._publishers.values(), self._clock_pub]
+        wait_delivered([p for p in publishers if p is not None], _ACK_TIMEOUT_S)
 
 
 def play(options: PlayOptions, ros_args: list[str]) -> int:
