@@ -131,11 +131,12 @@ def test_ablation_trains_on_campaign_arms_and_tracks_on_a_held_out_arm(tmp_path:
             "-o", str(report), "--json", str(raw), "--frames", "300", "--arm", str(long_arm),
             "--campaign-seeds", "3", "4", "--seeds", "0", "1", "--test-arm-seed", "7",
             "--epochs", "1", "--steps", "5", "--trajectories", "circle", "u_shape",
-            "--min-train-windows", "32",
+            "--min-train-windows", "32", "--noise-kpa", "7.5",
         ]
     )  # fmt: skip
     assert code == 0
     table = report.read_text()
+    assert "(collection mode duplicate, noise 7.5 kPa)" in table
     rows = [line for line in table.splitlines() if line.startswith("| ") and "---" not in line]
     expected = [f"{m} | {s}" for s in ("loss", "common") for m in LOSS_SETS]
     expected += [f"{ablation.CC} | -", f"{ablation.MLP} | -"]
@@ -144,6 +145,8 @@ def test_ablation_trains_on_campaign_arms_and_tracks_on_a_held_out_arm(tmp_path:
     for seed in (3, 4, 7):  # every arm instance named with its seed and fingerprint
         assert f"seed {seed} ({config.fingerprint(seed)}" in table
     data = json.loads(raw.read_text())
+    # Each campaign's dataset says it was collected with the noise asked for.
+    assert [c["collection"]["noise_kpa"] for c in data["setup"]["campaigns"]] == [7.5, 7.5]
     runs = data["runs"]
     assert len(runs) == 2 * (1 + 2 * (2 * 3 + 1))  # campaigns x (CC + seeds x (6 LSTM + MLP))
     for run in runs:

@@ -91,6 +91,7 @@ def run_ablation(
     loops: Sequence[str] = ("open",),
     stoppings: Sequence[str] = STOPPING_RULES,
     collection_mode: str = "duplicate",
+    noise_kpa: float = CollectionConfig.noise_kpa,
     train_options: dict[str, Any] | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
@@ -100,7 +101,7 @@ def run_ablation(
     options = dict(train_options or {})
     base = TrainConfig(**options)
     collection = CollectionConfig(
-        mode=collection_mode, max_pressure_kpa=arm_config.max_pressure_kpa
+        mode=collection_mode, noise_kpa=noise_kpa, max_pressure_kpa=arm_config.max_pressure_kpa
     )
     test_arm = {"seed": test_arm_seed, "fingerprint": arm_config.fingerprint(test_arm_seed)}
     track = {"arm_seed": test_arm_seed, "n_steps": n_steps, "fill": fill}
@@ -118,6 +119,7 @@ def run_ablation(
                 "seed": campaign_seed,
                 "fingerprint": arm["fingerprint"],
                 "valid_frames": int(frames.usable.sum()),
+                "collection": dataset.provenance["collection"],
                 "split": frames.split,
                 "workspace": workspace.to_dict(),
             }
@@ -175,6 +177,7 @@ def run_ablation(
             "arm": arm_config.arm.name,
             "frames": n_frames,
             "collection_mode": collection_mode,
+            "noise_kpa": noise_kpa,
             "campaigns": campaigns,
             "test_arm": test_arm,
             "seeds": list(seeds),
@@ -345,7 +348,8 @@ def format_table(report: dict[str, Any]) -> str:
     test = setup["test_arm"]
     lines = [
         f"Arm {setup['arm']}: {len(setup['campaigns'])} simulated campaigns of "
-        f"{setup['frames']} frames (collection mode {setup['collection_mode']}), one per arm "
+        f"{setup['frames']} frames (collection mode {setup['collection_mode']}, noise "
+        f"{setup['noise_kpa']:g} kPa), one per arm "
         f"instance: {arms}. Every model tracks on the held-out arm instance seed "
         f"{test['seed']} ({test['fingerprint']}). Training seeds {setup['seeds']}; stopping "
         f"rules {setup['stoppings']}; workspace fitted per campaign to its training tips; "
@@ -430,6 +434,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         default="duplicate",
         help="how the campaign expands its 3-D draws to six channels (softarm_ik.data.campaign)",
     )
+    parser.add_argument(
+        "--noise-kpa",
+        type=float,
+        default=CollectionConfig.noise_kpa,
+        help="the campaigns' zero-mean noise per channel and frame, kPa",
+    )
     add_config_arguments(parser, exclude=("losses", "seed", "stopping"))  # set per run
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
@@ -447,6 +457,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         loops=args.loops,
         stoppings=args.stoppings,
         collection_mode=args.collection_mode,
+        noise_kpa=args.noise_kpa,
         train_options=config_options(args),
     )
     report["rows"] = rows(report)
