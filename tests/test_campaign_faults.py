@@ -296,16 +296,15 @@ def test_frame_zero_waits_until_the_recorder_records_tip_pose(launch, probe, tmp
     collector.wait_for_log(
         "waiting before frame 0 for: recorder 'recorder' recording tip_pose", timeout=30
     )
-    topic = f"{NS}/pressure_command"
-    wait_until(lambda: probe.node.count_publishers(topic) == 1, 10, "the probe sees the collector")
     time.sleep(2.0)
     assert not commands.messages  # nothing went out while tip_pose was not recorded
-    assert partial.stop() == 0
     # Until discovery drops the stopped recorder, the collector can count it among its
-    # three subscribers and send frame 0 before it has matched the probe.
-    wait_until(
-        lambda: probe.node.count_subscribers(topic) == 2, 10, "only fake_hardware and the probe"
-    )
+    # three subscribers and send frame 0 before it has matched the probe. (The probe's
+    # subscriptions of earlier tests count too: compare, do not expect a number.)
+    topic = f"{NS}/pressure_command"
+    with_partial = probe.node.count_subscribers(topic)
+    assert partial.stop() == 0
+    wait_until(lambda: probe.node.count_subscribers(topic) < with_partial, 10, "the recorder gone")
     full = launch.node(
         "softarm_bag",
         "recorder",
