@@ -129,6 +129,10 @@ def run_campaign(launch, tmp_path, frames: int) -> None:
     expected = Schedule(CollectionConfig(), seed=5).frames(0, frames)
     assert np.array_equal(data.commanded_kpa, expected)
     assert np.allclose(data.time_s, 1.0 + 3.0 * np.arange(frames))
+    # The bag says how they were drawn (its collector's report), down to their noise.
+    schedule = {**CollectionConfig().to_dict(), "seed": 5}
+    assert data.provenance["episodes"][0]["collection"] == schedule
+    assert data.campaign_noise_kpa == CollectionConfig().noise_kpa
     assert data.valid.mean() > 0.9
     assert np.isfinite(data.measured_kpa).all()
     # The valves followed: the measured pressure at the end of a frame is near its command.

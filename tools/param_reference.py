@@ -101,6 +101,8 @@ class Module:
     tree: ast.Module
     constants: dict[str, ast.expr] = field(default_factory=dict)
     imports: dict[str, tuple[str, str]] = field(default_factory=dict)  # alias -> (module, name)
+    #: Each class's attributes with a value (a dataclass's field defaults).
+    classes: dict[str, dict[str, ast.expr]] = field(default_factory=dict)
 
 
 class Source:
@@ -133,6 +135,14 @@ class Source:
             elif isinstance(node, ast.AnnAssign) and node.value is not None:
                 if isinstance(node.target, ast.Name):
                     module.constants[node.target.id] = node.value
+            elif isinstance(node, ast.ClassDef):
+                module.classes[node.name] = {
+                    item.target.id: item.value
+                    for item in node.body
+                    if isinstance(item, ast.AnnAssign)
+                    and isinstance(item.target, ast.Name)
+                    and item.value is not None
+                }
             elif isinstance(node, ast.Import):
                 for alias in node.names:
                     if alias.asname:
@@ -160,6 +170,18 @@ class Source:
                 return self.constant(self.modules[source], original, depth + 1)
         raise UnresolvedError(name)
 
+    def class_attribute(self, module: Module, name: str, attr: str, depth: int = 0) -> Any:
+        """Return ``name.attr`` for a class ``name`` as ``module`` sees it, or raise Unresolved."""
+        if depth > 10:
+            raise UnresolvedError(f"{name}.{attr}")
+        if name in module.classes and attr in module.classes[name]:
+            return self.evaluate(module, module.classes[name][attr], depth + 1)
+        if name in module.imports:
+            source, original = module.imports[name]
+            if source in self.modules:
+                return self.class_attribute(self.modules[source], original, attr, depth + 1)
+        raise UnresolvedError(f"{name}.{attr}")
+
     def evaluate(self, module: Module, node: ast.expr, depth: int = 0) -> Any:
         """Evaluate a constant expression: literals, arithmetic, names of constants."""
         if isinstance(node, ast.Constant):
@@ -175,6 +197,8 @@ class Source:
             return _BINOPS[type(node.op)](left, right)
         if isinstance(node, ast.Name):
             return self.constant(module, node.id, depth)
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+            return self.class_attribute(module, node.value.id, node.attr, depth)
         if (
             isinstance(node, ast.Attribute)
             and isinstance(node.value, ast.Attribute)
@@ -191,7 +215,7 @@ class Source:
             result = self.evaluate(module, node)
         except (UnresolvedError, ArithmeticError, TypeError):
             return Value(text)
-        via = text if isinstance(node, ast.Name) else ""
+        via = text if isinstance(node, (ast.Name, ast.Attribute)) else ""
         return Value(text, result, True, via)
 
 

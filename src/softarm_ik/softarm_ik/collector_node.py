@@ -99,7 +99,14 @@ class Collector(Node):
 
     def __init__(self) -> None:
         super().__init__("collector")
-        period = declare(self, "period_s", 3.0, "time between frames, s", lo=0.01, hi=3600.0)
+        period = declare(
+            self,
+            "period_s",
+            CollectionConfig.period_s,
+            "time between frames, s",
+            lo=0.01,
+            hi=3600.0,
+        )
         self.n_frames = declare(self, "n_frames", 13000, "frames in the campaign", lo=1, hi=10**7)
         self.start_frame = declare(
             self, "start_frame", 0, "first frame to publish (resume)", lo=0, hi=10**7
@@ -114,17 +121,29 @@ class Collector(Node):
         total = declare(
             self,
             "total_kpa",
-            250.0,
+            CollectionConfig.total_kpa,
             "sum of each target's three pressures, kPa",
             lo=0.0,
             hi=750.0,
         )
-        mode = declare(self, "mode", "duplicate", "how segment 2 gets its target", choices=MODES)
+        mode = declare(
+            self, "mode", CollectionConfig.mode, "how segment 2 gets its target", choices=MODES
+        )
         noise = declare(
-            self, "noise_kpa", 3.0, "zero-mean noise per channel, kPa", lo=0.0, hi=250.0
+            self,
+            "noise_kpa",
+            CollectionConfig.noise_kpa,
+            "zero-mean noise per channel, kPa",
+            lo=0.0,
+            hi=250.0,
         )
         interp = declare(
-            self, "interp_frames", 4, "interpolated frames between targets", lo=0, hi=10000
+            self,
+            "interp_frames",
+            CollectionConfig.interp_frames,
+            "interpolated frames between targets",
+            lo=0,
+            hi=10000,
         )
         limit = declare(
             self,
@@ -280,6 +299,7 @@ class Collector(Node):
             max_attempts=max_attempts,
             evidence_wait_s=self.evidence_wait_s,
             run=uuid.uuid4().hex,
+            collection={**config.to_dict(), "seed": seed},
         )
         self.evidence = Evidence()
         self.sim_time = bool(self.get_parameter("use_sim_time").value)

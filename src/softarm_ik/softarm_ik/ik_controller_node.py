@@ -44,7 +44,7 @@ from softarm_common.ros import (
 )
 from softarm_common.ros.gate import SubscriberGate
 from softarm_ik.control import runtime
-from softarm_ik.control.controller import POLISH_REGRESS_M, InverseController
+from softarm_ik.control.controller import POLISH_REGRESS_M, RESTART_M, InverseController
 from softarm_ik.control.loop import ControlLoop, Finished, StepOutcome
 from softarm_ik.control.plan import Plan
 from softarm_ik.control.posture import PostureMonitor, PostureReading, PostureState
@@ -160,6 +160,15 @@ class IkController(Node):
             lo=0.0,
             hi=1.0,
         )
+        restart_m = declare(
+            self,
+            "restart_m",
+            RESTART_M,
+            "closed loop: a solve from the last command that F puts this far from the aim (m) "
+            "is tried again from G's answer (0: never)",
+            lo=0.0,
+            hi=1.0,
+        )
         move_gain_max = declare(
             self,
             "move_gain_max",
@@ -258,6 +267,7 @@ class IkController(Node):
             span_radius_kpa=span_radius_kpa or None,
             reference_bias_gain=reference_bias_gain,
             polish_regress_m=polish_regress_m,
+            restart_m=restart_m or None,
         )
         plan = Plan.build(
             trajectory,

@@ -247,6 +247,41 @@ def test_a_polish_that_f_says_walked_off_sends_the_best_iterate_it_passed() -> N
         InverseController(LinearModel(), space, polish_regress_m=-1e-3)
 
 
+class DeadZone(LinearModel):
+    """F moves the tip only with the pressure above 40 kPa, as an actuator that is still
+    slack; G knows nothing of it (the linear answer, well above the zone)."""
+
+    ZONE_KPA = 40.0
+
+    def forward(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
+        return A @ np.maximum(pressure_window_kpa[-1] - self.ZONE_KPA, 0.0) + self.c
+
+    def jacobian(self, pressure_window_kpa: np.ndarray) -> np.ndarray:
+        return A * (pressure_window_kpa[-1] > self.ZONE_KPA)
+
+
+def test_a_solve_stalled_where_f_is_flat_is_tried_again_from_g() -> None:
+    """From a command in the dead zone F's slope is zero: only a restart reaches the aim."""
+    space = workspace()
+    target = space.map_path(np.array([[0.1, 0.1]]), fill=0.4)[0]
+    rest = np.full(6, 20.0)
+    sent = {}
+    for restart_m in (None, 3e-3):
+        model = DeadZone()
+        controller = InverseController(
+            model, space, closed_loop=True, null_space_gain=0.0, restart_m=restart_m
+        )
+        controller.reset(rest)
+        sent[restart_m] = controller.step(target, model.forward(rest[None]))
+    stalled, restarted = sent[None], sent[3e-3]
+    assert not stalled.restarted and np.array_equal(stalled.pressure_kpa, rest)
+    assert restarted.restarted
+    reached = DeadZone().forward(restarted.pressure_kpa[None])
+    assert np.linalg.norm(reached - target) < 1e-3
+    with pytest.raises(ConfigError, match="restart_m"):
+        InverseController(LinearModel(), space, restart_m=0.0)
+
+
 #: The span a campaign covered: the three directions of the six that move F's tip.
 SPAN = PressureSpan(np.full(6, 125.0), np.linalg.qr(A.T)[0])
 #: What the arm does outside that span, which F never saw and so does not know.

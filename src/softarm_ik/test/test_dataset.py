@@ -66,6 +66,7 @@ def test_summary_reports_frames_valid_and_tip_range_in_mm() -> None:
 
 
 def test_from_simulation_makes_one_episode_with_the_arm_fingerprint() -> None:
+    from softarm_ik.data.campaign import CollectionConfig
     from softarm_ik.data.dataset import from_simulation
     from softarm_sim import SimulatorConfig
 
@@ -75,6 +76,17 @@ def test_from_simulation_makes_one_episode_with_the_arm_fingerprint() -> None:
     assert np.isnan(data.tip_position_m[~data.valid]).all()
     assert np.isfinite(data.tip_position_m[data.valid]).all()
     assert data.provenance["collection"]["seed"] == 2
+    assert data.campaign_noise_kpa == CollectionConfig().noise_kpa
+
+
+def test_campaign_noise_is_the_largest_its_campaigns_record() -> None:
+    """Joined campaigns: the noisiest recorded one; one that records none adds nothing."""
+    quiet, noisy, unrecorded = make(10), make(12, episode=1), make(14, episode=2)
+    quiet.provenance = {"collection": {"noise_kpa": 3.0}}
+    noisy.provenance = {"collection": {"noise_kpa": 10}}
+    assert Dataset.concat([quiet, unrecorded, noisy]).campaign_noise_kpa == 10.0
+    assert Dataset.concat([quiet, unrecorded]).campaign_noise_kpa == 3.0
+    assert unrecorded.campaign_noise_kpa is None
 
 
 # ---- from_bags: a synthetic bag with known values gives exactly those values ----

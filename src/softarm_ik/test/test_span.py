@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from softarm_common.errors import ConfigError
-from softarm_ik.control.span import PressureSpan
+from softarm_ik.control.span import MIN_SPREAD_KPA, PressureSpan, min_spread_kpa
 from softarm_ik.data.campaign import CollectionConfig, Schedule
 
 
-def commands(mode: str, frames: int = 2000) -> np.ndarray:
-    return Schedule(CollectionConfig(mode=mode), seed=3).frames(0, frames)
+def commands(mode: str, frames: int = 2000, noise_kpa: float = 3.0) -> np.ndarray:
+    return Schedule(CollectionConfig(mode=mode, noise_kpa=noise_kpa), seed=3).frames(0, frames)
 
 
 @pytest.mark.parametrize(
@@ -22,6 +22,16 @@ def test_the_campaign_spans_its_fixed_sum_draws_and_not_its_noise(
 ) -> None:
     """Each segment's sum is fixed (one direction less); duplicate and mirrored tie them."""
     assert PressureSpan.fit(commands(mode)).dimensions == dimensions
+
+
+@pytest.mark.parametrize(("mode", "dimensions"), [("duplicate", 2), ("independent", 4)])
+def test_a_noisier_campaign_needs_a_spread_above_its_noise(mode: str, dimensions: int) -> None:
+    """12 kPa of noise spreads over every direction past the fixed floor: not the span."""
+    noisy = commands(mode, noise_kpa=12.0)
+    assert PressureSpan.fit(noisy, MIN_SPREAD_KPA).dimensions == 6
+    assert PressureSpan.fit(noisy, min_spread_kpa(12.0)).dimensions == dimensions
+    assert min_spread_kpa(12.0) == 36.0
+    assert min_spread_kpa(None) == min_spread_kpa(1.0) == MIN_SPREAD_KPA
 
 
 def test_projection_lands_on_the_duplicate_plane_and_keeps_what_is_on_it() -> None:

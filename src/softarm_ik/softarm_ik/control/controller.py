@@ -17,8 +17,12 @@ were trained on (``softarm_ik.control.span``), is the reference the iterations a
 drawn to in the pressures that do not move the tip (six channels, three coordinates):
 the redundant pressures stay where F was fitted. A few more iterations without that
 pull then close what it left of the gap to the aim; if F itself puts their last
-iterate well off the best one they passed through, that best one is sent. Without a
-fresh measurement the step falls back to open loop.
+iterate well off the best one they passed through, that best one is sent. A solve
+from the last command can stall millimetres from the aim where the arm's redundancy
+asks for another share of the work between the actuators; when F puts its answer more
+than ``restart_m`` off, the same solve runs again from G's reference, and the answer
+F puts nearer the aim is sent. Without a fresh measurement the step falls back to open
+loop.
 
 Three guards, off by default (``docs/decisions/closed-loop.md`` has their measurements):
 ``move_gain_max`` above 1 lets the aim be scaled down by how much further the arm has
@@ -52,9 +56,24 @@ POLISH_TOLERANCE_M = 1e-3
 #: iterate the polish passed through sends that best one instead: the polish has
 #: stepped across a kink of F's play operators (``docs/decisions/closed-loop.md``).
 POLISH_REGRESS_M = 2e-3
+#: A solve from the last command that F says ends further than this from the aim (m)
+#: is tried again from G's reference (``docs/decisions/closed-loop.md``).
+RESTART_M = 3e-3
+#: ... and that second answer is sent only when F puts it this much nearer the aim (m).
+RESTART_GAIN_M = 2e-3
 #: The share of the bias G's reference is aimed off the target by: all of it (0.5 is
 #: better on the long arm, worse on the packaged one: ``docs/decisions/closed-loop.md``).
 REFERENCE_BIAS_GAIN = 1.0
+
+
+@dataclass(frozen=True)
+class _Solution:
+    """A solve's command, F's distance from it to the aim (m), and how it was reached."""
+
+    command: np.ndarray
+    residual_m: float = 0.0
+    reverted: bool = False
+    restarted: bool = False
 
 
 @dataclass(frozen=True)
@@ -69,6 +88,8 @@ class ControlStep:
     error: str = ""  #: non-empty when the models failed and the last command was held
     #: The polish ended worse, by F, than an iterate before it, which was sent instead.
     polish_reverted: bool = False
+    #: The solve from the last command fell short and the one from G's reference is sent.
+    restarted: bool = False
 
 
 class InverseController:
@@ -94,6 +115,7 @@ class InverseController:
         span_radius_kpa: float | None = None,
         reference_bias_gain: float = REFERENCE_BIAS_GAIN,
         polish_regress_m: float = POLISH_REGRESS_M,
+        restart_m: float | None = RESTART_M,
     ) -> None:
         if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
             raise ConfigError(
@@ -113,6 +135,8 @@ class InverseController:
             raise ConfigError(f"reference_bias_gain must be in [0, 1], got {reference_bias_gain}")
         if not 0.0 <= polish_regress_m <= 1.0:
             raise ConfigError(f"polish_regress_m must be in [0, 1] m, got {polish_regress_m}")
+        if restart_m is not None and not 0.0 < restart_m <= 1.0:
+            raise ConfigError(f"restart_m must be in (0, 1] m or None, got {restart_m}")
         self.model = model
         self.workspace = workspace
         self.max_pressure_kpa = float(max_pressure_kpa)
@@ -126,6 +150,7 @@ class InverseController:
         self.span_radius_kpa = span_radius_kpa
         self.reference_bias_gain = reference_bias_gain
         self.polish_regress_m = polish_regress_m
+        self.restart_m = restart_m
         self.reset()
 
     def reset(self, pressure_kpa: np.ndarray | None = None) -> None:
@@ -167,11 +192,12 @@ class InverseController:
                 command = self.session.command(target - self.reference_bias_gain * self._bias)
             else:
                 command = self.session.command(target)
-            reverted = False
+            solved = _Solution(command)
             if use_measurement:
                 # The gap F has to close, shortened by how much further the arm has moved.
                 aim = held + (target - self._bias - held) / self.move_gain.value
-                command, reverted = self._solve(aim, reference=self._within_span(command))
+                solved = self._solve(aim, reference=self._within_span(command))
+                command = solved.command
             command = np.clip(command, 0.0, self.max_pressure_kpa)
             predicted = self.session.predict(command)
             failed = not (np.isfinite(command).all() and np.isfinite(predicted).all())
@@ -195,7 +221,13 @@ class InverseController:
             self._last_move = (measured, predicted - held)
             shown = held + self._bias + self.move_gain.value * (predicted - held)
         return ControlStep(
-            command.copy(), target, shown, use_measurement, not inside, polish_reverted=reverted
+            command.copy(),
+            target,
+            shown,
+            use_measurement,
+            not inside,
+            polish_reverted=solved.reverted,
+            restarted=solved.restarted,
         )
 
     def _update_move_gain(self, measured_m: np.ndarray) -> None:
@@ -211,8 +243,26 @@ class InverseController:
             return pressure_kpa
         return np.clip(span.project(pressure_kpa), 0.0, self.max_pressure_kpa)
 
-    def _solve(self, aim: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Damped Gauss-Newton on ``F(history, u) = aim``, from the last command.
+    def _solve(self, aim: np.ndarray, reference: np.ndarray) -> _Solution:
+        """The command F puts at ``aim``: solved from the last command, or from ``reference``.
+
+        From the last command, where the bias was measured, first. Along a path the
+        redundant actuators can reach a point where that solve stalls with F's residual
+        millimetres from the aim (a channel near empty, another share of the work far
+        away); past ``restart_m`` the solve runs again from G's ``reference``, which
+        answers for the target afresh, and its answer is sent if F puts it at least
+        ``RESTART_GAIN_M`` nearer the aim.
+        """
+        solved = self._descend(self.last_command_kpa, aim, reference)
+        if self.restart_m is None or solved.residual_m <= self.restart_m:
+            return solved
+        again = self._descend(reference, aim, reference)
+        if again.residual_m < solved.residual_m - RESTART_GAIN_M:
+            return _Solution(again.command, again.residual_m, again.reverted, restarted=True)
+        return solved
+
+    def _descend(self, start: np.ndarray, aim: np.ndarray, reference: np.ndarray) -> _Solution:
+        """Damped Gauss-Newton on ``F(history, u) = aim``, from ``start``.
 
         The damping matters: F is learned, and where it is flat an undamped step asks
         for large pressure jumps that throw the actuators onto another hysteresis
@@ -225,10 +275,9 @@ class InverseController:
         Each polish step is linearised where the last one ended, and across a kink of
         F's play operators it can land far off: when the last iterate is more than
         ``polish_regress_m`` further from the aim, by F, than the best one the polish
-        passed through, that best one is the answer. Returns the command and whether it
-        was such a best one.
+        passed through, that best one is the answer (``reverted``).
         """
-        command = self.last_command_kpa.copy()
+        command = np.array(start, dtype=float)
         for _ in range(self.refine_iterations):
             command = self._gauss_newton(command, aim, reference)
         residual = float(np.linalg.norm(aim - self.session.predict(command)))
@@ -241,8 +290,8 @@ class InverseController:
             if residual < best_residual:
                 best, best_residual = command, residual
         if residual > best_residual + self.polish_regress_m:
-            return best, True
-        return command, False
+            return _Solution(best, best_residual, reverted=True)
+        return _Solution(command, residual)
 
     def _gauss_newton(
         self, command: np.ndarray, aim: np.ndarray, reference: np.ndarray | None

@@ -135,6 +135,7 @@ class ControlLoop:
             "late_poses": 0,
             "clock_steps": 0,
             "polish_reverted": 0,
+            "restarted": 0,
         }
         #: When the last step went out (node clock, ns).
         self._sent_ns: int | None = None
@@ -233,6 +234,7 @@ class ControlLoop:
         self.counts["projected"] += control.projected
         self.counts["closed_loop_steps"] += control.closed_loop
         self.counts["polish_reverted"] += control.polish_reverted
+        self.counts["restarted"] += control.restarted
         if control.projected:
             notices.append(
                 Notice(

@@ -8,9 +8,9 @@ outside it, where F's extrapolation happens to agree with G. The closed loop's
 null-space pull toward G's answer then drags the redundant pressures out of the data
 and onto F's guesswork. ``PressureSpan`` is the affine subspace the training commands
 spread over (their mean and the principal directions whose spread is at least
-``MIN_SPREAD_KPA``); the controller pulls toward G's answer projected onto it. A
-campaign that spreads over every direction gives the whole space, and the projection
-changes nothing.
+``min_spread_kpa``: three times the campaign's noise, and at least ``MIN_SPREAD_KPA``);
+the controller pulls toward G's answer projected onto it. A campaign that spreads over
+every direction gives the whole space, and the projection changes nothing.
 """
 
 from __future__ import annotations
@@ -25,9 +25,21 @@ from softarm_common.channels import N_CHANNELS
 from softarm_common.errors import ConfigError
 
 #: A principal direction of the training commands belongs to the span when their
-#: standard deviation along it is at least this: three times the protocol's 3 kPa of
-#: noise per channel, a tenth of what the fixed-sum draws spread (about 80 kPa).
+#: standard deviation along it is at least this many times the campaign's noise per
+#: channel: the noise spreads that much along every direction, the draws far more.
+SPREAD_PER_NOISE = 3.0
+
+#: ... and at least this (a campaign whose noise is not recorded, or is small): a tenth
+#: of what the fixed-sum draws spread (about 80 kPa).
 MIN_SPREAD_KPA = 10.0
+
+
+def min_spread_kpa(noise_kpa: float | None) -> float:
+    """The spread a direction needs to be in the span of a campaign with this noise."""
+    return (
+        MIN_SPREAD_KPA if noise_kpa is None else max(MIN_SPREAD_KPA, SPREAD_PER_NOISE * noise_kpa)
+    )
+
 
 #: Fewest commands a span is fitted on (a covariance of six channels needs far more).
 MIN_SPAN_COMMANDS = 50

@@ -46,7 +46,7 @@ class CollectionConfig:
 
     total_kpa: float = 250.0
     mode: str = "duplicate"
-    noise_kpa: float = 3.0
+    noise_kpa: float = 10.0
     interp_frames: int = 4
     max_pressure_kpa: float = PRESSURE_CEILING_KPA
     period_s: float = 3.0

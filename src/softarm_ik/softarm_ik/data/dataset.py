@@ -318,6 +318,16 @@ class Dataset:
         """
         return _base_reference(self.provenance)
 
+    @property
+    def campaign_noise_kpa(self) -> float | None:
+        """The largest per-frame command noise its campaigns record, None if none does.
+
+        Simulated campaigns and bags whose collector reports its schedule record it; the
+        training commands' span tells noise from the campaign's draws by it.
+        """
+        known = [n for n in _noise_kpa(self.provenance) if n is not None]
+        return max(known, default=None)
+
     def invalid_summary(self) -> list[str]:
         """One line per reason rows are invalid: count, first and last frame time."""
         lines = []
@@ -381,6 +391,15 @@ def _base_reference(provenance: dict[str, Any]) -> BaseReference | None:
         known = [p for p in parts if p is not None]
         return BaseReference.combine(known) if known else None
     return BaseReference.from_meta(provenance.get("base_orientation"))
+
+
+def _noise_kpa(provenance: dict[str, Any]) -> list[float | None]:
+    """The ``collection.noise_kpa`` of each campaign a provenance holds (None: unrecorded)."""
+    parts = provenance.get("concat") or provenance.get("episodes")  # joined, or bags
+    if parts is not None:
+        return [n for part in parts for n in _noise_kpa(part)]
+    noise = (provenance.get("collection") or {}).get("noise_kpa")
+    return [float(noise) if isinstance(noise, (int, float)) else None]
 
 
 def from_bags(
@@ -588,6 +607,8 @@ def _episode(
             "redone_by_collector": int(redone.sum()),
             "unexplained_invalid": int((~valid & ~redone).sum()),
             "campaign_report": report,
+            # The schedule its collector reported ({} from collectors that did not).
+            "collection": report.get("collection") or {},
             "messages": {"command": n, "state": len(state_ns), "pose": pose_count},
             "period_s": period_s,
             "lost_messages": lost,

@@ -278,6 +278,9 @@ class Campaign:
     #: Names this collector run in its reports: a run whose recorder was replaced writes
     #: one bag per recorder, and the dataset joins their reports by it.
     run: str = ""
+    #: The schedule the commands follow (``CollectionConfig`` and seed), for the report:
+    #: a bag then says how its commands were drawn, down to their noise.
+    collection: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not 0 <= self.start_frame <= self.n_frames:
@@ -474,6 +477,7 @@ class Campaign:
             "faults": [asdict(f) for f in self.faults],
             "resume": self.resume_hint() if outcome != "complete" else "",
             "run": self.run,
+            "collection": self.collection,
         }
 
 

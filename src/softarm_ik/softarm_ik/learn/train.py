@@ -37,7 +37,7 @@ from softarm_ik.control.modelfile import (
     write_model_file,
 )
 from softarm_ik.control.posture import BaseReference
-from softarm_ik.control.span import PressureSpan
+from softarm_ik.control.span import PressureSpan, min_spread_kpa
 from softarm_ik.control.trajectories import Workspace
 from softarm_ik.data.checks import check_output
 from softarm_ik.data.dataset import Dataset, DatasetError
@@ -359,9 +359,15 @@ def train(
         "split": frames.split,
     }
     workspace = Workspace.from_positions(frames.p_m[fit_rows]).to_dict()
-    span = PressureSpan.fit(frames.u_kpa[fit_rows])
+    noise = max((n for d in datasets if (n := d.campaign_noise_kpa) is not None), default=None)
+    spread = min_spread_kpa(noise)
+    span = PressureSpan.fit(frames.u_kpa[fit_rows], spread)
+    noise_note = (
+        "no dataset records its campaign's noise" if noise is None else f"noise {noise:g} kPa"
+    )
     log(
-        f"the training commands span {span.dimensions} of {span.mean_kpa.size} pressure directions"
+        f"the training commands span {span.dimensions} of {span.mean_kpa.size} pressure "
+        f"directions (a spread of at least {spread:g} kPa; {noise_note})"
     )
     references = [d.base_reference for d in datasets if d.base_reference is not None]
     base_orientation = None
