@@ -323,6 +323,9 @@ class Collector(Node):
             self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         #: The recorder's last status that was not OK ("": none): why it went, if it did.
         self._recorder_said = ""
+        #: The recorder said ERROR (its bag is finished, or its writer failed): it records
+        #: nothing more, though the graph may show its subscriptions a while longer.
+        self._recorder_ended = False
         self.enable_client = self.create_client(SetBool, "enable")
         self.slots: PeriodicSchedule | None = None
         self.finished = self.campaign.finished
@@ -542,7 +545,8 @@ class Collector(Node):
         """Keep what the recorder last said, so a lost recorder's report says why.
 
         The word of a recorder that went stays until one records every campaign topic
-        again: a new recorder's first OK is not the old one's reason.
+        again: a new recorder's first OK is not the old one's reason. A recorder that says
+        ERROR has finished its bag: from then nothing is recorded, until one says OK.
         """
         for status in msg.status:
             if not self._is_recorder(status.name):  # the node's fully qualified name
@@ -550,15 +554,24 @@ class Collector(Node):
             if status.level != OK:
                 level = _LEVEL_NAMES.get(status.level, repr(status.level))
                 self._recorder_said = f"{level} {status.message}"
-            elif not self._unrecorded:
-                self._recorder_said = ""
+                if status.level == ERROR:
+                    # Now, not at the next look: a frame that ends after this is in no bag.
+                    self._recorder_ended = True
+                    self._unrecorded = self._campaign_topics()
+            else:
+                self._recorder_ended = False
+                if not self._unrecorded:
+                    self._recorder_said = ""
 
     def _watch_recorder(self, now: int, wall: float) -> None:
         """Look (a few times a second) whether the recorder still records every topic."""
         if not self.recorder or wall - self._recorder_checked_wall < _RECORDER_CHECK_S:
             return
         self._recorder_checked_wall = wall
-        self._unrecorded = [t for t in self._campaign_topics() if not self._recorded(t)]
+        topics = self._campaign_topics()
+        self._unrecorded = (
+            topics if self._recorder_ended else [t for t in topics if not self._recorded(t)]
+        )
         if not self._unrecorded:
             self._recorded_ns = now
 
