@@ -103,12 +103,12 @@ def test_valves_refused_absent_and_misused(launch, board: ValveBoard) -> None:
 def test_an_enable_sent_but_not_answered_says_it_may_still_take_effect(launch) -> None:
     # A namespace of its own: a bridge an earlier test stopped can still be known to
     # discovery for a while, and a client that sees it ready would send to it alone.
-    # Three seconds to find the service on a loaded machine, and as long for an answer
-    # that comes only after fifteen.
+    # Eight seconds to find the service on a loaded machine (a CI run under load took
+    # more than three), and as long for an answer that comes only after fifteen.
     server = launch.script(NODES / "slow_enable.py", "15", namespace="/slow_bridge")
     server.wait_for_log("slow enable ready")
     code, log = softarm(
-        launch, "valves", "enable", "--namespace", "/slow_bridge", "--timeout", "3"
+        launch, "valves", "enable", "--namespace", "/slow_bridge", "--timeout", "8"
     )
     assert code == 2, log
     assert "the request was sent: it may still carry it out" in log, log
