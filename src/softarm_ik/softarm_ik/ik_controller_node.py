@@ -44,7 +44,12 @@ from softarm_common.ros import (
 )
 from softarm_common.ros.gate import SubscriberGate
 from softarm_ik.control import runtime
-from softarm_ik.control.controller import POLISH_REGRESS_M, RESTART_M, InverseController
+from softarm_ik.control.controller import (
+    POLISH_REGRESS_M,
+    RESTART_M,
+    STANDING_POLISH_ITERATIONS,
+    InverseController,
+)
 from softarm_ik.control.loop import ControlLoop, Finished, StepOutcome
 from softarm_ik.control.plan import Plan
 from softarm_ik.control.posture import PostureMonitor, PostureReading, PostureState
@@ -139,6 +144,15 @@ class IkController(Node):
             "polish_iterations",
             5,
             "closed loop: iterations without the pull toward G while F puts the tip over 1 mm off",
+            lo=0,
+            hi=50,
+        )
+        standing_polish_iterations = declare(
+            self,
+            "standing_polish_iterations",
+            STANDING_POLISH_ITERATIONS,
+            "closed loop: polish_iterations while the target stands still (the lead-in, a "
+            "held target)",
             lo=0,
             hi=50,
         )
@@ -263,6 +277,7 @@ class IkController(Node):
             refine_iterations=refine_iterations,
             null_space_gain=null_space_gain,
             polish_iterations=polish_iterations,
+            standing_polish_iterations=standing_polish_iterations,
             move_gain_max=move_gain_max,
             span_radius_kpa=span_radius_kpa or None,
             reference_bias_gain=reference_bias_gain,

@@ -207,6 +207,37 @@ def test_polish_closes_the_gap_a_pull_toward_a_wrong_inverse_leaves() -> None:
         InverseController(LinearModel(), space, polish_iterations=-1)
 
 
+def test_a_standing_target_gets_the_longer_polish() -> None:
+    """The lead-in's steps aim at one point: there the polish may run longer.
+
+    With no polish on a moving target the pull toward a wrong G stops millimetres short
+    (the test above); the steps that follow at the same target close the gap only with
+    ``standing_polish_iterations``.
+    """
+    space = workspace()
+    targets = space.map_path(np.array([[0.0, 0.0], [0.3, -0.2]]), fill=0.4)
+    gaps = {}
+    for standing in (0, 5):
+        controller = InverseController(
+            WrongInverse(np.array([0.006, 0.0, -0.004])),
+            space,
+            closed_loop=True,
+            polish_iterations=0,
+            standing_polish_iterations=standing,
+        )
+        sent = controller.step(targets[0])
+        for _ in range(3):
+            sent = controller.step(targets[1], plant(sent.pressure_kpa))
+            gaps.setdefault(standing, []).append(
+                np.linalg.norm(plant(sent.pressure_kpa) - targets[1])
+            )
+    assert gaps[0][0] > 3e-3 and gaps[5][0] > 3e-3  # a moving target: no polish for either
+    assert min(gaps[0][1:]) > 2e-3
+    assert max(gaps[5][1:]) < 1e-3  # POLISH_TOLERANCE_M
+    with pytest.raises(ConfigError, match="standing_polish_iterations"):
+        InverseController(LinearModel(), space, standing_polish_iterations=51)
+
+
 class SlopeTurnsAfter(WrongInverse):
     """F's sensitivity points the wrong way from its ``honest``-th call on.
 

@@ -21,8 +21,12 @@ iterate well off the best one they passed through, that best one is sent. A solv
 from the last command can stall millimetres from the aim where the arm's redundancy
 asks for another share of the work between the actuators; when F puts its answer more
 than ``restart_m`` off, the same solve runs again from G's reference, and the answer
-F puts nearer the aim is sent. Without a fresh measurement the step falls back to open
-loop.
+F puts nearer the aim is sent. While the target stands still (the lead-in at a path's
+start, a held target) the arm rests where the last command put it and every step aims
+at the same point; there the polish may run ``standing_polish_iterations`` instead of
+``polish_iterations``, so that a solve short of that point closes the gap rather than
+take it, step after step, into the next one. Without a fresh measurement the step
+falls back to open loop.
 
 Three guards, off by default (``docs/decisions/closed-loop.md`` has their measurements):
 ``move_gain_max`` above 1 lets the aim be scaled down by how much further the arm has
@@ -61,6 +65,12 @@ POLISH_REGRESS_M = 2e-3
 RESTART_M = 3e-3
 #: ... and that second answer is sent only when F puts it this much nearer the aim (m).
 RESTART_GAIN_M = 2e-3
+#: A target that moved less than this (m) since the last step is standing still.
+STANDING_M = 1e-4
+#: Polish iterations at a standing target (``docs/decisions/closed-loop.md``, 2026-12-25
+#: twelfth session): the lead-in's five left the first scored step the worst of 4 runs
+#: in 324.
+STANDING_POLISH_ITERATIONS = 15
 #: The share of the bias G's reference is aimed off the target by: all of it (0.5 is
 #: better on the long arm, worse on the packaged one: ``docs/decisions/closed-loop.md``).
 REFERENCE_BIAS_GAIN = 1.0
@@ -116,6 +126,7 @@ class InverseController:
         reference_bias_gain: float = REFERENCE_BIAS_GAIN,
         polish_regress_m: float = POLISH_REGRESS_M,
         restart_m: float | None = RESTART_M,
+        standing_polish_iterations: int = STANDING_POLISH_ITERATIONS,
     ) -> None:
         if not 0.0 < max_pressure_kpa <= PRESSURE_CEILING_KPA:
             raise ConfigError(
@@ -127,6 +138,10 @@ class InverseController:
             raise ConfigError(f"refine_iterations must be in 1..50, got {refine_iterations}")
         if not 0 <= polish_iterations <= 50:
             raise ConfigError(f"polish_iterations must be in 0..50, got {polish_iterations}")
+        if not 0 <= standing_polish_iterations <= 50:
+            raise ConfigError(
+                f"standing_polish_iterations must be in 0..50, got {standing_polish_iterations}"
+            )
         if not 0.0 <= null_space_gain <= 1.0:
             raise ConfigError(f"null_space_gain must be in [0, 1], got {null_space_gain}")
         if span_radius_kpa is not None and not span_radius_kpa > 0.0:
@@ -146,6 +161,7 @@ class InverseController:
         self.refine_iterations = refine_iterations
         self.null_space_gain = null_space_gain
         self.polish_iterations = polish_iterations
+        self.standing_polish_iterations = standing_polish_iterations
         self.move_gain = MoveGain(move_gain_max)
         self.span_radius_kpa = span_radius_kpa
         self.reference_bias_gain = reference_bias_gain
@@ -164,6 +180,8 @@ class InverseController:
         self.move_gain.reset()
         # The last closed-loop step's measured tip and F's predicted move, for the gain.
         self._last_move: tuple[np.ndarray, np.ndarray] | None = None
+        # The last step's target, to tell a standing target from a moving one.
+        self._last_target: np.ndarray | None = None
 
     @property
     def bias_m(self) -> np.ndarray:
@@ -196,7 +214,11 @@ class InverseController:
             if use_measurement:
                 # The gap F has to close, shortened by how much further the arm has moved.
                 aim = held + (target - self._bias - held) / self.move_gain.value
-                solved = self._solve(aim, reference=self._within_span(command))
+                standing = self._last_target is not None and bool(
+                    np.linalg.norm(target - self._last_target) <= STANDING_M
+                )
+                polish = self.standing_polish_iterations if standing else self.polish_iterations
+                solved = self._solve(aim, self._within_span(command), polish)
                 command = solved.command
             command = np.clip(command, 0.0, self.max_pressure_kpa)
             predicted = self.session.predict(command)
@@ -204,6 +226,7 @@ class InverseController:
         except (ConfigError, FloatingPointError, np.linalg.LinAlgError):
             failed = True
         self._last_move = None
+        self._last_target = target
         if failed:
             self._pending = self.last_command_kpa.copy()
             return ControlStep(
@@ -243,7 +266,7 @@ class InverseController:
             return pressure_kpa
         return np.clip(span.project(pressure_kpa), 0.0, self.max_pressure_kpa)
 
-    def _solve(self, aim: np.ndarray, reference: np.ndarray) -> _Solution:
+    def _solve(self, aim: np.ndarray, reference: np.ndarray, polish: int) -> _Solution:
         """The command F puts at ``aim``: solved from the last command, or from ``reference``.
 
         From the last command, where the bias was measured, first. Along a path the
@@ -251,17 +274,19 @@ class InverseController:
         millimetres from the aim (a channel near empty, another share of the work far
         away); past ``restart_m`` the solve runs again from G's ``reference``, which
         answers for the target afresh, and its answer is sent if F puts it at least
-        ``RESTART_GAIN_M`` nearer the aim.
+        ``RESTART_GAIN_M`` nearer the aim. ``polish``: the polish iterations of each.
         """
-        solved = self._descend(self.last_command_kpa, aim, reference)
+        solved = self._descend(self.last_command_kpa, aim, reference, polish)
         if self.restart_m is None or solved.residual_m <= self.restart_m:
             return solved
-        again = self._descend(reference, aim, reference)
+        again = self._descend(reference, aim, reference, polish)
         if again.residual_m < solved.residual_m - RESTART_GAIN_M:
             return _Solution(again.command, again.residual_m, again.reverted, restarted=True)
         return solved
 
-    def _descend(self, start: np.ndarray, aim: np.ndarray, reference: np.ndarray) -> _Solution:
+    def _descend(
+        self, start: np.ndarray, aim: np.ndarray, reference: np.ndarray, polish: int
+    ) -> _Solution:
         """Damped Gauss-Newton on ``F(history, u) = aim``, from ``start``.
 
         The damping matters: F is learned, and where it is flat an undamped step asks
@@ -270,7 +295,7 @@ class InverseController:
         ``reference`` within the pressures F says do not move the tip, so that the
         redundant channels follow the inverse model rather than drift. Under damping
         that pull leaks into the directions in which F moves the tip weakly and can
-        hold the answer millimetres from the aim, so up to ``polish_iterations`` more,
+        hold the answer millimetres from the aim, so up to ``polish`` more,
         without the pull, follow while F's residual exceeds ``POLISH_TOLERANCE_M``.
         Each polish step is linearised where the last one ended, and across a kink of
         F's play operators it can land far off: when the last iterate is more than
@@ -282,7 +307,7 @@ class InverseController:
             command = self._gauss_newton(command, aim, reference)
         residual = float(np.linalg.norm(aim - self.session.predict(command)))
         best, best_residual = command, residual
-        for _ in range(self.polish_iterations):
+        for _ in range(polish):
             if residual < POLISH_TOLERANCE_M:
                 break
             command = self._gauss_newton(command, aim, None)
