@@ -67,9 +67,9 @@ RESTART_M = 3e-3
 RESTART_GAIN_M = 2e-3
 #: A target that moved less than this (m) since the last step is standing still.
 STANDING_M = 1e-4
-#: Polish iterations at a standing target (``docs/decisions/closed-loop.md``, 2026-12-25
-#: twelfth session): the lead-in's five left the first scored step the worst of 4 runs
-#: in 324.
+#: Polish iterations at a standing target: with five there, as on a moving one, the
+#: first scored step was the worst of 4 runs in 324 (``docs/decisions/closed-loop.md``,
+#: 2026-12-25, twelfth session).
 STANDING_POLISH_ITERATIONS = 15
 #: The share of the bias G's reference is aimed off the target by: all of it (0.5 is
 #: better on the long arm, worse on the packaged one: ``docs/decisions/closed-loop.md``).
