@@ -53,8 +53,10 @@ def test_the_device_path_tracks_like_the_topic_path(model_file: Path, tmp_path: 
     for run in (topics, devices):
         assert len(run.time_s) == 12 and run.missing <= 1
     # Same model, arm and targets: the errors agree within the noise of a free-running
-    # clock, Modbus quantization (0.01 kPa) and mocap noise.
-    assert abs(devices.summary()["mean_mm"] - topics.summary()["mean_mm"]) < 8.0
+    # clock, Modbus quantization (0.01 kPa) and mocap noise (0.1 mm apart, measured).
+    # Pose stamps 0.5 s early once put 8 mm between them: each step's last pose already
+    # answered the next command.
+    assert abs(devices.summary()["mean_mm"] - topics.summary()["mean_mm"]) < 2.0
     assert np.allclose(devices.target_m, topics.target_m, atol=1e-9)
     assert (tmp_path / "devices/track_circle_open.png").exists()
 

@@ -16,6 +16,8 @@ from std_srvs.srv import SetBool, Trigger
 from harness import Probe, wait_until
 from softarm_common.ros import COMMAND_QOS, POSE_QOS, STATE_QOS, from_stamp, to_stamp
 from softarm_driver.valves.safety import SafetyConfig, SafetyMachine
+from softarm_mocap.bodies import DEFAULT_TIP_BODY
+from softarm_mocap.vrpn import VrpnClient
 from softarm_msgs.msg import PressureCommand, ValveState
 from softarm_sim import SimulatedArm, SimulatorConfig
 from softarm_sim.hardware import HardwareSim, PoseSample, ValveSample
@@ -212,9 +214,6 @@ def test_free_run_advances_the_clock_and_the_watchdog_vents_in_sim_time(
 def test_devices_serve_a_modbus_board_and_vrpn(launch, probe: Probe) -> None:
     from pymodbus.client import ModbusTcpClient
 
-    from softarm_mocap.bodies import DEFAULT_TIP_BODY
-    from softarm_mocap.vrpn import VrpnClient
-
     params = {"interface": "devices", "real_time_factor": 5.0, "pose_rate_hz": 20.0}
     node = launch.node("softarm_sim", "fake_hardware", params=params, namespace="/dev")
     log = node.wait_for_log("VRPN on")
@@ -293,11 +292,17 @@ def test_valve_bridge_and_mocap_node_run_unchanged_against_the_devices(
     launch.node(
         "softarm_mocap",
         "mocap_node",
-        params={"port": vrpn_port, "expected_rate_hz": 0.0},
+        params={
+            "port": vrpn_port,
+            "expected_rate_hz": 0.0,
+            "publish_world_poses": True,
+            "use_sim_time": True,
+        },
         namespace="/softarm",
     )
     states = probe.subscribe(ValveState, "/softarm/valve_state", STATE_QOS)
     poses = probe.subscribe(PoseStamped, "/softarm/tip_pose", POSE_QOS)
+    bodies = probe.subscribe(PoseStamped, "/softarm/bodies/arm_tip", POSE_QOS)
     rest = poses.wait(timeout=20)
     # Resting, the tip sags under gravity (-y of softarm_base): the frames line up.
     assert abs(rest.pose.position.x) < 0.01 and -0.03 < rest.pose.position.y < -0.005
@@ -316,3 +321,25 @@ def test_valve_bridge_and_mocap_node_run_unchanged_against_the_devices(
     assert state.measured_kpa[1] < 5  # the sensors of the board, through the bridge
     bent = poses.wait(lambda m: m.pose.position.x < -0.08, timeout=20)
     assert bent.header.frame_id == "softarm_base"
+
+    # mocap_node stamps a pose with the server's (simulated) capture time on its own
+    # clock: never earlier than the capture, or a scored step would take a pose that
+    # already answers the next command. A /clock every 0.5 s of sim time, and frames
+    # sent before the /clock of their capture time, once stamped them 0.5 s early.
+    with VrpnClient("127.0.0.1", vrpn_port) as vrpn:
+        captured = []
+        for report, _ in vrpn.reports(timeout=5):
+            if report.sender == DEFAULT_TIP_BODY:
+                captured.append(report)
+            if len(captured) >= 100:
+                break
+    last = captured[-1].server_time_s
+    bodies.wait(lambda m: from_stamp(m.header.stamp) / S > last + 0.2, timeout=10)
+    stamped = {
+        (m.pose.position.x, m.pose.position.y, m.pose.position.z): from_stamp(m.header.stamp) / S
+        for m in bodies.messages
+    }
+    offsets = [stamped[r.position] - r.server_time_s for r in captured if r.position in stamped]
+    assert len(offsets) >= 90, len(offsets)
+    # At 2x a free-running update is 0.04 s of sim time; a report waits at most one.
+    assert min(offsets) > -0.1 and max(offsets) < 0.2, (min(offsets), max(offsets))

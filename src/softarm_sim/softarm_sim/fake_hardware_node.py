@@ -139,7 +139,7 @@ class FakeHardware(Node):
             self,
             "clock_step_s",
             0.5,
-            "Sim-time interval between /clock messages, s",
+            "Sim-time interval between /clock messages, s (free-running: also every update)",
             lo=0.001,
             hi=60.0,
         )
@@ -305,6 +305,7 @@ class FakeHardware(Node):
         self._wall_start = time.monotonic()
         self._sim_start_ns = self._sim.now_ns
         self._last_clock_wall = time.monotonic()
+        self._clock_ns = -1
         if self._lockstep:
             self.create_timer(_HOLD_REPUBLISH_S / 4, self._on_hold, clock=steady)
         else:
@@ -412,9 +413,18 @@ class FakeHardware(Node):
 
     # ----- timers
     def _on_free_run(self) -> None:
+        # What was held back from the last update goes out first, behind its /clock.
         self._interface.before_free_run()
         elapsed_ns = (time.monotonic() - self._wall_start) * self._rtf * NS_PER_S
-        self.publish(self._sim.advance_to(self._sim_start_ns + int(elapsed_ns)))
+        now_ns = self._sim_start_ns + int(elapsed_ns)
+        # Simulated under what was commanded up to the last update, so a setpoint
+        # written since takes effect from now on, never before it was written.
+        self.publish(self._sim.advance_to(now_ns))
+        # The clock at every update, not only every clock_step_s: a node's clock lags
+        # the simulation by up to one /clock interval, and a mocap node that maps the
+        # server's stamps onto its clock would stamp its poses that much early.
+        if self._clock_ns < self._sim.now_ns:
+            self._publish_clock(self._sim.now_ns)
         self._interface.after_free_run()
 
     def _on_hold(self) -> None:
@@ -443,6 +453,7 @@ class FakeHardware(Node):
 
     def _publish_clock(self, stamp_ns: int) -> None:
         self._clock_pub.publish(clock_bytes(stamp_ns))
+        self._clock_ns = stamp_ns
         self._last_clock_wall = time.monotonic()
 
     def close(self) -> None:
@@ -544,10 +555,10 @@ class TopicsInterface:
         return response
 
     def before_free_run(self) -> None:
-        """Nothing: commands reach the simulation as they arrive."""
+        """Nothing: the samples go out as ``valve_state`` and ``tip_pose`` when due."""
 
     def after_free_run(self) -> None:
-        """Nothing: the readings go out as ``valve_state`` and ``tip_pose`` samples."""
+        """Nothing: commands reach the simulation as they arrive."""
 
     def publish_valve(self, event: ValveSample) -> None:
         """Publish ``valve_state``."""

@@ -54,11 +54,11 @@ class HardwareInterface(Protocol):
         ...
 
     def before_free_run(self) -> None:
-        """Take what was commanded since the last free-running update into the simulation."""
+        """Send what was held back from the last free-running update."""
         ...
 
     def after_free_run(self) -> None:
-        """Hand the simulation's new readings to whoever reads them."""
+        """Hand out the new readings; take what was commanded since, for the next update."""
         ...
 
     def publish_valve(self, event: ValveSample) -> None:
@@ -136,6 +136,8 @@ class DevicesInterface:
         self._to_raw = (Y_UP_TO_Z_UP.inverse() if up_axis == "y" else Pose.identity(), frame)
         #: Fault injection: while true, VRPN streams nothing (the bodies are occluded).
         self.mocap_dropout = False
+        #: Mocap frames captured in the last update, streamed at the next (before_free_run).
+        self._unsent: list[tuple[list[FrameReport], float]] = []
         self._base_tracker = base_tracker
         self._tip_tracker = tip_tracker
         self._object_tracker = object_tracker
@@ -156,14 +158,23 @@ class DevicesInterface:
         )
 
     def before_free_run(self) -> None:
-        """What the bridge wrote to the board's registers and coil is what the valves get."""
-        board = self.board
-        self._sim.set_setpoints(board.setpoints_kpa(), board.enabled(), board.effector_on())
+        """Stream the last update's mocap frames: the /clock covering them went out with it.
+
+        A mocap node maps the server's stamps onto its own clock by the least delay it
+        sees; a frame that reached it before the /clock of its capture time would set
+        that delay below zero and stamp every pose early. One update late (20 ms of wall
+        time), a frame always finds its capture time on the node's clock.
+        """
+        frames, self._unsent = self._unsent, []
+        for frame, time_s in frames:
+            self.vrpn.publish_frame(frame, time_s=time_s)
 
     def after_free_run(self) -> None:
-        """The pressure sensors' readings into the board's input registers."""
-        if self.board.serving:
-            self.board.set_measured_kpa(self._arm.measured_kpa[0])
+        """Sensor readings into the board's input registers; its setpoints to the valves."""
+        board = self.board
+        if board.serving:
+            board.set_measured_kpa(self._arm.measured_kpa[0])
+        self._sim.set_setpoints(board.setpoints_kpa(), board.enabled(), board.effector_on())
 
     def set_board_power(self, on: bool) -> None:
         """Fault injection: cut the valve board's power (it stops answering) or restore it."""
@@ -176,7 +187,10 @@ class DevicesInterface:
         """Nothing: the valve bridge reads the board and publishes the valve state itself."""
 
     def publish_pose(self, event: PoseSample) -> None:
-        """Stream the base and the tip in the mocap world frame (a dropout streams nothing)."""
+        """Queue the base and the tip, in the mocap world frame, for the next update's stream.
+
+        A dropout streams nothing.
+        """
         sample = event.sample
         if not sample.valid[0] or self.mocap_dropout:
             return
@@ -196,7 +210,7 @@ class DevicesInterface:
                 payload.position_m, payload.orientation_xyzw
             )
             frame.append(FrameReport(self._object_tracker, *self._raw(position, orientation)))
-        self.vrpn.publish_frame(frame, time_s=time_s)
+        self._unsent.append((frame, time_s))
 
     def _raw(self, position: np.ndarray, orientation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A Z-up world pose in metres as the server streams it."""

@@ -85,10 +85,14 @@ def test_the_board_setpoints_reach_the_simulation_while_its_coil_is_on(devices) 
     assert client.connect()
     try:
         assert not client.write_registers(0, [10000] * 6, device_id=1).isError()
-        interface.before_free_run()
+        interface.after_free_run()
         assert not sim.valve_sample().enabled  # the coil is off: vented
         assert not client.write_coil(0, True, device_id=1).isError()
-        interface.before_free_run()
+        # Written during an update, a setpoint takes effect from the next one: the
+        # simulation never applies it before it was written.
+        sim.advance_to(sim.now_ns + S)
+        assert not sim.valve_sample().enabled
+        interface.after_free_run()
         sim.advance_to(sim.now_ns + 2 * S)
         np.testing.assert_allclose(sim.valve_sample().commanded_kpa, [100.0] * 6)
         interface.after_free_run()
@@ -111,6 +115,9 @@ def test_poses_stream_over_vrpn_in_the_world_frame_and_dropouts_do_not(devices) 
         dropout = type(sample)(sample.position_m, sample.orientation_xyzw, np.array([False]))
         interface.publish_pose(PoseSample(sim.now_ns, dropout))
         interface.publish_pose(PoseSample(sim.now_ns, sample))
+        # Held until the next update, after the /clock that covers the capture went out.
+        assert not list(client.reports(timeout=0.3))
+        interface.before_free_run()
         got = {}
         for report, _ in client.reports(timeout=2.0):
             got.setdefault(report.sender, []).append(report)
@@ -172,11 +179,12 @@ def test_the_boards_effector_output_grips_and_the_object_streams_over_vrpn() -> 
     try:
         assert modbus.connect()
         assert not modbus.write_coil(5, True, device_id=1).isError()
-        interface.before_free_run()
+        interface.after_free_run()
         sim.advance_to(sim.now_ns + S // 2)
         assert sim.effector_on and thing.attached  # what the board holds is the effector
         assert interface.vrpn.wait_for_clients(1, timeout=10)
         interface.publish_pose(PoseSample(sim.now_ns, arm.mocap_sample(), sim.object_pose()))
+        interface.before_free_run()
         cups = []
         for report, _ in client.reports(timeout=2.0):
             if report.sender == "cup":
