@@ -75,7 +75,10 @@ def start_rig(launch, tmp_path, **collector):
             "use_sim_time": True,
             "port": modbus,
             "start_enabled": False,  # as on the real arm: the collector must wait
-            "rate_hz": 10.0,
+            # A valve_state every 0.4 s of sim time at 10x, against the collector's 1-s
+            # gap limit; 10 Hz put one every 1.0 s, on the limit itself, and a frame
+            # passed or failed by the clock's rounding.
+            "rate_hz": 25.0,
             "io_timeout_s": 0.5,
             "reconnect_backoff_max_s": 0.5,
         },
@@ -100,8 +103,8 @@ def start_rig(launch, tmp_path, **collector):
             # Generous: on a loaded machine a frame right after a resume can fail a few
             # times more (settling, a late /clock); the limit itself is a unit test.
             "max_attempts": 20,
-            # Simulated time reaches each node over /clock, a little late and unevenly:
-            # pose stamps mapped from the server's clock come out a few tenths early.
+            # 1.5 s of sim time is 150 ms of wall time at 10x: a loaded machine can stall
+            # the mocap node that long.
             "max_pose_age_s": RULES.max_pose_age_s,
             "pose_timeout_s": 2.0,
             **collector,
