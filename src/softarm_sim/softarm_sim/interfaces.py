@@ -163,7 +163,8 @@ class DevicesInterface:
         A mocap node maps the server's stamps onto its own clock by the least delay it
         sees; a frame that reached it before the /clock of its capture time would set
         that delay below zero and stamp every pose early. One update late (20 ms of wall
-        time), a frame always finds its capture time on the node's clock.
+        time), a frame finds its capture time on the node's clock unless that /clock
+        was delivered later still.
         """
         frames, self._unsent = self._unsent, []
         for frame, time_s in frames:
